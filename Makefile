@@ -1,0 +1,19 @@
+# The two commands of the README. Each creates or reuses the project's environment
+# (scripts/env.sh: a venv in ~/.cache/viva-lerobot keyed by the dependency lists).
+SHELL := /bin/bash
+OUT ?= outputs/demo
+
+.PHONY: demo test test-slow env
+
+env:
+	@bash scripts/env.sh >/dev/null
+
+demo:
+	@V=$$(bash scripts/env.sh) && $$V/bin/viva-convert --source.type=pointmaze --source.corrupt=true \
+		--repo_id=local/pointmaze_medium_corrupt --root=$(OUT)/pointmaze_medium_corrupt --overwrite=true
+
+test:
+	@V=$$(bash scripts/env.sh) && $$V/bin/python -m pytest -q
+
+test-slow:
+	@V=$$(bash scripts/env.sh) && $$V/bin/python -m pytest -q -m slow

@@ -1,0 +1,51 @@
+"""The source registry of `viva-convert`: one config class per data source.
+
+Each converter module registers a `SourceConfig` subclass under its `--source.type` name and
+implements `read(self) -> Conversion`. The command then hands the conversion to the one
+dataset writer (`viva_lerobot.data.writer.write_dataset`).
+"""
+
+from __future__ import annotations
+
+import abc
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+import draccus
+
+from viva_lerobot.data.writer import Episode, Provenance
+
+
+@dataclass
+class Conversion:
+    episodes: Iterable[Episode]
+    features: dict[str, dict]
+    fps: int
+    provenance: Provenance
+    robot_type: str | None = None
+    total: int | None = None  # number of episodes, when known up front (for the progress bar)
+
+
+@dataclass
+class SourceConfig(draccus.ChoiceRegistry, abc.ABC):
+    @property
+    def type(self) -> str:
+        return self.get_choice_name(self.__class__)
+
+    @abc.abstractmethod
+    def read(self) -> Conversion:
+        """Validate the source and return its episodes (lazily where the source is large)."""
+
+
+@dataclass
+class MazeSourceFields:
+    """Fields that every maze source shares (`--source.corrupt=true` and friends).
+
+    The paper's corruption drops every trajectory that comes within `corrupt_radius` of the
+    evaluation goal `goal` (default: the maze's top-right free cell, as in the paper).
+    """
+
+    maze: str = "medium"
+    corrupt: bool = False
+    corrupt_radius: float | None = None  # default: one maze cell
+    goal: list[float] | None = None  # xy; default: the evaluation goal of the maze

@@ -1,0 +1,78 @@
+import numpy as np
+import pytest
+
+from viva_lerobot.mazes import (
+    D4RL_GOAL_CELL, MazeGrid, d4rl_to_gym_xy, eval_goal_xy, gym_to_d4rl_xy, near_goal,
+)
+
+
+@pytest.mark.parametrize("maze", ["umaze", "medium", "large"])
+def test_cell_xy_matches_gymnasium_robotics(maze):
+    from converters.pointmaze import make_pointmaze_env
+
+    grid = MazeGrid.from_name(maze)
+    env = make_pointmaze_env(maze)
+    try:
+        m = env.unwrapped.maze
+        for cell in grid.free_cells:
+            np.testing.assert_allclose(grid.cell_to_xy(cell), m.cell_rowcol_to_xy(cell), atol=1e-9)
+        np.testing.assert_array_equal(grid.xy_to_cell(grid.cell_to_xy(grid.free_cells)), grid.free_cells)
+    finally:
+        env.close()
+
+
+def test_bfs_distances_medium():
+    grid = MazeGrid.from_name("medium")
+    D = grid.cell_distances
+    assert (D >= 0).all(), "medium maze is connected"
+    np.testing.assert_array_equal(D, D.T)
+    assert (np.diag(D) == 0).all()
+    # Neighbouring free cells are one step apart.
+    ids = {tuple(c): k for k, c in enumerate(grid.free_cells)}
+    for (i, j), k in ids.items():
+        for n in ((i + 1, j), (i, j + 1)):
+            if n in ids:
+                assert D[k, ids[n]] == 1
+    # Hand-checked on the map: bottom-left (6, 1) to top-right (1, 6).
+    # Path: (6,1)(6,2)(6,3)(5,3)(5,4)(4,4)(3,4)(2,4)(2,5)(1,5)(1,6) = 10 moves.
+    assert tuple(grid.bottom_left_cell) == (6, 1) and tuple(grid.top_right_cell) == (1, 6)
+    assert D[ids[(6, 1)], ids[(1, 6)]] == 10
+    # Triangle inequality holds for BFS distances.
+    assert (D[:, None, :] <= D[:, :, None] + D[None, :, :]).all()
+
+
+def test_distance_is_bfs_times_cell_size():
+    pm, ant = MazeGrid.from_name("large", "point"), MazeGrid.from_name("large", "ant")
+    a, b = pm.cell_to_xy(pm.bottom_left_cell), pm.cell_to_xy(pm.top_right_cell)
+    d_point = pm.distance(a[None], b[None])[0]
+    d_ant = ant.distance(ant.cell_to_xy(ant.bottom_left_cell)[None], ant.cell_to_xy(ant.top_right_cell)[None])[0]
+    assert d_point > 0 and d_ant == 4 * d_point
+    assert tuple(pm.bottom_left_cell) == (7, 1) and tuple(pm.top_right_cell) == (1, 10)
+
+
+def test_next_cell_walks_the_shortest_path():
+    grid = MazeGrid.from_name("large")
+    ids = {tuple(c): k for k, c in enumerate(grid.free_cells)}
+    cell, goal = grid.bottom_left_cell, grid.top_right_cell
+    total = grid.cell_distances[ids[tuple(cell)], ids[tuple(goal)]]
+    for step in range(total):
+        nxt = grid.next_cell(cell, goal)
+        assert np.abs(nxt - cell).sum() == 1, "moves to a 4-neighbour"
+        assert grid.cell_distances[ids[tuple(nxt)], ids[tuple(goal)]] == total - step - 1
+        cell = nxt
+    assert tuple(cell) == tuple(goal)
+
+
+def test_d4rl_frame_round_trip_and_goal():
+    grid = MazeGrid.from_name("large", "ant")
+    xy = np.random.default_rng(0).uniform(-20, 20, size=(50, 2))
+    np.testing.assert_allclose(gym_to_d4rl_xy(grid, d4rl_to_gym_xy(grid, xy)), xy)
+    # D4RL puts the reset cell (1, 1) at the origin and cell (i, j) at ((j-1)*4, (i-1)*4).
+    np.testing.assert_allclose(gym_to_d4rl_xy(grid, grid.cell_to_xy(np.array([1, 1]))), [0, 0])
+    np.testing.assert_allclose(gym_to_d4rl_xy(grid, grid.cell_to_xy(np.array(D4RL_GOAL_CELL["large"]))), [32, 24])
+
+
+def test_near_goal_radius():
+    g = eval_goal_xy(MazeGrid.from_name("medium"))
+    pts = np.array([g, g + [0.99, 0], g + [0, 1.01]])
+    assert near_goal(pts, g, 1.0).tolist() == [True, True, False]

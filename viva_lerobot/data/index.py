@@ -1,0 +1,248 @@
+"""Fast random access over one or more local LeRobot datasets, for training.
+
+`EpisodeIndex` concatenates the datasets' frames into one index space. Episode starts and
+ends come from each dataset's metadata (`dataset_from_index` / `dataset_to_index`). Numeric
+columns are loaded once into numpy arrays. Video (and image) frames are decoded once, with
+lerobot's own decoder, into a uint8 memory-mapped frame cache under
+`<cache_dir>/frames/<fingerprint>/`; the fingerprint covers the dataset's metadata and video
+files, so later runs reuse the cache and a changed dataset gets a new one.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import os
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from viva_lerobot.data.writer import read_viva_meta
+from viva_lerobot.errors import VivaError
+from viva_lerobot.features import LEROBOT_INDEX_KEYS
+
+log = logging.getLogger(__name__)
+
+
+def default_cache_dir() -> Path:
+    return Path(os.environ.get("VIVA_CACHE", Path.home() / ".cache" / "viva-lerobot"))
+
+
+def dataset_fingerprint(root: Path) -> str:
+    """A hash of what decides a dataset's frames: its metadata files and its video files' sizes and times."""
+    h = hashlib.sha256()
+    meta = root / "meta"
+    for p in sorted([meta / "info.json", *sorted((meta / "episodes").rglob("*.parquet"))]):
+        h.update(str(p.relative_to(root)).encode())
+        h.update(p.read_bytes())
+    for p in sorted((root / "videos").rglob("*.mp4")) if (root / "videos").exists() else []:
+        st = p.stat()
+        h.update(f"{p.relative_to(root)}:{st.st_size}:{st.st_mtime_ns}".encode())
+    return h.hexdigest()[:20]
+
+
+@dataclass
+class _Part:
+    root: Path
+    repo_id: str
+    offset: int  # global index of this dataset's first frame
+    num_frames: int
+    fingerprint: str
+
+
+class EpisodeIndex:
+    """Frames of several datasets in one index space `[0, num_frames)`.
+
+    Attributes: `dones` (N,) bool, True at every episode's last frame; `episode_index` (N,)
+    global episode id; `ep_start` / `ep_end` (E,) global start and end (exclusive);
+    `dataset_of_frame` (N,); `keys`, `image_keys`; `metas` (meta/viva.json of each dataset).
+    """
+
+    def __init__(self, roots, repo_ids: list[str] | None = None, cache_dir: str | Path | None = None,
+                 keys: list[str] | None = None, progress: bool = True):
+        from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+        roots = [Path(r).expanduser().resolve() for r in ([roots] if isinstance(roots, (str, Path)) else roots)]
+        if not roots:
+            raise VivaError("EpisodeIndex needs at least one dataset root")
+        self.cache_dir = Path(cache_dir) if cache_dir is not None else default_cache_dir()
+        self.progress = progress
+        self.parts: list[_Part] = []
+        self.metas: list[dict] = []
+        self._numeric: dict[str, list[np.ndarray]] = {}
+        self._image_sources: dict[str, list] = {}
+        self.features: dict[str, dict] = {}
+        starts, ends, ds_of_ep = [], [], []
+        offset = 0
+        for d, root in enumerate(roots):
+            if not (root / "meta" / "info.json").exists():
+                raise VivaError(f"{root}: not a LeRobot dataset (no meta/info.json)")
+            viva = read_viva_meta(root)
+            repo_id = (repo_ids[d] if repo_ids else None) or viva.get("repo_id") or f"local/{root.name}"
+            ds = LeRobotDataset(repo_id, root=root)
+            feats = {k: v for k, v in ds.meta.features.items() if k not in LEROBOT_INDEX_KEYS}
+            wanted = list(feats) if keys is None else keys
+            missing = [k for k in wanted if k not in feats]
+            if missing:
+                raise VivaError(f"{root}: dataset has no feature(s) {missing} (it has {sorted(feats)})")
+            if d == 0:
+                self.features = {k: feats[k] for k in wanted}
+            else:
+                for k in self.features:
+                    if k not in feats or tuple(feats[k]["shape"]) != tuple(self.features[k]["shape"]):
+                        raise VivaError(f"{root}: feature {k!r} is missing or has another shape than in {roots[0]}")
+            eps = ds.meta.episodes
+            s = np.asarray(eps["dataset_from_index"], dtype=np.int64)
+            e = np.asarray(eps["dataset_to_index"], dtype=np.int64)
+            n = int(ds.meta.total_frames)
+            order = np.argsort(s)
+            s, e = s[order], e[order]
+            if len(s) == 0 or s[0] != 0 or e[-1] != n or np.any(s[1:] != e[:-1]) or np.any(e <= s):
+                raise VivaError(f"{root}: episode boundaries in meta/episodes do not tile the {n} frames")
+            starts.append(s + offset)
+            ends.append(e + offset)
+            ds_of_ep.append(np.full(len(s), d))
+            part = _Part(root, repo_id, offset, n, dataset_fingerprint(root))
+            self.parts.append(part)
+            self.metas.append(viva)
+            hf = ds.hf_dataset.with_format("numpy")
+            for k in self.features:
+                if self.features[k]["dtype"] in ("video", "image"):
+                    self._image_sources.setdefault(k, []).append((ds, part))
+                else:
+                    col = np.asarray(hf[k])
+                    if col.ndim == 1:
+                        col = col[:, None]
+                    self._numeric.setdefault(k, []).append(col)
+            offset += n
+        self.num_frames = offset
+        self.ep_start = np.concatenate(starts)
+        self.ep_end = np.concatenate(ends)
+        self.ep_dataset = np.concatenate(ds_of_ep)
+        lengths = self.ep_end - self.ep_start
+        self.episode_index = np.repeat(np.arange(len(lengths)), lengths)
+        self.dataset_of_frame = self.ep_dataset[self.episode_index]
+        self.dones = np.zeros(self.num_frames, dtype=bool)
+        self.dones[self.ep_end - 1] = True
+        self.arrays: dict[str, np.ndarray] = {}
+        for k, cols in self._numeric.items():
+            arr = np.concatenate(cols)
+            self.arrays[k] = arr.astype(np.float32) if arr.dtype != np.bool_ else arr
+        self._frames: dict[str, np.ndarray] = {}
+
+    # --- public surface ---
+    @property
+    def keys(self) -> list[str]:
+        return list(self.features)
+
+    @property
+    def image_keys(self) -> list[str]:
+        return [k for k, f in self.features.items() if f["dtype"] in ("video", "image")]
+
+    @property
+    def num_episodes(self) -> int:
+        return len(self.ep_start)
+
+    def get(self, key: str, idx) -> np.ndarray:
+        """Rows `idx` of `key`: float32 (or bool) for numeric keys, uint8 (B, H, W, 3) for images."""
+        if key in self.arrays:
+            return self.arrays[key][idx]
+        if key in self._image_sources:
+            return self.frames(key)[idx]
+        raise VivaError(f"no feature {key!r} in the index (it has {self.keys})")
+
+    def frames(self, key: str) -> np.ndarray:
+        """The whole (N, H, W, 3) uint8 frame cache of an image key, memory-mapped (built on first use)."""
+        if key not in self._frames:
+            parts = [self._part_cache(key, ds, part) for ds, part in self._image_sources[key]]
+            self._frames[key] = parts[0] if len(parts) == 1 else _ConcatFrames(parts)
+        return self._frames[key]
+
+    # --- frame cache ---
+    def _part_cache(self, key: str, ds, part: _Part) -> np.ndarray:
+        h, w, c = self.features[key]["shape"]
+        folder = self.cache_dir / "frames" / part.fingerprint
+        path = folder / f"{key}.u8"
+        shape = (part.num_frames, h, w, c)
+        if (folder / f"{key}.json").exists() and path.exists():
+            return np.memmap(path, dtype=np.uint8, mode="r", shape=shape)
+        folder.mkdir(parents=True, exist_ok=True)
+        tmp = folder / f"{key}.u8.tmp-{os.getpid()}"
+        try:
+            out = np.memmap(tmp, dtype=np.uint8, mode="w+", shape=shape)
+            self._decode_into(out, key, ds, part)
+            out.flush()
+            del out
+            os.replace(tmp, path)
+            (folder / f"{key}.json").write_text(json.dumps({"root": str(part.root), "shape": shape}))
+        except BaseException:
+            tmp.unlink(missing_ok=True)
+            raise
+        return np.memmap(path, dtype=np.uint8, mode="r", shape=shape)
+
+    def _decode_into(self, out: np.ndarray, key: str, ds, part: _Part) -> None:
+        from tqdm.auto import tqdm
+
+        meta = ds.meta
+        dtype = self.features[key]["dtype"]
+        bar = tqdm(range(meta.total_episodes), desc=f"caching frames of {part.root.name}", unit="ep",
+                   disable=not self.progress)
+        if dtype == "image":
+            hf = ds.hf_dataset
+            for e in bar:
+                ep = meta.episodes[e]
+                s, t = ep["dataset_from_index"], ep["dataset_to_index"]
+                for i in range(s, t):
+                    out[i] = np.asarray(hf[i][key].convert("RGB"))
+            return
+        from lerobot.datasets import video_utils as vu
+
+        backend = vu.get_safe_default_video_backend()
+        # A decoder cache of our own: lerobot's process-wide one is keyed by path and would hand
+        # back a stale decoder for a video file rewritten in place (a re-converted dataset).
+        decoders = vu.VideoDecoderCache(max_size=1) if backend == "torchcodec" else None
+        ts = np.asarray(ds.hf_dataset.with_format("numpy")["timestamp"], dtype=np.float64)
+        for e in bar:
+            ep = meta.episodes[e]
+            s, t = ep["dataset_from_index"], ep["dataset_to_index"]
+            video = part.root / meta.get_video_file_path(e, key)
+            query = (ep[f"videos/{key}/from_timestamp"] + ts[s:t]).tolist()
+            if decoders is not None:
+                frames = vu.decode_video_frames_torchcodec(video, query, ds.tolerance_s, decoder_cache=decoders,
+                                                           return_uint8=True)
+            else:
+                frames = vu.decode_video_frames_pyav(video, query, ds.tolerance_s, return_uint8=True)
+            out[s:t] = frames.permute(0, 2, 3, 1).numpy()
+        if decoders is not None:
+            decoders.clear()
+
+    def clear_cache(self) -> None:
+        for part in self.parts:
+            shutil.rmtree(self.cache_dir / "frames" / part.fingerprint, ignore_errors=True)
+        self._frames.clear()
+
+
+class _ConcatFrames:
+    """Row access over several memory-mapped frame caches as if they were one array."""
+
+    def __init__(self, parts: list[np.ndarray]):
+        self.parts = parts
+        self.offsets = np.cumsum([0] + [len(p) for p in parts])
+        self.shape = (int(self.offsets[-1]),) + parts[0].shape[1:]
+
+    def __len__(self) -> int:
+        return self.shape[0]
+
+    def __getitem__(self, idx):
+        idx = np.asarray(idx)
+        scalar = idx.ndim == 0
+        idx = np.atleast_1d(idx)
+        out = np.empty((len(idx),) + self.shape[1:], dtype=np.uint8)
+        which = np.searchsorted(self.offsets, idx, side="right") - 1
+        for p in np.unique(which):
+            m = which == p
+            out[m] = self.parts[p][idx[m] - self.offsets[p]]
+        return out[0] if scalar else out

@@ -1,0 +1,514 @@
+"""The one dataset writer that every converter uses.
+
+Episodes (dicts of per-step arrays) become a LeRobot v3 dataset written with lerobot's own
+`LeRobotDataset.create / add_frame / save_episode / finalize`. The dataset is written into a
+temporary folder beside the destination and moved into place only once it is complete, so a
+failed or interrupted conversion leaves neither a folder nor half a dataset behind. A dataset
+card (README.md) and `meta/viva.json` record the provenance: source files, converter and
+version, the full command, counts of episodes and frames, what was dropped and why, and any
+source-specific metadata (for mazes: the corruption goal and radius).
+
+Large sources (thousands of video clips) hand over `ShardedEpisodes` instead of an iterable:
+worker processes write each shard as a complete dataset in a work folder beside the
+destination, lerobot's `aggregate_datasets` joins them, and a rerun reuses finished shards.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import os
+import shutil
+import time
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from viva_lerobot import __version__
+from viva_lerobot.errors import SourceError, VivaError
+from viva_lerobot.features import LEROBOT_INDEX_KEYS
+from viva_lerobot.scripts.cli import command_line
+
+log = logging.getLogger(__name__)
+
+VIVA_META_FILE = "meta/viva.json"
+DEFAULT_TASK = "navigate"
+
+
+@dataclass
+class Episode:
+    """One trajectory: `frames[key]` is an array with one row per step; `task` its instruction."""
+
+    frames: dict[str, np.ndarray]
+    task: str = DEFAULT_TASK
+    source: str = ""  # the file (and position in it) that this episode came from
+
+    def __len__(self) -> int:
+        return len(next(iter(self.frames.values()))) if self.frames else 0
+
+
+@dataclass
+class Provenance:
+    converter: str
+    source_files: list[str] = field(default_factory=list)
+    command: str = field(default_factory=command_line)
+    dropped: dict[str, int] = field(default_factory=dict)  # reason -> count
+    skipped: list[dict[str, str]] = field(default_factory=list)  # per-file reasons (video clips)
+    extra: dict[str, Any] = field(default_factory=dict)  # source-specific metadata
+
+
+class NoEpisodes(VivaError):
+    """Every episode of the source was dropped or skipped: there is nothing to write."""
+
+
+@dataclass
+class Shard:
+    """One part of a large conversion, written by one worker process as a dataset of its own.
+
+    `read(provenance)` yields the shard's episodes and records what it skips in `provenance`
+    (`skipped`, `dropped`, and numbers under `extra["counts"]`, which are summed over shards).
+    It must be picklable: a dataclass instance with `__call__`, or a module-level function.
+    `name` must change whenever the shard's contents would: a rerun reuses a finished shard
+    of the same name.
+    """
+
+    name: str
+    read: Callable[[Provenance], Iterable[Episode]]
+
+
+@dataclass
+class ShardedEpisodes:
+    """Episodes that `write_dataset` writes shard by shard and then aggregates.
+
+    Finished shards wait in `.<output name>.shards/` beside the output; once every shard is
+    there, lerobot's `aggregate_datasets` joins them (in this order) into the output, which
+    appears atomically, and the work folder is removed.
+    """
+
+    shards: list[Shard]
+    num_workers: int = 1  # worker processes; 1 writes the shards in this process
+    max_shards_per_run: int | None = None  # write at most this many new shards, then stop (rerun to go on)
+
+
+def shard_name(index: int, identity: Any) -> str:
+    """`shard-00012-<hash>`: the position in the plan and a hash of what decides its contents."""
+    digest = hashlib.sha256(json.dumps(identity, sort_keys=True, default=str).encode()).hexdigest()[:12]
+    return f"shard-{index:05d}-{digest}"
+
+
+def _check_episode(ep: Episode, features: Mapping[str, dict], number: int) -> None:
+    where = ep.source or f"episode {number}"
+    if len(ep) == 0:
+        raise VivaError(f"{where}: episode has no frames")
+    missing = [k for k in features if k not in ep.frames]
+    if missing:
+        raise VivaError(f"{where}: missing feature(s) {missing}")
+    n = len(ep)
+    for key, spec in features.items():
+        arr = ep.frames[key]
+        if len(arr) != n:
+            raise VivaError(f"{where}: feature {key!r} has {len(arr)} steps, expected {n}")
+        shape = tuple(spec["shape"])
+        if tuple(arr.shape[1:]) != shape:
+            raise VivaError(f"{where}: feature {key!r} has shape {tuple(arr.shape[1:])} per step, expected {shape}")
+        if spec["dtype"] in ("image", "video") and arr.dtype != np.uint8:
+            raise VivaError(f"{where}: image feature {key!r} has dtype {arr.dtype}, expected uint8")
+        if spec["dtype"] not in ("image", "video", "string") and not np.all(np.isfinite(arr.astype(np.float64))):
+            raise VivaError(f"{where}: feature {key!r} contains NaN or inf")
+
+
+def _tmp_path(root: Path) -> Path:
+    return root.parent / f".{root.name}.tmp-{os.getpid()}"
+
+
+def write_dataset(
+    episodes: Iterable[Episode] | ShardedEpisodes,
+    *,
+    repo_id: str,
+    root: str | Path,
+    fps: int,
+    features: dict[str, dict],
+    provenance: Provenance,
+    robot_type: str | None = None,
+    overwrite: bool = False,
+    progress: bool = True,
+    total: int | None = None,
+    streaming_encoding: bool = True,
+) -> Path:
+    """Write `episodes` as a LeRobot dataset at `root`, atomically. Returns `root`.
+
+    `features` uses LeRobot's spec (dtype, shape, names) for the user features only; lerobot
+    adds its index columns itself. Raises VivaError (with nothing written) on bad episodes.
+    `episodes` may be `ShardedEpisodes`: then shards are written by worker processes and
+    aggregated (see `_write_sharded`).
+    """
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+    from datasets.utils.logging import disable_progress_bar
+    from tqdm.auto import tqdm
+
+    disable_progress_bar()  # one bar per conversion, not one per saved episode
+
+    root = Path(root).expanduser().resolve()
+    if root.exists() and not overwrite:
+        raise VivaError(f"{root}: output folder already exists (pass --overwrite=true to replace it)")
+    for k in features:
+        if k in LEROBOT_INDEX_KEYS:
+            raise VivaError(f"feature {k!r} is reserved by lerobot")
+    root.parent.mkdir(parents=True, exist_ok=True)
+    if isinstance(episodes, ShardedEpisodes):
+        return _write_sharded(episodes, repo_id=repo_id, root=root, fps=fps, features=features,
+                              provenance=provenance, robot_type=robot_type, overwrite=overwrite, progress=progress)
+    tmp = _tmp_path(root)
+    shutil.rmtree(tmp, ignore_errors=True)
+    has_video = any(f["dtype"] == "video" for f in features.values())
+    start = time.time()
+    n_episodes = n_frames = 0
+    ds = None
+    try:
+        ds = LeRobotDataset.create(
+            repo_id=repo_id,
+            fps=fps,
+            features={k: dict(v) for k, v in features.items()},
+            root=tmp,
+            robot_type=robot_type,
+            use_videos=has_video,
+            streaming_encoding=streaming_encoding and has_video,
+        )
+        tasks: dict[str, int] = {}
+        bar = tqdm(episodes, total=total, desc=f"writing {root.name}", unit="ep", disable=not progress)
+        for ep in bar:
+            _check_episode(ep, features, n_episodes)
+            cols = {k: ep.frames[k] for k in features}
+            for t in range(len(ep)):
+                frame = {k: _frame_value(v[t], features[k]) for k, v in cols.items()}
+                frame["task"] = ep.task
+                ds.add_frame(frame)
+            ds.save_episode()
+            tasks[ep.task] = tasks.get(ep.task, 0) + 1
+            n_episodes += 1
+            n_frames += len(ep)
+            bar.set_postfix(frames=n_frames)
+        if n_episodes == 0:
+            raise NoEpisodes(f"{provenance.converter}: no episodes to write (all were dropped or the source is empty)")
+        ds.finalize()
+        _write_provenance(tmp, features, provenance, repo_id=repo_id, fps=fps, episodes=n_episodes,
+                          frames=n_frames, tasks=tasks, seconds=time.time() - start)
+        _move_into_place(tmp, root, overwrite)
+    except BaseException:
+        _abort(ds)
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    log.info("wrote %s: %d episodes, %d frames", root, n_episodes, n_frames)
+    return root
+
+
+def _write_provenance(folder: Path, features: Mapping[str, dict], provenance: Provenance, *, repo_id: str,
+                      fps: int, episodes: int, frames: int, tasks: dict[str, int], seconds: float) -> None:
+    """meta/viva.json and the dataset card (README.md) of a finished dataset in `folder`."""
+    summary = {
+        "viva_lerobot_version": __version__,
+        "repo_id": repo_id,
+        "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        "episodes": episodes,
+        "frames": frames,
+        "fps": fps,
+        "tasks": tasks,
+        "seconds": round(seconds, 1),
+        **asdict(provenance),
+    }
+    (folder / VIVA_META_FILE).write_text(json.dumps(summary, indent=2, default=_json_default))
+    (folder / "README.md").write_text(dataset_card(summary, features))
+
+
+def _abort(ds) -> None:
+    """Stop lerobot's background writers (video encoder, image threads) before the folder goes."""
+    if ds is None:
+        return
+    try:
+        if ds.has_pending_frames():
+            ds.clear_episode_buffer()
+        ds.finalize()
+    except Exception:  # the dataset is being thrown away; the original error is what matters
+        log.debug("ignoring an error while aborting the dataset writer", exc_info=True)
+
+
+def _frame_value(x: np.ndarray, spec: dict):
+    if spec["dtype"] in ("image", "video"):
+        return x
+    if x.ndim == 0:
+        x = x.reshape(1)
+    return x.astype(spec["dtype"], copy=False)
+
+
+def _move_into_place(tmp: Path, root: Path, overwrite: bool) -> None:
+    if root.exists():
+        if not overwrite:
+            raise VivaError(f"{root}: output folder appeared while converting; left the new dataset at {tmp}")
+        old = root.parent / f".{root.name}.old-{os.getpid()}"
+        os.replace(root, old)
+        os.replace(tmp, root)
+        shutil.rmtree(old, ignore_errors=True)
+    else:
+        os.replace(tmp, root)
+
+
+# --- sharded writing: worker processes, one dataset per shard, lerobot's aggregation at the end ---
+
+def shard_work_dir(root: Path) -> Path:
+    """Where the finished shards of a conversion into `root` wait: `.<name>.shards/` beside it."""
+    return root.parent / f".{root.name}.shards"
+
+
+def _write_sharded(sharded: ShardedEpisodes, *, repo_id: str, root: Path, fps: int, features: dict[str, dict],
+                   provenance: Provenance, robot_type: str | None, overwrite: bool, progress: bool) -> Path:
+    from lerobot.datasets.aggregate import aggregate_datasets
+    from tqdm.auto import tqdm
+
+    if sharded.max_shards_per_run is not None and sharded.max_shards_per_run < 1:
+        raise VivaError(f"max_shards_per_run must be at least 1, got {sharded.max_shards_per_run}")
+    start = time.time()
+    work = shard_work_dir(root)
+    names = [s.name for s in sharded.shards]
+    if len(set(names)) != len(names):
+        raise VivaError("shard names must be unique")
+    with _WorkDir(work, keep=set(names)) as done:
+        pending = [s for s in sharded.shards if s.name not in done]
+        if done:
+            log.info("resuming: %d of %d shards were written by an earlier run (%s)", len(done), len(names), work)
+        todo = pending[: sharded.max_shards_per_run] if sharded.max_shards_per_run else pending
+        bar = tqdm(total=len(names), initial=len(names) - len(pending), unit="shard", disable=not progress,
+                   desc=f"converting {root.name}")
+        args = (work, repo_id, fps, features, robot_type, provenance.converter)
+        os.environ.setdefault("SVT_LOG", "1")  # SVT-AV1 prints a screen of settings per video otherwise
+        try:
+            _run_shards(todo, args, sharded.num_workers, bar)
+        finally:
+            bar.close()
+        if len(todo) < len(pending):
+            raise VivaError(f"stopped after {len(todo)} new shard(s) as asked (max_shards_per_run); "
+                            f"{len(names) - len(pending) + len(todo)} of {len(names)} shards are done in {work}; "
+                            "rerun the same command to go on")
+        results = [_shard_result(work, n) for n in names]
+        written = [n for n, r in zip(names, results) if r["episodes"] > 0]
+        prov = _merge_shard_provenance(provenance, results)
+        prov.extra["shards"] = {"count": len(names), "reused_from_earlier_run": len(done),
+                                "without_episodes": len(names) - len(written)}
+        if not written:
+            raise NoEpisodes(f"{provenance.converter}: no episodes to write: {len(prov.skipped)} file(s) skipped"
+                             + (f", the first: {prov.skipped[0]['file']}: {prov.skipped[0]['reason']}" if prov.skipped else ""))
+        tmp = _tmp_path(root)
+        shutil.rmtree(tmp, ignore_errors=True)
+        try:
+            log.info("aggregating %d shards into %s", len(written), root)
+            # One video file per shard (concatenate_videos=False): appending to a growing file would
+            # rewrite it once per shard.
+            aggregate_datasets([repo_id] * len(written), repo_id, roots=[work / n for n in written], aggr_root=tmp,
+                               concatenate_videos=False)
+            tasks: dict[str, int] = {}
+            for r in results:
+                for t, n in r.get("tasks", {}).items():
+                    tasks[t] = tasks.get(t, 0) + n
+            _write_provenance(tmp, features, prov, repo_id=repo_id, fps=fps, episodes=sum(r["episodes"] for r in results),
+                              frames=sum(r["frames"] for r in results), tasks=tasks, seconds=time.time() - start)
+            _move_into_place(tmp, root, overwrite)
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
+    shutil.rmtree(work, ignore_errors=True)
+    log.info("wrote %s from %d shards; %d file(s) skipped (listed in its card)", root, len(names), len(prov.skipped))
+    return root
+
+
+class _WorkDir:
+    """The shard work folder, locked while a conversion uses it; yields the names of finished shards.
+
+    Leftovers of an interrupted shard (temporary folders) and shards that the current plan no
+    longer has are removed on entry.
+    """
+
+    def __init__(self, path: Path, keep: set[str]):
+        self.path, self.keep = path, keep
+
+    def __enter__(self) -> set[str]:
+        import fcntl
+
+        self.path.mkdir(parents=True, exist_ok=True)
+        self._lock = open(self.path / ".lock", "w")
+        try:
+            fcntl.flock(self._lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            self._lock.close()
+            raise VivaError(f"{self.path}: another conversion into the same output is running") from None
+        done = set()
+        for p in self.path.iterdir():
+            name = p.name.removesuffix(".empty.json")
+            if p.name == ".lock":
+                continue
+            if name in self.keep and (p.is_file() or (p / VIVA_META_FILE).exists()):
+                done.add(name)
+                continue
+            log.info("removing %s from the shard folder (unfinished, or not in this conversion's plan)", p.name)
+            shutil.rmtree(p, ignore_errors=True) if p.is_dir() else p.unlink(missing_ok=True)
+        return done
+
+    def __exit__(self, *exc) -> None:
+        self._lock.close()
+
+
+def _run_shards(todo: list[Shard], args: tuple, num_workers: int, bar) -> None:
+    if num_workers <= 1 or len(todo) <= 1:
+        for shard in todo:
+            _raise_shard_error(_write_shard(shard, *args))
+            bar.update(1)
+        return
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    # forkserver: workers start from a clean process that imported the heavy modules once,
+    # not from a fork of this (threaded) one nor a fresh interpreter each.
+    ctx = mp.get_context("forkserver")
+    ctx.set_forkserver_preload(["viva_lerobot.data.writer", "lerobot.datasets.lerobot_dataset",
+                                type(todo[0].read).__module__])
+    with ProcessPoolExecutor(max_workers=min(num_workers, len(todo)), mp_context=ctx,
+                             initializer=_init_worker) as pool:
+        futures = [pool.submit(_write_shard, shard, *args) for shard in todo]
+        try:
+            for f in as_completed(futures):
+                _raise_shard_error(f.result())
+                bar.update(1)
+        except BaseException:
+            for f in futures:
+                f.cancel()
+            raise
+
+
+def _init_worker() -> None:
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+
+
+def _write_shard(shard: Shard, work: Path, repo_id: str, fps: int, features: dict, robot_type: str | None,
+                 converter: str) -> tuple:
+    """Write one shard as a dataset in `work/<name>` (or `<name>.empty.json` when nothing in it was usable).
+
+    Returns ("ok",) or the error as plain values, since SourceError does not survive pickling.
+    """
+    prov = Provenance(converter=converter, command="")
+    try:
+        write_dataset(shard.read(prov), repo_id=repo_id, root=work / shard.name, fps=fps, features=features,
+                      provenance=prov, robot_type=robot_type, overwrite=True, progress=False)
+    except NoEpisodes:
+        empty = work / f"{shard.name}.empty.json"
+        tmp = empty.with_name(f".{empty.name}.tmp-{os.getpid()}")
+        tmp.write_text(json.dumps({"episodes": 0, "frames": 0, "tasks": {}, **asdict(prov)}, default=_json_default))
+        os.replace(tmp, empty)
+    except SourceError as e:
+        return ("source_error", e.path, e.problem)
+    except VivaError as e:
+        return ("error", str(e))
+    return ("ok",)
+
+
+def _raise_shard_error(result: tuple) -> None:
+    if result[0] == "source_error":
+        raise SourceError(result[1], result[2])
+    if result[0] == "error":
+        raise VivaError(result[1])
+
+
+def _shard_result(work: Path, name: str) -> dict:
+    p = work / name / VIVA_META_FILE
+    return json.loads((p if p.exists() else work / f"{name}.empty.json").read_text())
+
+
+def _merge_shard_provenance(base: Provenance, results: list[dict]) -> Provenance:
+    """The conversion's provenance plus what the shards recorded: skipped files, drops, summed counts."""
+    prov = Provenance(**{k: v for k, v in asdict(base).items()})
+    counts: dict[str, float] = dict(prov.extra.get("counts", {}))
+    for r in results:
+        prov.skipped.extend(r.get("skipped", []))
+        for why, n in r.get("dropped", {}).items():
+            prov.dropped[why] = prov.dropped.get(why, 0) + n
+        for k, v in r.get("extra", {}).get("counts", {}).items():
+            counts[k] = counts.get(k, 0) + v
+    if counts:
+        prov.extra["counts"] = counts
+    return prov
+
+
+def _json_default(x):
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    if isinstance(x, np.generic):
+        return x.item()
+    if isinstance(x, Path):
+        return str(x)
+    raise TypeError(f"not JSON serialisable: {type(x)}")
+
+
+def dataset_card(summary: dict, features: Mapping[str, dict]) -> str:
+    """A hub-style dataset card (YAML header + markdown) with the dataset's provenance."""
+    lines = [
+        "---",
+        "license: apache-2.0",
+        "task_categories:",
+        "- robotics",
+        "tags:",
+        "- LeRobot",
+        "- viva-lerobot",
+        "configs:",
+        "- config_name: default",
+        "  data_files: data/*/*.parquet",
+        "---",
+        f"# {summary['repo_id']}",
+        "",
+        f"Converted by viva-lerobot {summary['viva_lerobot_version']} with the `{summary['converter']}` "
+        f"converter on {summary['created']}.",
+        "",
+        "## Contents",
+        f"- episodes: {summary['episodes']}",
+        f"- frames: {summary['frames']} at {summary['fps']} fps",
+        f"- tasks: {', '.join(f'{t} ({n})' for t, n in summary['tasks'].items())}",
+        "- features: " + ", ".join(f"`{k}` {v['dtype']}{list(v['shape'])}" for k, v in features.items()),
+        "",
+        "## Provenance",
+        f"- command: `{summary['command']}`",
+        "- source files:",
+    ]
+    srcs = summary["source_files"]
+    lines += [f"  - `{s}`" for s in srcs[:50]]
+    if len(srcs) > 50:
+        lines.append(f"  - ... and {len(srcs) - 50} more (see meta/viva.json)")
+    dropped = summary["dropped"]
+    lines.append("- dropped: " + (", ".join(f"{n} {why}" for why, n in dropped.items()) if dropped else "nothing"))
+    if summary["skipped"]:
+        lines.append(f"- skipped files: {len(summary['skipped'])}")
+        lines += [f"  - `{s['file']}`: {s['reason']}" for s in summary["skipped"][:50]]
+    if summary["extra"]:
+        lines += ["", "## Source metadata", "```json", json.dumps(summary["extra"], indent=2, default=_json_default), "```"]
+    lines += ["", "Full metadata: `meta/viva.json`.", ""]
+    return "\n".join(lines)
+
+
+def read_viva_meta(root: str | Path) -> dict:
+    """The provenance written by `write_dataset` (an empty dict for datasets made elsewhere)."""
+    p = Path(root) / VIVA_META_FILE
+    return json.loads(p.read_text()) if p.exists() else {}
+
+
+def push_to_hub(root: str | Path, repo_id: str, private: bool = False) -> None:
+    """Upload with lerobot's own `push_to_hub`; offline, fail clearly and keep the local dataset."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    try:
+        ds = LeRobotDataset(repo_id, root=root)
+        ds.push_to_hub(private=private)
+    except Exception as e:  # the hub client raises many types (connection, auth, http)
+        raise VivaError(
+            f"push to the hub as {repo_id!r} failed ({type(e).__name__}: {str(e).splitlines()[0][:200]}); "
+            f"the local dataset is kept at {root}"
+        ) from e
+

@@ -1,0 +1,89 @@
+"""`viva-convert`: turn a data source into a LeRobot dataset.
+
+    viva-convert --source.type=pointmaze --source.maze=medium --source.corrupt=true --repo_id=local/pm
+    viva-convert --source.type=d4rl_maze --source.path=antmaze-large-diverse-v2.hdf5 --root=out/am
+    viva-convert --config_path=recipes/data_pointmaze_medium_corrupt.yaml
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import converters  # noqa: F401  (registers every --source.type)
+from converters.base import SourceConfig
+from converters.pointmaze import PointMazeSource
+from viva_lerobot.data.writer import push_to_hub, read_viva_meta, write_dataset
+from viva_lerobot.scripts import cli
+
+
+@dataclass
+class ConvertConfig:
+    source: SourceConfig = field(default_factory=PointMazeSource)
+    repo_id: str = "local/pointmaze_medium"
+    # Where the dataset is written; default: lerobot's own location ($HF_LEROBOT_HOME/<repo_id>),
+    # where `LeRobotDataset(repo_id)` finds it without being told.
+    root: Path | None = None
+    overwrite: bool = False
+    push_to_hub: bool = False
+    private: bool = False
+    progress: bool = True
+
+
+def dataset_root(repo_id: str, root: Path | None) -> Path:
+    if root is not None:
+        return Path(root).expanduser().resolve()
+    from lerobot.utils.constants import HF_LEROBOT_HOME
+
+    return Path(HF_LEROBOT_HOME) / repo_id
+
+
+def convert(cfg: ConvertConfig) -> Path:
+    root = dataset_root(cfg.repo_id, cfg.root)
+    conv = cfg.source.read()
+    write_dataset(
+        conv.episodes,
+        repo_id=cfg.repo_id,
+        root=root,
+        fps=conv.fps,
+        features=conv.features,
+        provenance=conv.provenance,
+        robot_type=conv.robot_type,
+        overwrite=cfg.overwrite,
+        progress=cfg.progress,
+        total=conv.total,
+    )
+    print(describe(root))
+    if cfg.push_to_hub:
+        push_to_hub(root, cfg.repo_id, private=cfg.private)
+        print(f"pushed to the hub as {cfg.repo_id}")
+    return root
+
+
+def describe(root: Path) -> str:
+    """A short human summary of a converted dataset: where it is and what it holds."""
+    meta = read_viva_meta(root)
+    from lerobot.datasets.lerobot_dataset import LeRobotDatasetMetadata
+
+    info = LeRobotDatasetMetadata(meta.get("repo_id", root.name), root=root)
+    lines = [
+        f"dataset: {root}",
+        f"  repo_id: {info.repo_id}   episodes: {info.total_episodes}   frames: {info.total_frames}   fps: {info.fps}",
+        "  features: " + ", ".join(f"{k} {v['dtype']}{list(v['shape'])}" for k, v in info.features.items()
+                                   if k not in ("timestamp", "frame_index", "episode_index", "index", "task_index")),
+    ]
+    for why, n in meta.get("dropped", {}).items():
+        lines.append(f"  dropped: {n} {why}")
+    corr = meta.get("extra", {}).get("corruption")
+    if corr:
+        lines.append(f"  corruption: goal {corr['goal']} radius {corr['radius']} "
+                     f"({corr['dropped_episodes']} dropped, {corr['kept_episodes']} kept)")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> None:
+    cli.run("viva-convert", ConvertConfig, convert, argv)
+
+
+if __name__ == "__main__":
+    main()
