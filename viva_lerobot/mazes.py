@@ -222,3 +222,16 @@ def gym_to_d4rl_xy(grid: MazeGrid, xy: np.ndarray) -> np.ndarray:
 # D4RL AntMaze's evaluation goal cells (row, col): the far corner from the reset cell (1, 1),
 # drawn top-right in D4RL's y-up plots.
 D4RL_GOAL_CELL = {"umaze": (3, 1), "medium": (6, 6), "large": (7, 9)}
+
+
+def maze_state(obs: dict, robot: str) -> np.ndarray:
+    """The flat state of a gymnasium-robotics maze observation dict, in D4RL's layout (xy first).
+
+    Point: `observation` = (x, y, vx, vy). Ant: `achieved_goal` (xy) + `observation` (27 dims
+    without contact forces) = 29 dims, the D4RL AntMaze layout. Works on single steps and batches.
+    """
+    if robot == "point":
+        return np.asarray(obs["observation"], np.float32)
+    if robot == "ant":
+        return np.concatenate([obs["achieved_goal"], obs["observation"]], axis=-1).astype(np.float32)
+    raise ValueError(f"unknown robot {robot!r}: expected 'point' or 'ant'")

@@ -296,7 +296,8 @@ def _write_sharded(sharded: ShardedEpisodes, *, repo_id: str, root: Path, fps: i
         written = [n for n, r in zip(names, results) if r["episodes"] > 0]
         prov = _merge_shard_provenance(provenance, results)
         prov.extra["shards"] = {"count": len(names), "reused_from_earlier_run": len(done),
-                                "without_episodes": len(names) - len(written)}
+                                "without_episodes": len(names) - len(written),
+                                "seconds_writing": round(sum(r.get("seconds", 0.0) for r in results), 1)}
         if not written:
             raise NoEpisodes(f"{provenance.converter}: no episodes to write: {len(prov.skipped)} file(s) skipped"
                              + (f", the first: {prov.skipped[0]['file']}: {prov.skipped[0]['reason']}" if prov.skipped else ""))
@@ -304,10 +305,10 @@ def _write_sharded(sharded: ShardedEpisodes, *, repo_id: str, root: Path, fps: i
         shutil.rmtree(tmp, ignore_errors=True)
         try:
             log.info("aggregating %d shards into %s", len(written), root)
-            # One video file per shard (concatenate_videos=False): appending to a growing file would
-            # rewrite it once per shard.
+            # One video and one data file per shard: appending to a growing file would rewrite it
+            # once per shard (quadratic in the number of shards).
             aggregate_datasets([repo_id] * len(written), repo_id, roots=[work / n for n in written], aggr_root=tmp,
-                               concatenate_videos=False)
+                               concatenate_videos=False, concatenate_data=False)
             tasks: dict[str, int] = {}
             for r in results:
                 for t, n in r.get("tasks", {}).items():
@@ -387,7 +388,8 @@ def _run_shards(todo: list[Shard], args: tuple, num_workers: int, bar) -> None:
 
 
 def _init_worker() -> None:
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    # force: an imported module may have configured logging already, without times.
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s", force=True)
 
 
 def _write_shard(shard: Shard, work: Path, repo_id: str, fps: int, features: dict, robot_type: str | None,
