@@ -2,9 +2,13 @@ import os
 from pathlib import Path
 
 import pytest
+import torch
 
 os.environ.setdefault("HF_HUB_OFFLINE", "1")  # the hub is unreachable here: fail fast, never hang
 os.environ.setdefault("MUJOCO_GL", "egl")
+
+# The tests' networks are tiny: one intra-op thread is as fast and never oversubscribes the cores.
+torch.set_num_threads(1)
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED_DATA = ROOT.parent / "shared" / "data"

@@ -1,0 +1,28 @@
+# Online RL on PointMaze-Large with corrupted prior data (the goal region removed), CPU-sized.
+# Start bottom-left, goal top-right, 300-step episodes ending at success; sparse reward.
+# Needs the data of recipes/data_pointmaze_large_corrupt.yaml and a value trained on it with
+# recipes/icvf_pointmaze_corrupt.yaml (README: "Reproducing the results").
+#   viva-rl --config_path=recipes/rl_pointmaze_corrupt.yaml --method=viva --seed=0 --output_dir=DIR
+method: viva
+env:
+  robot: point
+  maze: large
+  episode_length: 300
+dataset_root: outputs/data/pointmaze_large_corrupt
+value_dir: outputs/icvf/pointmaze_large_corrupt/final
+beta: 0.01
+reward_form: value
+reward_shift: -1.0
+agent:
+  num_critics: 10
+  critic_subset: 2
+  hidden_dims: [256, 256]
+  gamma: 0.99
+  utd_ratio: 2
+  batch_size: 256
+  backup_entropy: true
+steps: 20000
+start_training: 1000
+eval_every: 1000
+eval_episodes: 10
+checkpoint_every: 5000

@@ -1,0 +1,140 @@
+"""The online RL runner: env protocol, prior relabelling, the ViVa reward, a learning run, resume."""
+
+import json
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+import torch
+
+from viva_lerobot import features as F
+from viva_lerobot.data.index import EpisodeIndex
+from viva_lerobot.mazes import SUCCESS_RADIUS
+from viva_lerobot.rl.envs import FlatMazeEnv, MazeEnvConfig
+from viva_lerobot.rl.prior import goal_state, load_prior
+from viva_lerobot.rl.runner import RLConfig, make_reward_fn, run
+
+
+def test_env_protocol_start_goal_truncation():
+    cfg = MazeEnvConfig(robot="point", maze="large", episode_length=25)
+    env = FlatMazeEnv(cfg)
+    grid = cfg.grid()
+    obs, _ = env.reset(seed=0)
+    assert obs.shape == (4,) and obs.dtype == np.float32
+    assert tuple(grid.xy_to_cell(obs[:2])) == tuple(grid.bottom_left_cell)
+    np.testing.assert_allclose(cfg.goal_xy(), grid.cell_to_xy(grid.top_right_cell))
+    for t in range(25):
+        obs, r, term, trunc, _ = env.step(np.zeros(2, np.float32))
+        assert r == 0.0 and not term
+    assert trunc, "the time limit truncates (it is not a terminal)"
+    # Started next to the goal, moving onto it ends the episode with reward 1 (a true terminal).
+    env2 = FlatMazeEnv(MazeEnvConfig(robot="point", maze="large", episode_length=200,
+                                     start_cell=[1, 9], goal_cell=[1, 10]))
+    obs, _ = env2.reset(seed=0)
+    for t in range(200):
+        goal = env2.unwrapped.goal
+        obs, r, term, trunc, info = env2.step(np.clip(3 * (goal - obs[:2]) - 0.5 * obs[2:], -1, 1))
+        if term or trunc:
+            break
+    assert term and r == 1.0 and info["success"]
+    assert np.linalg.norm(obs[:2] - goal) <= SUCCESS_RADIUS
+
+
+def test_prior_relabelled_for_the_task(pointmaze_small):
+    index = EpisodeIndex([pointmaze_small], keys=[F.OBS_STATE, F.ACTION])
+    corr = index.metas[0]["extra"]["corruption"]
+    # Against the removed goal there is no success in the prior data ...
+    data, _ = load_prior(pointmaze_small, np.array(corr["goal"]), index=index)
+    assert data.rewards.sum() == 0 and (data.masks == 1).all()
+    assert len(data) == index.num_frames - index.num_episodes  # the last frame of each episode has no successor
+    # ... while a goal on a visited point gives terminals exactly where s' reaches it.
+    visited = index.get(F.OBS_STATE, np.array([index.ep_start[0] + 30]))[0, :2]
+    data2, _ = load_prior(pointmaze_small, visited, index=index)
+    hit = np.linalg.norm(data2.next_observations[:, :2] - visited, axis=1) <= SUCCESS_RADIUS
+    np.testing.assert_array_equal(data2.rewards, hit.astype(np.float32))
+    np.testing.assert_array_equal(data2.masks, 1 - hit)
+    # The value's goal is a dataset state with its xy replaced by the goal's.
+    g = goal_state(data.observations, np.array([1.5, -2.5], np.float32))
+    assert g[:2].tolist() == [1.5, -2.5]
+    assert any(np.allclose(g[2:], s[2:]) for s in data.observations)
+
+
+def test_viva_reward_terms_match_hand_computation():
+    from viva_lerobot.icvf.config import MonolithicConfig
+    from viva_lerobot.icvf.model import ICVFValue
+
+    torch.manual_seed(0)
+    value = ICVFValue(MonolithicConfig(obs_shape=[4], hidden_dims=[16, 16])).eval()
+    goal = np.array([1.0, 2.0, 0.0, 0.0], np.float32)
+    obs, nxt, r = torch.randn(6, 4), torch.randn(6, 4), torch.tensor([0, 0, 1, 0, 0, 0.0])
+    g = torch.as_tensor(goal)[None].expand(6, 4)
+    with torch.no_grad():
+        v_s = value(obs, g, g).mean(0)
+        v_n = value(nxt, g, g).mean(0)
+    out = make_reward_fn(value, goal, beta=0.5, form="value", gamma=0.9, shift=-1.0)(obs, nxt, r)
+    torch.testing.assert_close(out, r - 1 + 0.5 * v_s)
+    out = make_reward_fn(value, goal, beta=0.5, form="potential", gamma=0.9, shift=-1.0)(obs, nxt, r)
+    torch.testing.assert_close(out, r - 1 + 0.5 * (0.9 * v_n - v_s))
+    out = make_reward_fn(None, None, beta=0.5, form="value", gamma=0.9, shift=-1.0)(obs, nxt, r)
+    torch.testing.assert_close(out, r - 1)
+
+
+def _easy(tmp_path, name, **kw):
+    # One cell from start to goal: a random policy gets there in about 17% of 100-step episodes.
+    cfg = RLConfig(method="sac", env=MazeEnvConfig(robot="point", maze="umaze", episode_length=100,
+                                                    start_cell=[1, 1], goal_cell=[1, 2]),
+                   steps=2500, start_training=300, eval_every=500, eval_episodes=10, checkpoint_every=1000,
+                   output_dir=tmp_path / name, progress=False, seed=0)
+    cfg.agent.num_critics, cfg.agent.hidden_dims, cfg.agent.batch_size = 2, (64, 64), 128
+    for k, v in kw.items():
+        setattr(cfg, k, v)
+    return cfg
+
+
+def test_short_run_learns_an_easy_task(tmp_path):
+    """SAC from scratch on a short UMaze task: final success well above a random policy's."""
+    cfg = _easy(tmp_path, "sac")
+    env = FlatMazeEnv(cfg.env)
+    rng = np.random.default_rng(0)
+    random_success = []
+    for e in range(30):
+        env.reset(seed=e)
+        while True:
+            _, _, term, trunc, _ = env.step(rng.uniform(-1, 1, 2))
+            if term or trunc:
+                random_success.append(term)
+                break
+    result = run(cfg)
+    base = float(np.mean(random_success))
+    assert 0 < base < 0.4
+    assert result["final_success"] >= base + 0.3, (result["final_success"], base)
+    m = json.loads((tmp_path / "sac" / "metrics.json").read_text())
+    assert m["steps"] == 2500 and [h["step"] for h in m["history"]] == list(range(500, 2501, 500))
+
+
+@pytest.mark.slow
+def test_killed_run_resumes_to_the_same_step_count(tmp_path):
+    out = tmp_path / "run"
+    args = [sys.executable, "-m", "viva_lerobot.scripts.rl", "--method=sac", "--env.maze=umaze",
+            "--env.episode_length=100", "--env.start_cell=[1,1]", "--env.goal_cell=[1,2]", "--steps=1600",
+            "--start_training=200", "--eval_every=200", "--eval_episodes=2", "--checkpoint_every=400",
+            "--agent.num_critics=2", "--agent.hidden_dims=[32,32]", "--agent.batch_size=64",
+            f"--output_dir={out}", "--progress=false"]
+    p = subprocess.Popen(args)
+    deadline = time.time() + 240
+    while not (out / "checkpoint" / "state.json").exists() or \
+            json.loads((out / "checkpoint" / "state.json").read_text())["step"] < 800:
+        assert time.time() < deadline and p.poll() is None
+        time.sleep(0.5)
+    p.send_signal(signal.SIGKILL)
+    p.wait()
+    assert not (out / "metrics.json").exists()
+    subprocess.run(args + ["--resume=true"], check=True, timeout=300)
+    m = json.loads((out / "metrics.json").read_text())
+    steps = [h["step"] for h in m["history"]]
+    assert m["steps"] == 1600 and steps == list(range(200, 1601, 200)), steps
+    events = [json.loads(l) for l in (out / "log.jsonl").read_text().splitlines() if '"event"' in l]
+    assert [e["step"] for e in events][0] == 0 and events[-1]["step"] >= 800

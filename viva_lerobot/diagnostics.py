@@ -1,0 +1,185 @@
+"""Value diagnostics: how well a frozen V(s, g) orders states by their true distance to a goal.
+
+- Mazes: Spearman rank correlation between V(s, g) and minus the BFS shortest-path distance over
+  random pairs, over the whole maze and for goals inside the region the corruption removed, and
+  a heatmap of V over the xy plane for one goal beside the true distance.
+- Any dataset: V(s_t, g) along an episode for goals at its start, middle and end, and its rank
+  correlation with minus the number of steps to the goal.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.stats import spearmanr
+
+from viva_lerobot.mazes import MazeGrid, d4rl_to_gym_xy, eval_goal_xy, gym_to_d4rl_xy
+
+
+@dataclass
+class MazeFrame:
+    """A maze and the coordinate frame its dataset was recorded in."""
+
+    grid: MazeGrid
+    d4rl: bool
+
+    @classmethod
+    def from_meta(cls, extra: dict) -> "MazeFrame | None":
+        if "maze" not in extra:
+            return None
+        return cls(MazeGrid.from_name(extra["maze"], extra.get("robot", "point")), extra.get("coordinates") == "d4rl")
+
+    def to_gym(self, xy):
+        return d4rl_to_gym_xy(self.grid, xy) if self.d4rl else np.asarray(xy, np.float64)[..., :2]
+
+    def from_gym(self, xy):
+        return gym_to_d4rl_xy(self.grid, xy) if self.d4rl else np.asarray(xy, np.float64)[..., :2]
+
+    def distance(self, xy_a, xy_b) -> np.ndarray:
+        return self.grid.distance(self.to_gym(xy_a), self.to_gym(xy_b))
+
+
+def sample_free_xy(grid: MazeGrid, n: int, rng: np.random.Generator, margin: float = 0.1) -> np.ndarray:
+    """Uniform points inside free cells (gymnasium frame), `margin` cells away from the cell edges."""
+    cells = grid.free_cells[rng.integers(len(grid.free_cells), size=n)]
+    centers = grid.cell_to_xy(cells)
+    return centers + rng.uniform(-(0.5 - margin), 0.5 - margin, size=(n, 2)) * grid.cell_size
+
+
+def sample_xy_near(grid: MazeGrid, goal_gym: np.ndarray, radius: float, n: int, rng: np.random.Generator) -> np.ndarray:
+    """Uniform free-space points within `radius` of `goal_gym` (rejection sampling)."""
+    out = []
+    while sum(len(o) for o in out) < n:
+        pts = goal_gym + rng.uniform(-radius, radius, size=(4 * n, 2))
+        cells = grid.xy_to_cell(pts)
+        inside = np.linalg.norm(pts - goal_gym, axis=1) <= radius
+        free = ~grid.walls[cells[:, 0], cells[:, 1]]
+        out.append(pts[inside & free])
+    return np.concatenate(out)[:n]
+
+
+def with_xy(base_states: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    """Dataset states with their xy replaced (the method's goal construction for state mazes)."""
+    s = np.array(base_states, dtype=np.float32, copy=True)
+    s[:, :2] = xy
+    return s
+
+
+def spearman(a, b) -> float:
+    r = spearmanr(np.asarray(a, np.float64), np.asarray(b, np.float64)).statistic
+    return float(r) if np.isfinite(r) else 0.0
+
+
+def maze_value_metrics(value_fn, states: np.ndarray, frame: MazeFrame, removed: dict | None,
+                       num_pairs: int = 4000, seed: int = 0) -> dict:
+    """Spearman(V(s, g), -d(s, g)) over random pairs; `removed` = {"goal", "radius"} of the corruption."""
+    rng = np.random.default_rng(seed)
+    grid = frame.grid
+
+    def pairs(g_gym):
+        s_gym = sample_free_xy(grid, len(g_gym), rng)
+        base = states[rng.integers(len(states), size=(2, len(g_gym)))]
+        s = with_xy(base[0], frame.from_gym(s_gym))
+        g = with_xy(base[1], frame.from_gym(g_gym))
+        v = np.asarray(value_fn(s, g))
+        d = grid.distance(s_gym, g_gym)
+        return v, d
+
+    v, d = pairs(sample_free_xy(grid, num_pairs, rng))
+    out = {"spearman_all": spearman(v, -d), "num_pairs": num_pairs}
+    if removed is not None:
+        goal_gym = frame.to_gym(np.asarray(removed["goal"], np.float64))
+        v_r, d_r = pairs(sample_xy_near(grid, goal_gym, removed["radius"], num_pairs, rng))
+        out["spearman_removed"] = spearman(v_r, -d_r)
+        out["removed_region"] = {"goal": list(map(float, removed["goal"])), "radius": float(removed["radius"])}
+    return out
+
+
+def heatmap_arrays(value_fn, states: np.ndarray, frame: MazeFrame, goal_xy: np.ndarray, per_cell: int = 8,
+                   seed: int = 0):
+    """V(s, g) and the true distance on a regular xy grid (NaN inside walls), gymnasium frame."""
+    grid = frame.grid
+    h, w = grid.shape
+    s = grid.cell_size
+    xmin, _, _, ymax = grid.xy_bounds
+    xs = xmin + (np.arange(w * per_cell) + 0.5) * s / per_cell
+    ys = ymax - (np.arange(h * per_cell) + 0.5) * s / per_cell
+    X, Y = np.meshgrid(xs, ys)
+    pts = np.stack([X.ravel(), Y.ravel()], 1)
+    cells = grid.xy_to_cell(pts)
+    free = ~grid.walls[cells[:, 0], cells[:, 1]]
+    rng = np.random.default_rng(seed)
+    base = states[rng.integers(len(states))]
+    goal_state = with_xy(base[None], np.asarray(goal_xy, np.float32)[None])
+    s_states = with_xy(np.repeat(base[None], free.sum(), 0), frame.from_gym(pts[free]))
+    V = np.full(len(pts), np.nan)
+    V[free] = np.asarray(value_fn(s_states, np.repeat(goal_state, free.sum(), 0)))
+    D = np.full(len(pts), np.nan)
+    D[free] = grid.distance(pts[free], np.repeat(frame.to_gym(np.asarray(goal_xy))[None], free.sum(), 0))
+    return V.reshape(X.shape), D.reshape(X.shape), (xs[0], xs[-1], ys[-1], ys[0])
+
+
+def plot_heatmap(path, V, D, extent, goal_gym, removed_gym=None, title=""):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4.5))
+    for ax, img, name in ((axes[0], V, "V(s, g)"), (axes[1], -D, "minus true distance (BFS)")):
+        im = ax.imshow(img, extent=extent, origin="upper", cmap="viridis")
+        ax.plot(*goal_gym, marker="*", color="red", markersize=14)
+        if removed_gym is not None:
+            ax.add_patch(plt.Circle(removed_gym[0], removed_gym[1], fill=False, color="red", ls="--"))
+        ax.set_title(name)
+        fig.colorbar(im, ax=ax, shrink=0.8)
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def episode_curves(value_fn, obs: np.ndarray) -> dict:
+    """V(s_t, g) for goals at the start, middle and end of one episode, and rank correlations.
+
+    For a goal at step k the correlation is with -|t - k| (fewer steps to the goal, higher value);
+    `spearman_time` is the one for the last frame, where it is simply the correlation with t.
+    """
+    T = len(obs)
+    out = {"length": T, "curves": {}, "spearman": {}}
+    for name, k in (("start", 0), ("middle", T // 2), ("end", T - 1)):
+        g = np.repeat(obs[k:k + 1], T, 0)
+        v = np.asarray(value_fn(obs, g), np.float64)
+        out["curves"][name] = {"goal_index": int(k), "values": v.tolist()}
+        out["spearman"][name] = spearman(v, -np.abs(np.arange(T) - k))
+    out["spearman_time"] = out["spearman"]["end"]
+    return out
+
+
+def plot_curves(path, curves: dict, title=""):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.5, 4))
+    for name, c in curves["curves"].items():
+        ax.plot(c["values"], label=f"goal = {name} (t={c['goal_index']}), rho={curves['spearman'][name]:.2f}")
+        ax.axvline(c["goal_index"], color="gray", lw=0.5)
+    ax.set_xlabel("t")
+    ax.set_ylabel("V(s_t, g)")
+    ax.set_title(title)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def default_goal(extra: dict, frame: MazeFrame) -> np.ndarray:
+    corr = extra.get("corruption")
+    if corr:
+        return np.asarray(corr["goal"], np.float64)
+    if "eval_goal" in extra:
+        return np.asarray(extra["eval_goal"], np.float64)
+    return frame.from_gym(eval_goal_xy(frame.grid))

@@ -1,0 +1,149 @@
+"""`viva-sweep`: several methods x seeds of one RL recipe, in parallel processes, then the table.
+
+Writes `results/<recipe>/table.md` and `table.csv` (one row per method: success halfway and at
+the end, mean and std over seeds, and the env steps until success first reaches 0.8, the
+mean over seeds that reached it, empty when none did), and `curves.png` (mean success with a
+band of one std over seeds). Runs already finished (their metrics.json exists) are reused.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import logging
+import os
+import subprocess
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from viva_lerobot.errors import VivaError
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class SweepConfig:
+    recipe: Path = Path("recipes/rl_pointmaze_corrupt.yaml")
+    methods: list[str] = field(default_factory=lambda: ["viva", "rlpd", "sac", "jsrl"])
+    seeds: list[int] = field(default_factory=lambda: [0, 1, 2])
+    results_dir: Path = Path("results")
+    runs_dir: Path = Path("outputs/sweeps")
+    parallel: int = 0  # processes at once; 0: the number of cores
+    overrides: list[str] = field(default_factory=list)  # extra viva-rl arguments, e.g. ["--steps=2000"]
+    threads_per_run: int = 1
+
+
+def recipe_name(recipe: Path) -> str:
+    return Path(recipe).stem.removeprefix("rl_")
+
+
+def run_dir(cfg: SweepConfig, method: str, seed: int) -> Path:
+    return Path(cfg.runs_dir) / recipe_name(cfg.recipe) / f"{method}_seed{seed}"
+
+
+def _launch(cfg: SweepConfig, method: str, seed: int) -> dict:
+    out = run_dir(cfg, method, seed)
+    if (out / "metrics.json").exists():
+        return json.loads((out / "metrics.json").read_text())
+    out.mkdir(parents=True, exist_ok=True)
+    cmd = [sys.executable, "-m", "viva_lerobot.scripts.rl", f"--config_path={cfg.recipe}", f"--method={method}",
+           f"--seed={seed}", f"--output_dir={out}", "--progress=false", f"--torch_threads={cfg.threads_per_run}",
+           "--resume=true", *cfg.overrides]
+    env = dict(os.environ, OMP_NUM_THREADS=str(cfg.threads_per_run))
+    t0 = time.time()
+    with (out / "stdout.log").open("w") as f:
+        r = subprocess.run(cmd, stdout=f, stderr=subprocess.STDOUT, env=env)
+    if r.returncode != 0:
+        raise VivaError(f"{method} seed {seed} failed (exit {r.returncode}); see {out / 'stdout.log'}")
+    print(f"  done: {method} seed {seed} in {time.time() - t0:.0f} s", flush=True)
+    return json.loads((out / "metrics.json").read_text())
+
+
+def summarize(results: dict[str, list[dict]]) -> list[dict]:
+    rows = []
+    for method, runs in results.items():
+        half = np.array([r["halfway_success"] if r["halfway_success"] is not None else np.nan for r in runs])
+        final = np.array([r["final_success"] for r in runs])
+        reached = [r["steps_to_0.8"] for r in runs if r["steps_to_0.8"] is not None]
+        rows.append({
+            "method": method,
+            "halfway_mean": float(np.nanmean(half)), "halfway_std": float(np.nanstd(half)),
+            "final_mean": float(final.mean()), "final_std": float(final.std()),
+            "steps_to_0.8": float(np.mean(reached)) if reached else None,
+            "seeds_reaching_0.8": f"{len(reached)}/{len(runs)}",
+            "seeds": len(runs),
+        })
+    return rows
+
+
+def write_table(rows: list[dict], out_dir: Path, title: str, command: str) -> None:
+    out_dir.mkdir(parents=True, exist_ok=True)
+    cols = ["method", "halfway_mean", "halfway_std", "final_mean", "final_std", "steps_to_0.8"]
+    with (out_dir / "table.csv").open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(cols)
+        for r in rows:
+            w.writerow([r["method"]] + [f"{r[c]:.3f}" for c in cols[1:5]]
+                       + ["" if r["steps_to_0.8"] is None else f"{r['steps_to_0.8']:.0f}"])
+    lines = [f"# {title}", "", f"Made by: `{command}`", "",
+             "Success rate over 10 deterministic evaluation episodes, mean +- std over seeds.", "",
+             "| method | halfway | final | env steps to 0.8 (seeds reaching it) |", "|---|---|---|---|"]
+    for r in rows:
+        steps = "never" if r["steps_to_0.8"] is None else f"{r['steps_to_0.8']:.0f}"
+        lines.append(f"| {r['method']} | {r['halfway_mean']:.2f} +- {r['halfway_std']:.2f} | "
+                     f"{r['final_mean']:.2f} +- {r['final_std']:.2f} | {steps} ({r['seeds_reaching_0.8']}) |")
+    (out_dir / "table.md").write_text("\n".join(lines) + "\n")
+
+
+def plot_curves(results: dict[str, list[dict]], path: Path, title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.5, 4))
+    for method, runs in results.items():
+        steps = np.array([h["step"] for h in runs[0]["history"]])
+        curves = np.array([[h["success"] for h in r["history"]][:len(steps)] for r in runs])
+        m, s = curves.mean(0), curves.std(0)
+        ax.plot(steps, m, label=method)
+        ax.fill_between(steps, np.clip(m - s, 0, 1), np.clip(m + s, 0, 1), alpha=0.2)
+    ax.set_xlabel("env steps")
+    ax.set_ylabel("evaluation success rate")
+    ax.set_ylim(-0.02, 1.02)
+    ax.set_title(title)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def sweep(cfg: SweepConfig) -> list[dict]:
+    from viva_lerobot.scripts.cli import command_line
+
+    if not Path(cfg.recipe).exists():
+        raise VivaError(f"{cfg.recipe}: recipe not found")
+    jobs = [(m, s) for m in cfg.methods for s in cfg.seeds]
+    parallel = cfg.parallel or os.cpu_count() or 1
+    print(f"viva-sweep: {len(jobs)} runs of {cfg.recipe}, {parallel} at a time", flush=True)
+    with ThreadPoolExecutor(parallel) as pool:
+        futures = {job: pool.submit(_launch, cfg, *job) for job in jobs}
+        done = {job: f.result() for job, f in futures.items()}
+    results = {m: [done[(m, s)] for s in cfg.seeds] for m in cfg.methods}
+    name = recipe_name(cfg.recipe)
+    out_dir = Path(cfg.results_dir) / name
+    rows = summarize(results)
+    steps = results[cfg.methods[0]][0]["steps"]
+    title = f"{name}: {len(cfg.seeds)} seeds, {steps} env steps"
+    write_table(rows, out_dir, title, command_line())
+    plot_curves(results, out_dir / "curves.png", title)
+    (out_dir / "runs.json").write_text(json.dumps(
+        {m: [{k: r[k] for k in ("seed", "final_success", "halfway_success", "steps_to_0.8", "wall_s")} for r in runs]
+         for m, runs in results.items()}, indent=2))
+    print((out_dir / "table.md").read_text())
+    return rows

@@ -1,0 +1,118 @@
+"""`viva-demo`: the whole pipeline on the embedded default, in about 20 minutes on 2 CPU cores.
+
+1. generate PointMaze-Large data, corrupt it (drop the goal region) and convert it to LeRobot;
+2. train the ICVF value on it;
+3. draw the value heatmap and measure its rank correlation with the true distance;
+4. run ViVa and RLPD for one seed on the small budget (in parallel processes);
+5. write `<output_dir>/report.md` with the figures and PNGs.
+
+Each stage runs the real console command (shown in the report) and is skipped when its
+output already exists, so an interrupted demo continues where it stopped.
+"""
+
+from __future__ import annotations
+
+import json
+import shlex
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from viva_lerobot.errors import VivaError
+from viva_lerobot.scripts import cli
+
+
+@dataclass
+class DemoConfig:
+    output_dir: Path = Path("outputs/demo")
+    data_recipe: Path = Path("recipes/data_pointmaze_large_corrupt.yaml")
+    icvf_recipe: Path = Path("recipes/icvf_pointmaze_corrupt.yaml")
+    rl_recipe: Path = Path("recipes/rl_pointmaze_corrupt.yaml")
+    icvf_steps: int = 6000
+    rl_steps: int = 12000
+    methods: list[str] = field(default_factory=lambda: ["viva", "rlpd"])
+    seed: int = 0
+
+
+def _run(stage: str, args: list[str], log: Path) -> None:
+    print(f"\n== {stage}\n$ {' '.join(shlex.quote(a) for a in args)}", flush=True)
+    t0 = time.time()
+    r = subprocess.run([sys.executable, "-m", *args])
+    if r.returncode != 0:
+        raise VivaError(f"demo stage '{stage}' failed (exit {r.returncode})")
+    with log.open("a") as f:
+        f.write(json.dumps({"stage": stage, "command": args, "seconds": round(time.time() - t0, 1)}) + "\n")
+
+
+def demo(cfg: DemoConfig) -> Path:
+    for p in (cfg.data_recipe, cfg.icvf_recipe, cfg.rl_recipe):
+        if not Path(p).exists():
+            raise VivaError(f"{p}: recipe not found (run viva-demo from the repository root)")
+    out = Path(cfg.output_dir).resolve()
+    out.mkdir(parents=True, exist_ok=True)
+    log = out / "stages.jsonl"
+    data = out / "data" / "pointmaze_large_corrupt"
+    value = out / "icvf"
+    evald = out / "eval_value"
+    t_start = time.time()
+    if not (data / "meta" / "viva.json").exists():
+        _run("data: generate, corrupt, convert", ["viva_lerobot.scripts.convert", f"--config_path={cfg.data_recipe}",
+                                                  f"--root={data}", "--overwrite=true"], log)
+    if not (value / "final" / "config.json").exists():
+        resume = (value / "checkpoints").is_dir() and any((value / "checkpoints").iterdir())
+        _run("value: ICVF training", ["viva_lerobot.scripts.train", f"--config_path={cfg.icvf_recipe}",
+                                      f"--dataset.root={data}", f"--output_dir={value}", f"--steps={cfg.icvf_steps}",
+                                      f"--resume={str(resume).lower()}"], log)
+    if not (evald / "value_metrics.json").exists():
+        _run("value: heatmap and rank correlation", ["viva_lerobot.scripts.eval_value", f"--model_dir={value / 'final'}",
+                                                     f"--dataset.root={data}", f"--output_dir={evald}"], log)
+    _run("RL: ViVa and RLPD, one seed", [
+        "viva_lerobot.scripts.sweep", f"--recipe={cfg.rl_recipe}", f"--methods=[{','.join(cfg.methods)}]",
+        f"--seeds=[{cfg.seed}]", f"--results_dir={out / 'results'}", f"--runs_dir={out / 'runs'}",
+        f"--overrides=[--steps={cfg.rl_steps},--dataset_root={data},--value_dir={value / 'final'}]"], log)
+    report = write_report(cfg, out, data, evald, time.time() - t_start)
+    print(f"\nreport: {report}")
+    return report
+
+
+def write_report(cfg: DemoConfig, out: Path, data: Path, evald: Path, seconds: float) -> Path:
+    from viva_lerobot.data.writer import read_viva_meta
+
+    meta = read_viva_meta(data)
+    vm = json.loads((evald / "value_metrics.json").read_text())
+    name = Path(cfg.rl_recipe).stem.removeprefix("rl_")
+    table = (out / "results" / name / "table.md").read_text()
+    corr = meta["extra"]["corruption"]
+    stages = [json.loads(line) for line in (out / "stages.jsonl").read_text().splitlines()]
+    lines = [
+        "# viva-demo report", "",
+        f"Whole pipeline on PointMaze-Large with the goal region removed; wall time of this call "
+        f"{seconds / 60:.1f} min.", "",
+        "## Data",
+        f"- {meta['episodes']} episodes, {meta['frames']} frames at `{data}`",
+        f"- corruption: every episode within {corr['radius']} of the goal {corr['goal']} dropped "
+        f"({corr['dropped_episodes']} of {corr['dropped_episodes'] + corr['kept_episodes']})", "",
+        "## Value (ICVF)",
+        f"- Spearman rank correlation of V(s, g) with minus the BFS distance over random pairs: "
+        f"**{vm['spearman_all']:.3f}** over the whole maze, **{vm['spearman_removed']:.3f}** for goals in the "
+        f"removed region (targets 0.8 and 0.7)", "",
+        "![value heatmap](eval_value/value_heatmap.png)", "",
+        "## Online RL", "", table.split("\n", 2)[2] if table.startswith("#") else table, "",
+        f"![learning curves](results/{name}/curves.png)", "",
+        "## Commands", "",
+    ]
+    lines += [f"- {s['stage']} ({s['seconds']:.0f} s): `{' '.join(shlex.quote(a) for a in s['command'])}`"
+              for s in stages]
+    path = out / "report.md"
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def main(argv: list[str] | None = None) -> None:
+    cli.run("viva-demo", DemoConfig, demo, argv)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,117 @@
+"""`viva-eval-value`: diagnostics of a trained value on a dataset (or a video).
+
+    viva-eval-value --model_dir=runs/icvf/final --dataset.root=data/pm --output_dir=runs/icvf/eval
+
+Writes `value_metrics.json` (for mazes `spearman_all` and `spearman_removed`), `value_heatmap.png`
+(mazes) and `value_curves.png` (V along an episode for goals at its start, middle and end).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from viva_lerobot import features as F
+from viva_lerobot.errors import VivaError
+from viva_lerobot.scripts import cli
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class EvalDatasetConfig:
+    root: Path | None = None
+    repo_id: str | None = None
+
+
+@dataclass
+class EvalValueConfig:
+    model_dir: Path | None = None
+    dataset: EvalDatasetConfig = field(default_factory=EvalDatasetConfig)
+    output_dir: Path = Path("outputs/eval_value")
+    obs_key: str | None = None  # default: the model's observation key
+    goal: list[float] | None = None  # heatmap goal xy; default: the corruption goal (or the eval goal)
+    num_pairs: int = 4000
+    episodes: list[int] = field(default_factory=lambda: [0])  # episodes to draw value curves for
+    video: Path | None = None  # a video file: the value curve toward its last frame (image values)
+    seed: int = 0
+    device: str = "cpu"
+
+
+def load_value(model_dir: Path, device: str = "cpu"):
+    from viva_lerobot.icvf.model import ICVFValue
+
+    if model_dir is None:
+        raise VivaError("--model_dir is required (a folder written by viva-train, e.g. <output_dir>/final)")
+    model_dir = Path(model_dir)
+    if not (model_dir / "config.json").exists():
+        raise VivaError(f"{model_dir}: not a saved value (no config.json); viva-train writes <output_dir>/final")
+    return ICVFValue.from_pretrained(model_dir).to(device).eval()
+
+
+def value_fn_of(model, batch: int = 4096):
+    return lambda s, g: model.value(s, g, batch_size=batch).float().cpu().numpy()
+
+
+def evaluate(cfg: EvalValueConfig) -> dict:
+    from viva_lerobot.data.index import EpisodeIndex
+    from viva_lerobot import diagnostics as D
+
+    model = load_value(cfg.model_dir, cfg.device)
+    out_dir = Path(cfg.output_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    value_fn = value_fn_of(model)
+    metrics: dict = {"model_dir": str(cfg.model_dir)}
+    if cfg.video is not None:
+        from viva_lerobot.video_value import video_value_curve
+
+        curve = video_value_curve(model, Path(cfg.video))
+        D.plot_curves(out_dir / "value_curve.png", curve, title=f"{Path(cfg.video).name}")
+        metrics.update({"video": str(cfg.video), "spearman_time": curve["spearman_time"], "curve": curve})
+        (out_dir / "value_curve.json").write_text(json.dumps(metrics, indent=2))
+        print(f"value curve of {cfg.video}: spearman_time = {curve['spearman_time']:.3f} -> {out_dir}")
+        return metrics
+    if cfg.dataset.root is None:
+        raise VivaError("--dataset.root (or --video) is required")
+    obs_key = cfg.obs_key or getattr(model.config, "obs_key", None) or F.OBS_STATE
+    index = EpisodeIndex([cfg.dataset.root], repo_ids=[cfg.dataset.repo_id] if cfg.dataset.repo_id else None,
+                         keys=[obs_key])
+    extra = index.metas[0].get("extra", {})
+    frame = D.MazeFrame.from_meta(extra)
+    if frame is not None and obs_key == F.OBS_STATE:
+        states = index.get(obs_key, np.arange(index.num_frames))
+        metrics.update(D.maze_value_metrics(value_fn, states, frame, extra.get("corruption"), cfg.num_pairs, cfg.seed))
+        goal = np.asarray(cfg.goal, np.float64) if cfg.goal is not None else D.default_goal(extra, frame)
+        V, dist, extent = D.heatmap_arrays(value_fn, states, frame, goal, seed=cfg.seed)
+        corr = extra.get("corruption")
+        removed = (frame.to_gym(np.asarray(corr["goal"])), corr["radius"]) if corr else None
+        D.plot_heatmap(out_dir / "value_heatmap.png", V, dist, extent, frame.to_gym(goal), removed,
+                       title=f"{extra['maze']} maze, goal {np.round(goal, 2).tolist()}: "
+                             f"spearman all {metrics['spearman_all']:.2f}"
+                             + (f", removed {metrics['spearman_removed']:.2f}" if corr else ""))
+        metrics["heatmap_goal"] = goal.tolist()
+    curves = {}
+    for e in cfg.episodes:
+        if not 0 <= e < index.num_episodes:
+            raise VivaError(f"{cfg.dataset.root}: episode {e} out of range (0..{index.num_episodes - 1})")
+        obs = index.get(obs_key, np.arange(index.ep_start[e], index.ep_end[e]))
+        curves[e] = D.episode_curves(value_fn, obs)
+        D.plot_curves(out_dir / f"value_curves_ep{e}.png", curves[e], title=f"episode {e}")
+    metrics["episodes"] = {str(e): {"spearman": c["spearman"], "length": c["length"]} for e, c in curves.items()}
+    metrics["spearman_time"] = float(np.mean([c["spearman_time"] for c in curves.values()]))
+    (out_dir / "value_metrics.json").write_text(json.dumps(metrics, indent=2))
+    summary = {k: round(v, 3) for k, v in metrics.items() if k.startswith("spearman")}
+    print(f"value metrics -> {out_dir / 'value_metrics.json'}: {summary}")
+    return metrics
+
+
+def main(argv: list[str] | None = None) -> None:
+    cli.run("viva-eval-value", EvalValueConfig, evaluate, argv)
+
+
+if __name__ == "__main__":
+    main()
