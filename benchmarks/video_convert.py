@@ -1,4 +1,4 @@
-"""Throughput of video conversion (and, later, of the image trainer) on this machine.
+"""Throughput of video conversion and of the image ICVF trainer on this machine.
 
     python benchmarks/video_convert.py                    # defaults: repeat=20, all cores
     python benchmarks/video_convert.py --repeat=10 --workers=1
@@ -12,8 +12,9 @@ size (5 fps, 256 -> crop 224 -> 128), and prints ONE JSON line. The headline is
 long conversion approaches, once start-up and aggregation are small beside it).
 The shared videos are small (176x144 to 640x272); Ego4D's 1080p decodes several times slower.
 
-`image_trainer_steps_per_s` comes from `trainer_steps_per_s()`, a hook for the image ICVF
-trainer with its data pipeline (None until that trainer exists).
+`image_trainer_steps_per_s` comes from `trainer_steps_per_s()`: the image ICVF trainer with
+its whole data pipeline (frame cache, DataLoader worker, random crops) running
+`recipes/icvf_video_cpu.yaml` as written (64x64, batch 64) on the shared videos, after warm-up.
 """
 
 from __future__ import annotations
@@ -43,12 +44,38 @@ class BenchConfig:
     videos: Path = VIDEOS
 
 
-def trainer_steps_per_s() -> float | None:
-    """Hook: the image trainer's steps per second with its data pipeline (frame cache, random crops).
+TRAINER_STEPS = 60  # measured after the first TRAINER_WINDOW steps (start-up, first batches)
+TRAINER_WINDOW = 20
 
-    Returns None until the image ICVF trainer exists; fill this in there.
-    """
-    return None
+
+def trainer_steps_per_s(videos: Path = VIDEOS, overrides: list[str] | None = None) -> float | None:
+    """The image trainer's steps per second with its data pipeline (frame cache, DataLoader worker,
+    random crops): `recipes/icvf_video_cpu.yaml` as written, plus `overrides` (`--a.b=c`), on the
+    shared videos converted at the recipe's 64x64; the mean rate of the windows after the first.
+    None where the videos are absent."""
+    from converters.video_folder import VideoFolderSource
+    from viva_lerobot.icvf.config import TrainConfig
+    from viva_lerobot.icvf.trainer import LOG_FILE, train
+    from viva_lerobot.scripts.convert import ConvertConfig, convert
+
+    if not any(Path(videos).rglob("*.mp4")):
+        return None
+    with tempfile.TemporaryDirectory(prefix="viva-bench-train-") as tmp:
+        data = Path(tmp) / "data"
+        with contextlib.redirect_stdout(sys.stderr):
+            convert(ConvertConfig(source=VideoFolderSource(root=Path(videos), size=64, num_workers=1),
+                                  repo_id="local/bench_video_train", root=data, progress=False))
+        out = Path(tmp) / "run"
+        cfg = draccus.parse(config_class=TrainConfig, config_path=str(ROOT / "recipes" / "icvf_video_cpu.yaml"), args=[
+            f"--output_dir={out}", f"--dataset.cache_dir={Path(tmp) / 'cache'}", f"--steps={TRAINER_STEPS}",
+            f"--log_every={TRAINER_WINDOW}", f"--save_every={TRAINER_STEPS}", "--eval.every=0", "--tracker=none",
+            *(overrides or [])])
+        cfg.dataset.root = str(data)
+        with contextlib.redirect_stdout(sys.stderr):
+            train(cfg)
+        records = [json.loads(line) for line in (out / LOG_FILE).read_text().splitlines() if line]
+    rates = [r["steps_per_s"] for r in records[1:]]
+    return round(sum(rates) / len(rates), 2) if rates else None
 
 
 def conversion_benchmark(cfg: BenchConfig) -> dict:
@@ -102,7 +129,7 @@ def main(argv: list[str] | None = None) -> None:
     logging.basicConfig(level=logging.WARNING)
     cfg = draccus.parse(config_class=BenchConfig, args=argv)
     result = {"benchmark": "video_convert", **conversion_benchmark(cfg),
-              "image_trainer_steps_per_s": trainer_steps_per_s()}
+              "image_trainer_steps_per_s": trainer_steps_per_s(cfg.videos)}
     print(json.dumps(result))
 
 

@@ -21,7 +21,7 @@ agent:
   utd_ratio: 2
   batch_size: 256
   backup_entropy: true
-steps: 20000
+steps: 10000
 start_training: 1000
 eval_every: 1000
 eval_episodes: 10

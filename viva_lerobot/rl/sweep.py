@@ -128,7 +128,7 @@ def sweep(cfg: SweepConfig) -> list[dict]:
 
     if not Path(cfg.recipe).exists():
         raise VivaError(f"{cfg.recipe}: recipe not found")
-    jobs = [(m, s) for m in cfg.methods for s in cfg.seeds]
+    jobs = [(m, s) for s in cfg.seeds for m in cfg.methods]  # seed by seed: every method gets seed 0 first
     parallel = cfg.parallel or os.cpu_count() or 1
     print(f"viva-sweep: {len(jobs)} runs of {cfg.recipe}, {parallel} at a time", flush=True)
     with ThreadPoolExecutor(parallel) as pool:

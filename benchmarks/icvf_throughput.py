@@ -1,0 +1,149 @@
+"""ICVF training steps per second, with and without the data pipeline; prints ONE JSON line.
+
+Two settings, each run through the trainer's own `update_step` (loss, backward, Adam, Polyak):
+- state: the maze recipe (recipes/icvf_antmaze.yaml): monolithic, 2 heads of [512, 512, 512],
+  batch 256, a 29-D state like AntMaze; synthetic episodes of 1000 frames held in memory.
+- image: IMPALA encoder, 64x64 uint8 frames, batch 64, 2 heads of [256, 256], crop padding 4.
+
+"without pipeline" feeds one fixed batch that is already on the device; "with pipeline" feeds
+the trainer's BatchStream (sampler + frame fetch + crop) through its DataLoader, as `train`
+does. pipeline_fraction = 1 - with / without: the share of a step the pipeline costs.
+
+    python benchmarks/icvf_throughput.py                       # both, float32
+    python benchmarks/icvf_throughput.py --seconds 5 --mixed_precision bf16 --num_workers 0
+
+Reference: the ICVF JAX reference code does 38-43 steps/s on this 2-core machine for the state
+setting (monolithic (512, 512, 512), 2 heads, batch 256, state dim 29).
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import dataclasses
+import json
+import platform
+import time
+from pathlib import Path
+
+import draccus
+import numpy as np
+import torch
+
+from viva_lerobot.features import OBS_IMAGE, OBS_STATE
+from viva_lerobot.icvf.config import ImpalaEncoderConfig, MonolithicConfig, OptimizerConfig, TrainConfig
+from viva_lerobot.icvf.loss import icvf_loss
+from viva_lerobot.icvf.model import ICVFValue
+from viva_lerobot.icvf.sampler import ICVFSampler
+from viva_lerobot.icvf.trainer import (
+    ArrayIndex,
+    BatchStream,
+    batch_to_device,
+    make_loader,
+    make_optimizer,
+    update_step,
+)
+
+RECIPES = Path(__file__).resolve().parents[1] / "recipes"
+JAX_REFERENCE_STATE_STEPS_PER_S = (38, 43)
+
+
+def state_setting(num_frames: int) -> tuple[TrainConfig, ArrayIndex]:
+    cfg = draccus.parse(TrainConfig, config_path=RECIPES / "icvf_antmaze.yaml", args=["--output_dir=unused"])
+    rng = np.random.default_rng(0)
+    obs = rng.standard_normal((num_frames, 29), dtype=np.float32)
+    dones = np.arange(num_frames) % 1000 == 999
+    return cfg, ArrayIndex({OBS_STATE: obs}, dones, name="synthetic-antmaze")
+
+
+def image_setting(num_frames: int) -> tuple[TrainConfig, ArrayIndex]:
+    cfg = draccus.parse(TrainConfig, config_path=RECIPES / "icvf_video_cpu.yaml", args=["--output_dir=unused"])
+    cfg.model = MonolithicConfig(encoder=ImpalaEncoderConfig(), hidden_dims=[256, 256])
+    cfg.optimizer = OptimizerConfig(lr=3e-4, eps=1.5e-4, batch_size=64)
+    frames = np.random.default_rng(0).integers(0, 256, size=(num_frames, 64, 64, 3), dtype=np.uint8)
+    dones = np.arange(num_frames) % 100 == 99
+    return cfg, ArrayIndex({OBS_IMAGE: frames}, dones, name="synthetic-video")
+
+
+def measure(cfg: TrainConfig, index: ArrayIndex, seconds: float, num_workers: int) -> dict:
+    from accelerate import Accelerator
+    from accelerate.state import AcceleratorState
+
+    AcceleratorState._reset_state()
+    accelerator = Accelerator(mixed_precision=cfg.mixed_precision)
+    obs_key = index.keys[0]
+    obs_shape = list(index.get(obs_key, np.array([0])).shape[1:])
+    torch.manual_seed(0)
+    model = ICVFValue(dataclasses.replace(cfg.model, obs_key=obs_key, obs_shape=obs_shape))
+    target = copy.deepcopy(model).requires_grad_(False)
+    model.to(accelerator.device)
+    target.to(accelerator.device)
+    optimizer = make_optimizer(model, cfg)
+    model, optimizer = accelerator.prepare(model, optimizer)
+    sampler = ICVFSampler(index.dones, cfg.icvf)
+    stream = BatchStream(index, sampler, obs_key, cfg.optimizer.batch_size, seed=0, crop_padding=cfg.crop_padding)
+
+    loss_fn = torch.compile(icvf_loss) if cfg.compile else icvf_loss
+
+    def run(next_batch) -> float:
+        for _ in range(5):  # warm-up (and compilation)
+            update_step(accelerator, model, target, optimizer, next_batch(), cfg, loss_fn)
+        n, start = 0, time.perf_counter()
+        while time.perf_counter() - start < seconds:
+            update_step(accelerator, model, target, optimizer, next_batch(), cfg, loss_fn)
+            n += 1
+        return n / (time.perf_counter() - start)
+
+    fixed = batch_to_device(stream.batch_at(1), accelerator.device)
+    without = run(lambda: fixed)
+    batches = iter(make_loader(stream, num_workers, pin_memory=accelerator.device.type == "cuda"))
+    with_pipeline = run(lambda: batch_to_device(next(batches), accelerator.device))
+    # The pipeline alone, in this process: what one batch costs to sample, fetch and crop.
+    n, start = 0, time.perf_counter()
+    while time.perf_counter() - start < min(seconds, 2.0):
+        stream.batch_at(n)
+        n += 1
+    return {
+        "steps_per_s": with_pipeline,
+        "steps_per_s_no_pipeline": without,
+        "pipeline_fraction": max(0.0, 1.0 - with_pipeline / without),
+        "pipeline_batches_per_s": n / (time.perf_counter() - start),
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--seconds", type=float, default=10.0, help="measuring time per setting and mode")
+    parser.add_argument("--num_workers", type=int, default=None, help="DataLoader workers (default: the recipe's)")
+    parser.add_argument("--mixed_precision", default="no", choices=["no", "bf16"])
+    parser.add_argument("--threads", type=int, default=None, help="torch intra-op threads (default: torch's)")
+    parser.add_argument("--compile", action="store_true", help="torch.compile the loss (as --compile=true)")
+    parser.add_argument("--only", choices=["state", "image"], default=None)
+    args = parser.parse_args()
+    if args.threads:
+        torch.set_num_threads(args.threads)
+
+    result: dict = {"device": "cuda" if torch.cuda.is_available() else "cpu", "cpu": platform.processor(),
+                    "torch_threads": torch.get_num_threads(), "mixed_precision": args.mixed_precision,
+                    "compile": args.compile}
+    for name, setting, frames in (("state", state_setting, 200_000), ("image", image_setting, 5_000)):
+        if args.only and args.only != name:
+            continue
+        cfg, index = setting(frames)
+        cfg.mixed_precision = args.mixed_precision
+        cfg.compile = args.compile
+        workers = cfg.num_workers if args.num_workers is None else args.num_workers
+        r = measure(cfg, index, args.seconds, workers)
+        result[f"{name}_steps_per_s"] = round(r["steps_per_s"], 2)
+        result[f"{name}_steps_per_s_no_pipeline"] = round(r["steps_per_s_no_pipeline"], 2)
+        result[f"{name}_pipeline_fraction"] = round(r["pipeline_fraction"], 3)
+        result[f"{name}_pipeline_batches_per_s"] = round(r["pipeline_batches_per_s"], 1)
+        result[f"{name}_num_workers"] = workers
+    fractions = [v for k, v in result.items() if k.endswith("_pipeline_fraction")]
+    result["pipeline_fraction"] = max(fractions) if fractions else None
+    result["jax_reference_state_steps_per_s"] = list(JAX_REFERENCE_STATE_STEPS_PER_S)
+    print(json.dumps(result))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,166 @@
+"""Agent updates per second: this project's SAC-RLPD against lerobot 0.6.1's own `SACAlgorithm`.
+
+Both run in this one process on the same random batches (no environment, no data loading), with
+the antmaze configuration of rlpd.md: 10 critics, UTD 20, hidden (256, 256, 256), batch 256,
+state 29, action 8, a target min over 1 sampled critic, no backup entropy. One "update" is one
+env step's worth of learning: 20 critic steps, then one actor and one temperature step.
+
+    python benchmarks/rl_updates.py                 # float32 and bf16, prints one JSON line
+    python benchmarks/rl_updates.py --rounds 3 --no-bf16
+
+The implementations are timed in alternating rounds (a few updates of each, repeated), so a
+shared machine's changing load falls on all of them alike.
+
+The JSON line's `viva_updates_per_s` and `speedup` are for the agent's default precision
+(float32); `viva_bf16_updates_per_s` and `speedup_bf16` report the `bf16=True` flag (the
+critics' inner hidden layers in bfloat16).
+
+lerobot's SAC cannot be configured to be exactly the same network; the differences left are:
+- it puts a state encoder (Linear -> LayerNorm -> tanh, shared by actor and critics) in front of
+  both; its width (`latent_dim`) is set to the state dim so the critics' inputs have the same width;
+- its MLP layers use SiLU (not configurable through `CriticNetworkConfig`) and its actor MLP has
+  LayerNorm too;
+- it clips gradient norms (`grad_clip_norm`, always on; left at its default 40);
+- its actor loss uses the min over heads and its temperature step runs the actor once more;
+- it evaluates all 10 target critics and then keeps the sampled one.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import time
+from itertools import cycle
+
+import torch
+
+from viva_lerobot.rl import SACRLPD, SACRLPDConfig
+
+STATE_DIM, ACTION_DIM = 29, 8  # antmaze
+NUM_CRITICS, UTD, HIDDEN, BATCH, SUBSET = 10, 20, (256, 256, 256), 256, 1
+
+
+def random_batch(n: int, generator: torch.Generator) -> dict[str, torch.Tensor]:
+    return {
+        "observations": torch.randn(n, STATE_DIM, generator=generator),
+        "actions": torch.rand(n, ACTION_DIM, generator=generator) * 2 - 1,
+        "rewards": -torch.ones(n),
+        "next_observations": torch.randn(n, STATE_DIM, generator=generator),
+        "masks": (torch.rand(n, generator=generator) > 0.01).float(),
+    }
+
+
+def make_viva(batches: list[dict], bf16: bool):
+    """A no-argument callable doing one update of this project's agent on the next batch."""
+    cfg = SACRLPDConfig.antmaze(num_critics=NUM_CRITICS, utd_ratio=UTD, hidden_dims=HIDDEN, batch_size=BATCH,
+                                critic_subset=SUBSET, backup_entropy=False, bf16=bf16)
+    agent = SACRLPD(STATE_DIM, ACTION_DIM, cfg)
+    stream = cycle(batches)
+    return lambda: agent.update(next(stream))
+
+
+def make_lerobot_sac():
+    from lerobot.configs.types import FeatureType, PolicyFeature
+    from lerobot.policies.gaussian_actor.configuration_gaussian_actor import (
+        ActorNetworkConfig,
+        CriticNetworkConfig,
+        GaussianActorConfig,
+    )
+    from lerobot.policies.gaussian_actor.modeling_gaussian_actor import GaussianActorPolicy
+    from lerobot.rl.algorithms.sac.configuration_sac import SACAlgorithmConfig
+    from lerobot.rl.algorithms.sac.sac_algorithm import SACAlgorithm
+    from lerobot.utils.constants import ACTION, OBS_STATE
+
+    policy_cfg = GaussianActorConfig(
+        input_features={OBS_STATE: PolicyFeature(type=FeatureType.STATE, shape=(STATE_DIM,))},
+        output_features={ACTION: PolicyFeature(type=FeatureType.ACTION, shape=(ACTION_DIM,))},
+        device="cpu",
+        latent_dim=STATE_DIM,  # its state encoder's width: the critics see [29 + 8] as in RLPD
+        actor_network_kwargs=ActorNetworkConfig(hidden_dims=list(HIDDEN)),
+    )
+    algo_cfg = SACAlgorithmConfig(
+        policy_config=policy_cfg,
+        num_critics=NUM_CRITICS,
+        num_subsample_critics=SUBSET,
+        utd_ratio=UTD,
+        use_backup_entropy=False,
+        critic_network_kwargs=CriticNetworkConfig(hidden_dims=list(HIDDEN)),
+        discount=0.99,
+        critic_target_update_weight=0.005,
+        temperature_init=1.0,
+    )
+    algo = SACAlgorithm(GaussianActorPolicy(policy_cfg), algo_cfg)
+    algo.make_optimizers_and_scheduler()
+    return algo, OBS_STATE, ACTION
+
+
+def make_lerobot(batches: list[dict]):
+    """The same for lerobot's SAC, which pulls utd_ratio batches of 256 from an iterator."""
+    algo, obs_key, action_key = make_lerobot_sac()
+    slices = [
+        {
+            "state": {obs_key: b["observations"][i * BATCH:(i + 1) * BATCH]},
+            action_key: b["actions"][i * BATCH:(i + 1) * BATCH],
+            "reward": b["rewards"][i * BATCH:(i + 1) * BATCH],
+            "next_state": {obs_key: b["next_observations"][i * BATCH:(i + 1) * BATCH]},
+            "done": 1.0 - b["masks"][i * BATCH:(i + 1) * BATCH],
+        }
+        for b in batches for i in range(UTD)
+    ]
+    stream = cycle(slices)
+    return lambda: algo.update(stream)
+
+
+def interleaved_rates(steps: dict, per_round: dict, rounds: int, warmup: int) -> dict[str, float]:
+    """Updates per second of each callable, timed in alternating rounds so that every
+    implementation sees the same share of a shared machine's load."""
+    for name, step in steps.items():
+        for _ in range(warmup):
+            step()
+    spent = dict.fromkeys(steps, 0.0)
+    for _ in range(rounds):
+        for name, step in steps.items():
+            start = time.perf_counter()
+            for _ in range(per_round[name]):
+                step()
+            spent[name] += time.perf_counter() - start
+    return {name: rounds * per_round[name] / spent[name] for name in steps}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--rounds", type=int, default=8)
+    parser.add_argument("--viva-per-round", type=int, default=4, help="updates of this project's agent per round")
+    parser.add_argument("--lerobot-per-round", type=int, default=1, help="updates of lerobot's SAC per round")
+    parser.add_argument("--warmup", type=int, default=2)
+    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--no-bf16", action="store_true", help="skip the bf16 measurement")
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+
+    gen = torch.Generator().manual_seed(0)
+    batches = [random_batch(BATCH * UTD, gen) for _ in range(4)]
+    steps = {"lerobot": make_lerobot(batches), "viva": make_viva(batches, bf16=False)}
+    if not args.no_bf16:
+        steps["viva_bf16"] = make_viva(batches, bf16=True)
+    per_round = {name: args.lerobot_per_round if name == "lerobot" else args.viva_per_round for name in steps}
+    rates = interleaved_rates(steps, per_round, args.rounds, args.warmup)
+
+    result = {"viva_updates_per_s": round(rates["viva"], 3), "lerobot_updates_per_s": round(rates["lerobot"], 3),
+              "speedup": round(rates["viva"] / rates["lerobot"], 2)}
+    if "viva_bf16" in rates:
+        result |= {"viva_bf16_updates_per_s": round(rates["viva_bf16"], 3),
+                   "speedup_bf16": round(rates["viva_bf16"] / rates["lerobot"], 2)}
+    result["config"] = {
+        "num_critics": NUM_CRITICS, "utd_ratio": UTD, "hidden_dims": list(HIDDEN), "batch_size": BATCH,
+        "state_dim": STATE_DIM, "action_dim": ACTION_DIM, "critic_subset": SUBSET, "backup_entropy": False,
+        "threads": args.threads, "rounds": args.rounds, "updates_per_round": per_round,
+        "torch": torch.__version__, "machine": platform.machine(), "load_avg_1min": round(os.getloadavg()[0], 2),
+    }
+    print(json.dumps(result))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,250 @@
+"""Configs for ICVF value learning, in LeRobot's draccus style.
+
+Every field can be overridden on the command line (`--icvf.discount=0.999`) and a whole config
+can come from a recipe file (`--config_path=recipes/icvf_antmaze.yaml`). The model and encoder
+configs are draccus choice registries, so `--model.type=multilinear` or
+`--model.encoder.type=impala` selects a variant. Defaults follow `icvf.md`: where the method
+and the reference code differ, the default is the reference and the recipes set the method.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+from dataclasses import dataclass, field
+
+import draccus
+
+from viva_lerobot.errors import VivaError
+
+# --- encoders (one encoder, shared by s, s+ and z) ---------------------------------------------
+
+
+@dataclass
+class EncoderConfig(draccus.ChoiceRegistry):
+    @property
+    def type(self) -> str:
+        return self.get_choice_name(self.__class__)
+
+    @property
+    def is_image(self) -> bool:
+        return False
+
+
+@EncoderConfig.register_subclass("identity")
+@dataclass
+class IdentityEncoderConfig(EncoderConfig):
+    """The (normalised) state itself."""
+
+
+@EncoderConfig.register_subclass("mlp")
+@dataclass
+class MLPEncoderConfig(EncoderConfig):
+    """Dense -> GELU -> LayerNorm per layer, applied to the normalised state."""
+
+    hidden_dims: list[int] = field(default_factory=lambda: [256, 256])
+    layer_norm: bool = True
+
+
+@EncoderConfig.register_subclass("impala")
+@dataclass
+class ImpalaEncoderConfig(EncoderConfig):
+    """IMPALA CNN: per stage conv3x3 -> maxpool(3, stride 2) -> residual blocks; flattened."""
+
+    channels: list[int] = field(default_factory=lambda: [16, 32, 32])
+    num_blocks: int = 2
+
+    @property
+    def is_image(self) -> bool:
+        return True
+
+
+@EncoderConfig.register_subclass("resnetv2_26")
+@dataclass
+class ResNetV2EncoderConfig(EncoderConfig):
+    """BiT ResNet-v2-26: pre-activation bottlenecks, GroupNorm and weight-standardised convs,
+    global average pool. `width` is the stem width (64 = BiT width factor 1)."""
+
+    stage_sizes: list[int] = field(default_factory=lambda: [2, 2, 2, 2])
+    width: int = 64
+    num_groups: int = 32
+
+    @property
+    def is_image(self) -> bool:
+        return True
+
+
+@EncoderConfig.register_subclass("d4pg")
+@dataclass
+class D4PGEncoderConfig(EncoderConfig):
+    """Small CNN: conv(k3, s2, valid) + ReLU per channel count, flatten -> Linear -> LayerNorm -> tanh."""
+
+    channels: list[int] = field(default_factory=lambda: [32, 64, 128, 256])
+    kernel_size: int = 3
+    stride: int = 2
+    latent_dim: int = 50
+
+    @property
+    def is_image(self) -> bool:
+        return True
+
+
+# --- value models -----------------------------------------------------------------------------
+
+STATE_HIDDEN_DIMS = [512, 512, 512]  # icvf.md: state-based mazes
+IMAGE_HIDDEN_DIMS = [256, 256]  # icvf.md: images
+
+
+@dataclass
+class ICVFModelConfig(draccus.ChoiceRegistry):
+    """V(s, s+, z) with `num_heads` value heads computed as one batched computation."""
+
+    encoder: EncoderConfig = field(default_factory=IdentityEncoderConfig)
+    # None: [512, 512, 512] for state observations, [256, 256] for images (icvf.md).
+    hidden_dims: list[int] | None = None
+    num_heads: int = 2
+    layer_norm: bool = True  # each head's hidden layers: Dense -> GELU -> LayerNorm
+    # Filled in from the data by the trainer and saved with the model, so that a loaded value
+    # needs nothing else: which feature it reads and its per-frame shape ((D,) or (H, W, 3)).
+    obs_key: str | None = None
+    obs_shape: list[int] | None = None
+    normalize_obs: bool = True  # state inputs: (x - mean) / std with dataset stats kept as buffers
+
+    @property
+    def type(self) -> str:
+        return self.get_choice_name(self.__class__)
+
+    def resolved_hidden_dims(self) -> list[int]:
+        if self.hidden_dims is not None:
+            return list(self.hidden_dims)
+        return list(IMAGE_HIDDEN_DIMS if self.encoder.is_image else STATE_HIDDEN_DIMS)
+
+
+@ICVFModelConfig.register_subclass("monolithic")
+@dataclass
+class MonolithicConfig(ICVFModelConfig):
+    """The method's choice: V = MLP(concat[e(s), e(s+), e(z)]) -> 1."""
+
+
+@ICVFModelConfig.register_subclass("multilinear")
+@dataclass
+class MultilinearConfig(ICVFModelConfig):
+    """Original ICVF: V = sum(A(T(psi(z)) * phi(s)) * B(T(psi(z)) * psi(s+))), kept for the ablation."""
+
+
+def model_config_to_dict(cfg: ICVFModelConfig) -> dict:
+    """A JSON-able dict that names the model and encoder types (draccus drops the outer one)."""
+    return {"type": cfg.type, **draccus.encode(cfg)}
+
+
+def model_config_from_dict(data: dict) -> ICVFModelConfig:
+    return draccus.decode(ICVFModelConfig, data)
+
+
+# --- the ICVF sampler and loss ----------------------------------------------------------------
+
+
+@dataclass
+class ICVFConfig:
+    """Sampler and loss settings (icvf.md). Defaults are the reference's; recipes set the method's."""
+
+    discount: float = 0.99
+    expectile: float = 0.9  # alpha: weight on samples whose intent advantage is >= 0
+    tau: float = 0.005  # Polyak rate of the target network, every step
+    # Goal mixture of sample_goal(i), used for both the outcome s+ and the intent z.
+    p_trajgoal: float = 0.5
+    p_randomgoal: float = 0.3
+    p_currgoal: float = 0.2
+    p_samegoal: float = 0.5  # s+ = z with this probability, else an independent sample_goal(i)
+    intent_sametraj: bool = False  # the method sets True: z is never a random goal
+    reward_scale: float = 1.0
+    reward_shift: float = -1.0  # r = success * scale + shift: 0 at the goal, -1 elsewhere
+    no_intent: bool = False  # ablation: z is a constant and the advantage is 0
+
+    def __post_init__(self):
+        total = self.p_trajgoal + self.p_randomgoal + self.p_currgoal
+        if abs(total - 1.0) > 1e-6 or min(self.p_trajgoal, self.p_randomgoal, self.p_currgoal) < 0:
+            raise VivaError(
+                f"icvf goal mixture must be non-negative and sum to 1, got p_trajgoal={self.p_trajgoal} "
+                f"p_randomgoal={self.p_randomgoal} p_currgoal={self.p_currgoal} (sum {total})"
+            )
+        if not 0.0 <= self.p_samegoal <= 1.0:
+            raise VivaError(f"icvf.p_samegoal must be in [0, 1], got {self.p_samegoal}")
+        if not 0.0 < self.expectile < 1.0:
+            raise VivaError(f"icvf.expectile must be in (0, 1), got {self.expectile}")
+
+
+# --- training ---------------------------------------------------------------------------------
+
+
+@dataclass
+class DatasetConfig:
+    # One LeRobot dataset folder or a list of them (mixed with `weights`).
+    root: list[str] | str | None = None
+    # Hub dataset id(s), used when `root` is not given (downloaded to the LeRobot cache).
+    repo_id: list[str] | str | None = None
+    # Sampling weight per dataset (same order as root); None: every frame equally likely.
+    weights: list[float] | None = None
+    # The observation the value reads; None: observation.state if present, else the only image key.
+    obs_key: str | None = None
+    cache_dir: str | None = None  # frame cache of the episode index (None: its default)
+
+
+@dataclass
+class OptimizerConfig:
+    """Adam (icvf.md): lr 3e-4 eps 1e-8 batch 256 for state; 6e-5 / 1.5e-4 / 64 for video."""
+
+    lr: float = 3e-4
+    eps: float = 1e-8
+    batch_size: int = 256  # global: split evenly over processes
+    grad_clip_norm: float | None = None
+
+
+@dataclass
+class EvalConfig:
+    """Cheap in-training check: rank correlation of V(s_t, g) with t, g the episode's last frame."""
+
+    every: int = 0  # steps between checks; 0 turns it off
+    num_episodes: int = 8
+
+
+MIXED_PRECISION = ("no", "bf16", "fp16")
+TRACKERS = ("tensorboard", "wandb", "none")
+
+
+@dataclass
+class TrainConfig:
+    dataset: DatasetConfig = field(default_factory=DatasetConfig)
+    model: ICVFModelConfig = field(default_factory=MonolithicConfig)
+    icvf: ICVFConfig = field(default_factory=ICVFConfig)
+    optimizer: OptimizerConfig = field(default_factory=OptimizerConfig)
+    eval: EvalConfig = field(default_factory=EvalConfig)
+    steps: int = 100_000  # final step count (also when resuming)
+    log_every: int = 100
+    save_every: int = 10_000  # checkpoint period; a checkpoint is also written at the last step
+    seed: int = 0
+    output_dir: str | None = None  # None: outputs/icvf/<date>_<time>
+    resume: bool = False  # continue from output_dir/checkpoints/last
+    init_from: str | None = None  # a pretrained value (folder or hub id) to fine-tune
+    reset_heads: bool = False  # with init_from: keep the encoder, re-initialise the value heads
+    mixed_precision: str = "no"
+    num_workers: int = 1  # DataLoader worker processes that sample and fetch batches (0: in-process)
+    crop_padding: int = 0  # images: random crop with this much edge padding, per image (0: off)
+    tracker: str = "tensorboard"
+    torch_threads: int | None = None  # intra-op threads of the training process (None: torch's default)
+    # torch.compile the loss (online + target forwards): fuses the elementwise work, about 2x on
+    # CPU for the state recipe, after a one-off compilation of a minute or two.
+    compile: bool = False
+
+    def __post_init__(self):
+        if self.mixed_precision not in MIXED_PRECISION:
+            raise VivaError(f"mixed_precision must be one of {MIXED_PRECISION}, got {self.mixed_precision!r}")
+        if self.tracker not in TRACKERS:
+            raise VivaError(f"tracker must be one of {TRACKERS}, got {self.tracker!r}")
+        for name in ("steps", "log_every", "save_every"):
+            if getattr(self, name) <= 0:
+                raise VivaError(f"{name} must be positive, got {getattr(self, name)}")
+        if self.reset_heads and self.init_from is None:
+            raise VivaError("reset_heads=true needs init_from=<pretrained value>")
+        if self.output_dir is None:
+            self.output_dir = f"outputs/icvf/{dt.datetime.now():%Y-%m-%d_%H-%M-%S}"
+

@@ -1,0 +1,285 @@
+"""The intent-conditioned value V(s, s+, z) and the frozen value V(s, g) = mean_k V_k(s, g, g).
+
+The value heads are an ensemble computed as ONE batched computation: every layer keeps its
+weights stacked as (K, in, out) and runs as one batched matmul over the heads, so there is no
+Python loop over heads.
+
+Saved in the hub's folder format (config.json + model.safetensors) through
+huggingface_hub's PyTorchModelHubMixin. The state normalisation (dataset mean and std) is a pair
+of buffers inside the model, so a loaded value needs nothing else.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from huggingface_hub import PyTorchModelHubMixin
+from torch import nn
+
+from viva_lerobot.errors import VivaError
+from viva_lerobot.features import is_image_key
+from viva_lerobot.icvf.config import ICVFModelConfig, model_config_from_dict, model_config_to_dict
+from viva_lerobot.icvf.encoders import GELU_APPROXIMATE, LAYER_NORM_EPS, make_encoder
+
+MIN_OBS_STD = 1e-3  # floor of the per-dimension std used to normalise state inputs
+
+# --- batched ensemble layers ------------------------------------------------------------------
+
+
+class EnsembleLinear(nn.Module):
+    """K independent Linear layers, weights stacked as (K, in, out), Xavier-uniform per head."""
+
+    def __init__(self, num_heads: int, in_dim: int, out_dim: int):
+        super().__init__()
+        self.weight = nn.Parameter(torch.empty(num_heads, in_dim, out_dim))
+        self.bias = nn.Parameter(torch.empty(num_heads, 1, out_dim))
+        self.reset_parameters()
+
+    def reset_parameters(self) -> None:
+        _, fan_in, fan_out = self.weight.shape
+        bound = math.sqrt(6.0 / (fan_in + fan_out))
+        nn.init.uniform_(self.weight, -bound, bound)
+        nn.init.zeros_(self.bias)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """x: (B, in) shared by every head, or (K, B, in) one input per head -> (K, B, out)."""
+        if x.dim() == 2:  # the same input for every head (a broadcast view, no copy)
+            x = x.expand(self.weight.shape[0], *x.shape)
+        return torch.baddbmm(self.bias, x, self.weight)
+
+
+class EnsembleLayerNorm(nn.Module):
+    """LayerNorm with its own scale and offset per head, (K, 1, features)."""
+
+    def __init__(self, num_heads: int, features: int):
+        super().__init__()
+        self.weight = nn.Parameter(torch.ones(num_heads, 1, features))
+        self.bias = nn.Parameter(torch.zeros(num_heads, 1, features))
+
+    def reset_parameters(self) -> None:
+        nn.init.ones_(self.weight)
+        nn.init.zeros_(self.bias)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        # In x's dtype: under bf16 autocast the hidden activations stay bf16 (layer_norm still
+        # accumulates in float32) rather than making a float32 round trip at every layer.
+        with torch.autocast(device_type=x.device.type, enabled=False):
+            normed = F.layer_norm(x, x.shape[-1:], eps=LAYER_NORM_EPS)
+            return torch.addcmul(self.bias.to(x.dtype), normed, self.weight.to(x.dtype))
+
+
+def full_precision(fn, *xs: torch.Tensor) -> torch.Tensor:
+    """fn(*xs) in float32 even under bf16/fp16 autocast: the value outputs are never rounded to
+    16 bits (at V ~ -100, bf16 would only resolve steps of 0.5)."""
+    with torch.autocast(device_type=xs[0].device.type, enabled=False):
+        return fn(*(x.float() for x in xs))
+
+
+class EnsembleMLP(nn.Module):
+    """K MLPs as one computation; layers Dense -> GELU -> LayerNorm (the reference's LayerNormMLP).
+
+    With `fp32_output` the last Dense layer runs in float32 under mixed precision."""
+
+    def __init__(self, num_heads: int, in_dim: int, dims: list[int], layer_norm: bool = True,
+                 activate_final: bool = False, fp32_output: bool = False):
+        super().__init__()
+        self.linears = nn.ModuleList(
+            EnsembleLinear(num_heads, d_in, d_out) for d_in, d_out in zip([in_dim, *dims[:-1]], dims)
+        )
+        n_activated = len(dims) if activate_final else len(dims) - 1
+        self.norms = nn.ModuleList(
+            EnsembleLayerNorm(num_heads, d) if layer_norm else nn.Identity() for d in dims[:n_activated]
+        )
+        self.fp32_output = fp32_output
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """(B, in) or (K, B, in) -> (K, B, dims[-1])."""
+        last = len(self.linears) - 1
+        for i, linear in enumerate(self.linears):
+            x = full_precision(linear, x) if (i == last and self.fp32_output) else linear(x)
+            if i < len(self.norms):
+                x = self.norms[i](F.gelu(x, approximate=GELU_APPROXIMATE))
+        return x
+
+
+# --- the two value parameterisations (on encoder outputs) ---------------------------------------
+
+
+class MonolithicHeads(nn.Module):
+    """V_k = MLP_k(concat[e(s), e(s+), e(z)]) -> 1 (the method's choice)."""
+
+    def __init__(self, num_heads: int, emb_dim: int, hidden_dims: list[int], layer_norm: bool):
+        super().__init__()
+        self.mlp = EnsembleMLP(num_heads, 3 * emb_dim, [*hidden_dims, 1], layer_norm, activate_final=False,
+                               fp32_output=True)
+
+    def forward(self, e_s: torch.Tensor, e_plus: torch.Tensor, e_z: torch.Tensor) -> torch.Tensor:
+        return self.mlp(torch.cat([e_s, e_plus, e_z], dim=-1)).squeeze(-1)
+
+
+class MultilinearHeads(nn.Module):
+    """V_k = sum(A_k(T_k * phi_k(s)) * B_k(T_k * psi_k(s+))), T_k = MLP_T(psi_k(z)) (original ICVF)."""
+
+    def __init__(self, num_heads: int, emb_dim: int, hidden_dims: list[int], layer_norm: bool):
+        super().__init__()
+        d = hidden_dims[-1]
+        self.phi = EnsembleMLP(num_heads, emb_dim, hidden_dims, layer_norm, activate_final=True)
+        self.psi = EnsembleMLP(num_heads, emb_dim, hidden_dims, layer_norm, activate_final=True)  # outcome and intent
+        self.T = EnsembleMLP(num_heads, d, hidden_dims, layer_norm, activate_final=True)
+        self.A = EnsembleLinear(num_heads, d, d)
+        self.B = EnsembleLinear(num_heads, d, d)
+
+    def forward(self, e_s: torch.Tensor, e_plus: torch.Tensor, e_z: torch.Tensor) -> torch.Tensor:
+        phi = self.phi(e_s)
+        psi, z_emb = self.psi(torch.cat([e_plus, e_z])).split(e_plus.shape[0], dim=1)  # psi shared
+        return full_precision(self._bilinear, self.T(z_emb), phi, psi)
+
+    def _bilinear(self, t: torch.Tensor, phi: torch.Tensor, psi: torch.Tensor) -> torch.Tensor:
+        return (self.A(t * phi) * self.B(t * psi)).sum(-1)
+
+
+HEADS = {"monolithic": MonolithicHeads, "multilinear": MultilinearHeads}
+
+
+# --- the model --------------------------------------------------------------------------------
+
+
+class ICVFValue(
+    nn.Module,
+    PyTorchModelHubMixin,
+    library_name="viva-lerobot",
+    tags=["icvf", "viva", "value-function"],
+    paper_url="https://arxiv.org/abs/2304.04782",
+):
+    """forward(s, s+, z) -> (num_heads, B); value(s, g) -> (B,) for RL (no grad, model's device)."""
+
+    def __init__(self, config: ICVFModelConfig | dict):
+        super().__init__()
+        if isinstance(config, dict):  # from config.json
+            config = model_config_from_dict(config)
+        if not config.obs_shape:
+            raise ValueError("ICVFModelConfig.obs_shape must be set (the trainer fills it in from the data)")
+        if config.obs_key is not None and is_image_key(config.obs_key) != config.encoder.is_image:
+            kind = "an image" if is_image_key(config.obs_key) else "a state"
+            raise VivaError(
+                f"obs_key {config.obs_key!r} is {kind} feature but encoder {config.encoder.type!r} "
+                f"is {'an image' if config.encoder.is_image else 'a state'} encoder"
+            )
+        config = dataclasses.replace(config, hidden_dims=config.resolved_hidden_dims())
+        self.config = config
+        self._hub_mixin_config = model_config_to_dict(config)  # what config.json holds
+
+        self.is_image = config.encoder.is_image
+        if not self.is_image:
+            self.register_buffer("obs_mean", torch.zeros(config.obs_shape))
+            self.register_buffer("obs_std", torch.ones(config.obs_shape))
+        self.encoder = make_encoder(config.encoder, config.obs_shape)
+        heads_cls = HEADS[config.type]  # --model.type: monolithic | multilinear
+        self.heads = heads_cls(config.num_heads, self.encoder.out_dim, config.hidden_dims, config.layer_norm)
+
+    @property
+    def device(self) -> torch.device:
+        return next(self.parameters()).device
+
+    def set_normalization(self, mean: np.ndarray | torch.Tensor, std: np.ndarray | torch.Tensor) -> None:
+        """Store the dataset's per-dimension mean and std of the state (no-op for images)."""
+        if self.is_image or not self.config.normalize_obs:
+            return
+        self.obs_mean.copy_(torch.as_tensor(mean, dtype=torch.float32))
+        self.obs_std.copy_(torch.as_tensor(std, dtype=torch.float32).clamp_min(MIN_OBS_STD))
+
+    def embed(self, obs: torch.Tensor) -> torch.Tensor:
+        """e(obs): one encoder pass for any stack of observations (B, *obs_shape) -> (B, E)."""
+        if not self.is_image:
+            obs = (obs.float() - self.obs_mean) / self.obs_std
+        return self.encoder(obs)
+
+    def forward(self, s: torch.Tensor, s_plus: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+        """V_k(s, s+, z) for every head: (K, B). The three observations share one encoder pass."""
+        e_s, e_plus, e_z = self.embed(torch.cat([s, s_plus, z])).split(s.shape[0])
+        return self.heads(e_s, e_plus, e_z)
+
+    def target_values(self, s: torch.Tensor, s_next: torch.Tensor, s_plus: torch.Tensor, z: torch.Tensor
+                      ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The loss's three target evaluations in one encoder pass and one head pass:
+        V(s', s+, z), V(s', z, z), V(s, z, z), each (K, B)."""
+        b = s.shape[0]
+        e_s, e_next, e_plus, e_z = self.embed(torch.cat([s, s_next, s_plus, z])).split(b)
+        v = self.heads(
+            torch.cat([e_next, e_next, e_s]), torch.cat([e_plus, e_z, e_z]), torch.cat([e_z, e_z, e_z])
+        )
+        return v[:, :b], v[:, b:2 * b], v[:, 2 * b:]
+
+    @torch.no_grad()
+    def value(self, s: torch.Tensor | np.ndarray, g: torch.Tensor | np.ndarray,
+              batch_size: int | None = None) -> torch.Tensor:
+        """V(s, g) = mean_k V_k(s, g, g), (B,), on the model's device; `batch_size` chunks big inputs."""
+        s, g = self._as_obs(s), self._as_obs(g)
+        if g.shape[0] == 1 and s.shape[0] > 1:  # one goal for every state
+            g = g.expand(s.shape[0], *g.shape[1:])
+        if s.shape != g.shape:
+            raise ValueError(f"value(s, g): s has shape {tuple(s.shape)} but g has {tuple(g.shape)}")
+        chunk = batch_size or s.shape[0]
+        out = []
+        for start in range(0, s.shape[0], chunk):
+            s_c, g_c = s[start:start + chunk], g[start:start + chunk]
+            e_s, e_g = self.embed(torch.cat([s_c, g_c])).split(s_c.shape[0])
+            out.append(self.heads(e_s, e_g, e_g).mean(0))
+        return torch.cat(out)
+
+    def _as_obs(self, x: torch.Tensor | np.ndarray) -> torch.Tensor:
+        x = torch.as_tensor(x, device=self.device)
+        if not self.is_image:
+            x = x.float()
+        if x.dim() == len(self.config.obs_shape):  # a single observation
+            x = x.unsqueeze(0)
+        return x
+
+    def reset_heads(self) -> None:
+        """Re-initialise the value heads (keep the encoder): fine-tuning with init_from + reset_heads."""
+        for module in self.heads.modules():
+            if isinstance(module, (EnsembleLinear, EnsembleLayerNorm)):
+                module.reset_parameters()
+
+    @classmethod
+    def from_pretrained(cls, pretrained_model_name_or_path, **kwargs) -> ICVFValue:
+        """Load from a folder written by save_pretrained or a hub repo id (weights must match exactly)."""
+        kwargs.setdefault("strict", True)
+        path = Path(pretrained_model_name_or_path)
+        if path.is_dir():
+            if not (path / "model.safetensors").exists():
+                raise VivaError(f"{path} is not a saved ICVF value (no model.safetensors; a training run "
+                                "writes it to <output_dir>/final/)")
+            return super().from_pretrained(path, **kwargs)
+        try:
+            return super().from_pretrained(pretrained_model_name_or_path, **kwargs)
+        except Exception as e:  # neither a local folder nor a reachable hub repo
+            raise VivaError(f"cannot load an ICVF value from {str(pretrained_model_name_or_path)!r}: there is no "
+                            f"such local folder and the hub lookup failed ({type(e).__name__}: {e})") from e
+
+    @classmethod
+    def _from_pretrained(cls, *, model_id: str, map_location: str = "cpu", strict: bool = True, **kwargs):
+        # A local folder: load it here (the mixin's version prints a line on every load).
+        if Path(model_id).is_dir():
+            from safetensors.torch import load_model
+
+            hub_args = ("revision", "cache_dir", "force_download", "local_files_only", "token")
+            model = cls(**{k: v for k, v in kwargs.items() if k not in hub_args})
+            load_model(model, str(Path(model_id) / "model.safetensors"), strict=strict, device=map_location)
+            return model
+        return super()._from_pretrained(model_id=model_id, map_location=map_location, strict=strict, **kwargs)
+
+    def push_to_hub(self, repo_id: str, **kwargs) -> str:
+        try:
+            return super().push_to_hub(repo_id, **kwargs)
+        except Exception as e:  # network, authentication or offline mode: say what to do instead
+            raise VivaError(
+                f"push_to_hub({repo_id!r}) failed: {type(e).__name__}: {str(e).rstrip('.')}. Pushing needs network access "
+                "to huggingface.co and a token (`hf auth login` or HF_TOKEN); offline, keep the folder "
+                "written by save_pretrained(dir) and push it later."
+            ) from e

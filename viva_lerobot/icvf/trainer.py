@@ -1,0 +1,533 @@
+"""ICVF training with accelerate: the same code runs on this CPU and on many GPUs.
+
+Reading order: the frame index the trainer reads from, the batch stream (sampler + frame fetch
++ crop augmentation, run by DataLoader workers), checkpoints, and `train`, the loop itself.
+
+- Data: every batch is a pure function of (seed, process rank, step): the stream seeds a fresh
+  numpy Generator per step, so workers, kills and resumes do not change what is sampled, and a
+  resumed run continues the exact same loss curve.
+- Checkpoints: output_dir/checkpoints/<step>/ (model, target, optimizer, RNG states, step, the
+  config), written to a temporary folder and moved into place with os.replace; `last` is a
+  symlink to the newest one. `--resume=true` continues from it to the same final step count.
+- Outputs: output_dir/final/ (ICVFValue.from_pretrained reads it), metrics.json, log.jsonl
+  (one line per logged step), train_config.yaml and the tracker's logs (tensorboard or wandb).
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import json
+import logging
+import math
+import os
+import random
+import shutil
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Protocol
+
+import draccus
+import numpy as np
+import torch
+from safetensors.torch import load_file, save_file
+from torch.utils.data import DataLoader, IterableDataset, get_worker_info
+from tqdm import tqdm
+
+from viva_lerobot.errors import VivaError
+from viva_lerobot.features import OBS_STATE, is_image_key
+from viva_lerobot.icvf.config import TrainConfig, model_config_from_dict, model_config_to_dict
+from viva_lerobot.icvf.loss import icvf_loss, polyak_update
+from viva_lerobot.icvf.model import ICVFValue
+from viva_lerobot.icvf.sampler import ICVFSampler
+
+log = logging.getLogger(__name__)
+
+CHECKPOINTS_DIR = "checkpoints"
+LAST_LINK = "last"
+FINAL_DIR = "final"
+LOG_FILE = "log.jsonl"
+METRICS_FILE = "metrics.json"
+CONFIG_FILE = "train_config.yaml"
+
+
+class NonFiniteLossError(VivaError):
+    def __init__(self, step: int, value: float, last_checkpoint: Path | None):
+        kept = f"the last good checkpoint is {last_checkpoint}" if last_checkpoint else "no checkpoint was written yet"
+        super().__init__(
+            f"non-finite loss ({value}) at step {step}: training stopped before applying that update; {kept}. "
+            "Lower the learning rate (--optimizer.lr) or check the data for NaN/inf."
+        )
+        self.step = step
+
+
+# --- the frame index ----------------------------------------------------------------------------
+
+
+class FrameIndex(Protocol):
+    """What the trainer reads: viva_lerobot.data.index.EpisodeIndex, or ArrayIndex below."""
+
+    num_frames: int
+    dones: np.ndarray  # (N,) bool, True at every episode's last frame
+    dataset_of_frame: np.ndarray  # (N,) int
+    keys: Sequence[str]
+    image_keys: Sequence[str]
+
+    def get(self, key: str, idx: np.ndarray) -> np.ndarray: ...
+
+
+class ArrayIndex:
+    """A FrameIndex over in-memory arrays (synthetic data, tests and benchmarks)."""
+
+    def __init__(self, frames: dict[str, np.ndarray], dones: np.ndarray, dataset_of_frame: np.ndarray | None = None,
+                 name: str = "<in-memory>"):
+        self.frames = frames
+        self.dones = np.asarray(dones, dtype=bool)
+        self.num_frames = len(self.dones)
+        for key, arr in frames.items():
+            if len(arr) != self.num_frames:
+                raise VivaError(f"{name}: {key!r} has {len(arr)} frames, dones has {self.num_frames}")
+        self.dataset_of_frame = (np.zeros(self.num_frames, dtype=np.int64) if dataset_of_frame is None
+                                 else np.asarray(dataset_of_frame))
+        self.keys = list(frames)
+        self.image_keys = [k for k in self.keys if is_image_key(k)]
+        self.roots = [name]
+
+    def get(self, key: str, idx: np.ndarray) -> np.ndarray:
+        return self.frames[key][idx]
+
+
+def open_index(cfg: TrainConfig) -> FrameIndex:
+    """The episode index and frame cache of the configured dataset(s)."""
+    from viva_lerobot.data.index import EpisodeIndex  # the dataset layer (foundation issue)
+
+    roots = dataset_roots(cfg)
+    repo_ids = [cfg.dataset.repo_id] if isinstance(cfg.dataset.repo_id, str) else cfg.dataset.repo_id
+    if repo_ids is not None and len(repo_ids) != len(roots):
+        raise VivaError(f"got {len(repo_ids)} dataset.repo_id for {len(roots)} dataset.root")
+    return EpisodeIndex(roots, repo_ids=repo_ids, cache_dir=cfg.dataset.cache_dir)
+
+
+def dataset_roots(cfg: TrainConfig) -> list[Path]:
+    d = cfg.dataset
+    if d.root is not None:
+        roots = [Path(r) for r in ([d.root] if isinstance(d.root, str) else d.root)]
+        missing = [str(r) for r in roots if not r.is_dir()]
+        if missing:
+            raise VivaError(f"dataset root(s) not found: {', '.join(missing)}")
+        return roots
+    if d.repo_id is not None:
+        from huggingface_hub import snapshot_download
+        from lerobot.utils.constants import HF_LEROBOT_HOME
+
+        ids = [d.repo_id] if isinstance(d.repo_id, str) else d.repo_id
+        # A local dataset in lerobot's own location first (where viva-convert writes by default).
+        return [HF_LEROBOT_HOME / r if (HF_LEROBOT_HOME / r).is_dir()
+                else Path(snapshot_download(r, repo_type="dataset", local_dir=HF_LEROBOT_HOME / r)) for r in ids]
+    raise VivaError("no dataset: set --dataset.root=<folder> (or a list) or --dataset.repo_id=<hub id>")
+
+
+def _where(index: FrameIndex) -> str:
+    """The dataset root(s) behind an index, for error messages."""
+    roots = getattr(index, "roots", None) or [p.root for p in getattr(index, "parts", [])] or ["<dataset>"]
+    return ", ".join(str(r) for r in roots)
+
+
+def resolve_obs_key(index: FrameIndex, requested: str | None) -> str:
+    where = _where(index)
+    if requested is not None:
+        if requested not in index.keys:
+            raise VivaError(f"dataset {where} has no feature {requested!r}; it has {sorted(index.keys)}")
+        return requested
+    if OBS_STATE in index.keys:
+        return OBS_STATE
+    if len(index.image_keys) == 1:
+        return index.image_keys[0]
+    raise VivaError(
+        f"dataset {where}: cannot choose the observation (no {OBS_STATE!r}, image keys {list(index.image_keys)}); "
+        "set --dataset.obs_key"
+    )
+
+
+def state_stats(index: FrameIndex, key: str, chunk: int = 1 << 16) -> tuple[np.ndarray, np.ndarray]:
+    """Per-dimension mean and std of a state feature over every frame (float64 sums)."""
+    total = total_sq = None
+    for start in range(0, index.num_frames, chunk):
+        x = index.get(key, np.arange(start, min(start + chunk, index.num_frames))).astype(np.float64)
+        total = x.sum(0) if total is None else total + x.sum(0)
+        total_sq = (x * x).sum(0) if total_sq is None else total_sq + (x * x).sum(0)
+    mean = total / index.num_frames
+    std = np.sqrt(np.maximum(total_sq / index.num_frames - mean * mean, 0.0))
+    if not (np.all(np.isfinite(mean)) and np.all(np.isfinite(std))):
+        raise VivaError(f"dataset {_where(index)}: feature {key!r} contains NaN or inf: cannot normalise it")
+    return mean.astype(np.float32), std.astype(np.float32)
+
+
+# --- the batch stream ---------------------------------------------------------------------------
+
+
+def random_crop(images: np.ndarray, padding: int, rng: np.random.Generator) -> np.ndarray:
+    """Random crop with edge padding, an independent offset per image: (B, H, W, C) -> same shape."""
+    b, h, w, _ = images.shape
+    padded = np.pad(images, ((0, 0), (padding, padding), (padding, padding), (0, 0)), mode="edge")
+    dy, dx = rng.integers(0, 2 * padding + 1, size=(2, b))
+    rows = dy[:, None] + np.arange(h)  # (B, H)
+    cols = dx[:, None] + np.arange(w)  # (B, W)
+    return padded[np.arange(b)[:, None, None], rows[:, :, None], cols[:, None, :]]
+
+
+class BatchStream(IterableDataset):
+    """Yields whole sampled batches, forever; the batch for `step` depends only on (seed, rank, step).
+
+    A batch is {"frames": (4B, *obs) = [s; s'; s+; z], "reward_outcome", ..., "step"}. With W
+    workers, worker w produces steps start+1+w, start+1+w+W, ...; the DataLoader returns them
+    in step order.
+    """
+
+    def __init__(self, index: FrameIndex, sampler: ICVFSampler, obs_key: str, batch_size: int, seed: int,
+                 rank: int = 0, start_step: int = 0, crop_padding: int = 0):
+        self.index, self.sampler, self.obs_key = index, sampler, obs_key
+        self.batch_size, self.seed, self.rank, self.start_step = batch_size, seed, rank, start_step
+        self.crop_padding = crop_padding if is_image_key(obs_key) else 0
+
+    def batch_at(self, step: int) -> dict[str, torch.Tensor | int]:
+        rng = np.random.default_rng([self.seed, self.rank, step])
+        ids = self.sampler.sample(self.batch_size, rng)
+        idx = np.concatenate([ids.obs, ids.next_obs, ids.outcome, ids.intent])
+        frames = self.index.get(self.obs_key, idx)  # one fetch for the four observations
+        if self.crop_padding:
+            frames = random_crop(frames, self.crop_padding, rng)
+        batch: dict[str, torch.Tensor | int] = {"frames": torch.from_numpy(np.ascontiguousarray(frames)), "step": step}
+        for name in ("reward_outcome", "mask_outcome", "reward_intent", "mask_intent"):
+            batch[name] = torch.from_numpy(getattr(ids, name))
+        return batch
+
+    def __iter__(self):
+        info = get_worker_info()
+        worker, num_workers = (info.id, info.num_workers) if info is not None else (0, 1)
+        step = self.start_step + 1 + worker
+        while True:
+            yield self.batch_at(step)
+            step += num_workers
+
+
+def batch_to_device(batch: dict, device: torch.device) -> dict[str, torch.Tensor]:
+    frames = batch["frames"].to(device, non_blocking=True)
+    out = dict(zip(("obs", "next_obs", "outcome", "intent"), frames.chunk(4)))
+    for name in ("reward_outcome", "mask_outcome", "reward_intent", "mask_intent"):
+        out[name] = batch[name].to(device, non_blocking=True)
+    return out
+
+
+def make_loader(stream: BatchStream, num_workers: int, pin_memory: bool) -> DataLoader:
+    return DataLoader(stream, batch_size=None, num_workers=num_workers, pin_memory=pin_memory,
+                      prefetch_factor=4 if num_workers > 0 else None)
+
+
+# --- checkpoints --------------------------------------------------------------------------------
+
+
+def _rng_state() -> dict:
+    np_state = np.random.get_state(legacy=False)
+    return {
+        "python": random.getstate(),
+        "numpy": {**np_state, "state": {"key": np_state["state"]["key"].tolist(), "pos": np_state["state"]["pos"]}},
+        "torch": torch.get_rng_state(),
+        "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else [],
+    }
+
+
+def _set_rng_state(state: dict) -> None:
+    random.setstate(state["python"])
+    np_state = state["numpy"]
+    np.random.set_state({**np_state, "state": {"key": np.asarray(np_state["state"]["key"], dtype=np.uint32),
+                                               "pos": np_state["state"]["pos"]}})
+    torch.set_rng_state(state["torch"])
+    if state["cuda"] and torch.cuda.is_available():
+        torch.cuda.set_rng_state_all(state["cuda"])
+
+
+def _tensors(module: torch.nn.Module) -> dict[str, torch.Tensor]:
+    return {k: v.detach().cpu().contiguous() for k, v in module.state_dict().items()}
+
+
+def save_checkpoint(output_dir: Path, step: int, model: ICVFValue, target: ICVFValue,
+                    optimizer: torch.optim.Optimizer, cfg: TrainConfig) -> Path:
+    root = output_dir / CHECKPOINTS_DIR
+    root.mkdir(parents=True, exist_ok=True)
+    final, tmp = root / f"{step:09d}", root / f".tmp-{step:09d}"
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir()
+    save_file(_tensors(model), tmp / "model.safetensors")
+    save_file(_tensors(target), tmp / "target.safetensors")
+    torch.save(optimizer.state_dict(), tmp / "optimizer.pt")
+    torch.save(_rng_state(), tmp / "rng.pt")
+    (tmp / "model_config.json").write_text(json.dumps(model_config_to_dict(model.config), indent=2))
+    (tmp / "state.json").write_text(json.dumps({"step": step}))
+    with open(tmp / CONFIG_FILE, "w") as f:
+        draccus.dump(cfg, f)
+    if final.exists():  # the same step written again (a resumed run): replace it
+        shutil.rmtree(final)
+    os.replace(tmp, final)
+    link_tmp = root / f".{LAST_LINK}.tmp"
+    link_tmp.unlink(missing_ok=True)
+    link_tmp.symlink_to(final.name)
+    os.replace(link_tmp, root / LAST_LINK)
+    return final
+
+
+def last_checkpoint(output_dir: Path) -> Path | None:
+    link = output_dir / CHECKPOINTS_DIR / LAST_LINK
+    return link.resolve() if link.exists() else None
+
+
+def load_checkpoint(ckpt: Path) -> tuple[int, ICVFValue, ICVFValue, dict, dict]:
+    """(step, model, target, optimizer state, rng state) of a checkpoint folder."""
+    model_cfg = model_config_from_dict(json.loads((ckpt / "model_config.json").read_text()))
+    model, target = ICVFValue(model_cfg), ICVFValue(model_cfg)
+    model.load_state_dict(load_file(ckpt / "model.safetensors"))
+    target.load_state_dict(load_file(ckpt / "target.safetensors"))
+    optim_state = torch.load(ckpt / "optimizer.pt", weights_only=True)
+    rng_state = torch.load(ckpt / "rng.pt", weights_only=True)
+    step = json.loads((ckpt / "state.json").read_text())["step"]
+    return step, model, target, optim_state, rng_state
+
+
+def save_final(output_dir: Path, model: ICVFValue) -> Path:
+    final, tmp = output_dir / FINAL_DIR, output_dir / f".{FINAL_DIR}.tmp"
+    shutil.rmtree(tmp, ignore_errors=True)
+    model.save_pretrained(tmp)
+    if final.exists():
+        shutil.rmtree(final)
+    os.replace(tmp, final)
+    return final
+
+
+# --- a cheap in-training diagnostic -------------------------------------------------------------
+
+
+def episode_value_spearman(model: ICVFValue, index: FrameIndex, obs_key: str, num_episodes: int, seed: int,
+                           max_frames: int = 128) -> float:
+    """Mean over episodes of the rank correlation of V(s_t, g) with t, g the episode's last frame
+    (V should rise toward the goal). Same episodes every call (fixed seed)."""
+    from scipy.stats import spearmanr
+
+    ends = np.flatnonzero(index.dones)
+    starts = np.concatenate([[0], ends[:-1] + 1])
+    long_enough = np.flatnonzero(ends - starts >= 3)
+    if len(long_enough) == 0:
+        return float("nan")
+    rng = np.random.default_rng(seed)
+    chosen = rng.choice(long_enough, size=min(num_episodes, len(long_enough)), replace=False)
+    rhos = []
+    for e in chosen:
+        t = np.unique(np.linspace(starts[e], ends[e], min(max_frames, ends[e] - starts[e] + 1)).astype(np.int64))
+        s = index.get(obs_key, t)
+        g = index.get(obs_key, np.array([ends[e]]))
+        v = model.value(s, g).float().cpu().numpy()
+        rhos.append(spearmanr(v, t).statistic)
+    return float(np.nanmean(rhos))
+
+
+# --- training -----------------------------------------------------------------------------------
+
+
+def _flat(d: dict, prefix: str = "") -> dict:
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out.update(_flat(v, f"{prefix}{k}/"))
+        else:
+            out[f"{prefix}{k}"] = v if isinstance(v, (int, float, str, bool)) else str(v)
+    return out
+
+
+def _tracker_name(key: str) -> str:
+    """CleanRL-style metric names: charts/SPS, losses/icvf_loss, values/v_mean, eval/..."""
+    if key == "steps_per_s":
+        return "charts/SPS"
+    if key.startswith("loss"):
+        return f"losses/icvf_{key}"
+    if key.startswith("eval_"):
+        return f"eval/{key[len('eval_'):]}"
+    return f"values/{key}"
+
+
+def _read_log(path: Path, up_to_step: int) -> list[str]:
+    if not path.exists():
+        return []
+    return [line for line in path.read_text().splitlines() if line and json.loads(line)["step"] <= up_to_step]
+
+
+def make_optimizer(model: torch.nn.Module, cfg: TrainConfig) -> torch.optim.Adam:
+    """Adam (icvf.md); the fused kernel (one pass over all parameters) on CPU and CUDA."""
+    fused = next(model.parameters()).device.type in ("cpu", "cuda")
+    return torch.optim.Adam(model.parameters(), lr=cfg.optimizer.lr, eps=cfg.optimizer.eps, fused=fused)
+
+
+def update_step(accelerator, model, target: ICVFValue, optimizer, batch: dict[str, torch.Tensor],
+                cfg: TrainConfig, loss_fn=icvf_loss) -> tuple[float, dict | None]:
+    """One ICVF update: loss, backward, Adam step, Polyak target update.
+
+    Returns (loss value, metrics); metrics is None when the loss is not finite on some process,
+    in which case nothing was updated. `loss_fn` is icvf_loss or its torch.compile'd version."""
+    with accelerator.autocast():
+        loss, metrics = loss_fn(model, target, batch, cfg.icvf)
+    loss_value = loss.item()
+    finite = math.isfinite(loss_value)
+    if accelerator.num_processes > 1:  # every process stops together
+        finite = bool(accelerator.reduce(torch.tensor(float(finite), device=accelerator.device), "min").item())
+    if not finite:
+        return loss_value, None
+    optimizer.zero_grad(set_to_none=True)
+    accelerator.backward(loss)
+    if cfg.optimizer.grad_clip_norm is not None:
+        accelerator.clip_grad_norm_(model.parameters(), cfg.optimizer.grad_clip_norm)
+    optimizer.step()
+    polyak_update(target, accelerator.unwrap_model(model), cfg.icvf.tau)
+    return loss_value, metrics
+
+
+def train(cfg: TrainConfig, index: FrameIndex | None = None) -> dict:
+    """Train an ICVF value; returns the final metrics (also written to output_dir/metrics.json)."""
+    from accelerate import Accelerator
+    from accelerate.state import AcceleratorState
+    from accelerate.utils import set_seed
+
+    out = Path(cfg.output_dir)
+    if cfg.torch_threads:
+        torch.set_num_threads(cfg.torch_threads)
+    # train() may run several times in one process (tests, sweeps) with another mixed precision:
+    # start from a fresh accelerate state (the distributed PartialState is kept).
+    AcceleratorState._reset_state()
+    accelerator = Accelerator(
+        mixed_precision=cfg.mixed_precision,
+        log_with=None if cfg.tracker == "none" else cfg.tracker,
+        project_dir=str(out),
+    )
+    main = accelerator.is_main_process
+
+    resume_from = last_checkpoint(out) if cfg.resume else None
+    if cfg.resume and resume_from is None:
+        raise VivaError(f"--resume=true but {out / CHECKPOINTS_DIR / LAST_LINK} does not exist")
+    if not cfg.resume and (out / CHECKPOINTS_DIR).is_dir() and any((out / CHECKPOINTS_DIR).iterdir()):
+        raise VivaError(f"{out} already holds checkpoints: pass --resume=true to continue that run, or choose "
+                        "another --output_dir")
+
+    # Data: the index, the observation, the sampler.
+    index = index if index is not None else open_index(cfg)
+    obs_key = resolve_obs_key(index, cfg.dataset.obs_key)
+    sampler = ICVFSampler(index.dones, cfg.icvf, segments=index.dataset_of_frame, weights=cfg.dataset.weights)
+    obs_shape = list(index.get(obs_key, np.array([0])).shape[1:])
+    if cfg.optimizer.batch_size % accelerator.num_processes:
+        raise VivaError(f"optimizer.batch_size {cfg.optimizer.batch_size} does not split over "
+                        f"{accelerator.num_processes} processes")
+    batch_size = cfg.optimizer.batch_size // accelerator.num_processes
+
+    # Model and target: from the last checkpoint, from a pretrained value, or new.
+    set_seed(cfg.seed)
+    start_step, optim_state, rng_state = 0, None, None
+    if resume_from is not None:
+        start_step, model, target, optim_state, rng_state = load_checkpoint(resume_from)
+        log.info("resuming %s from step %d", out, start_step)
+    else:
+        if cfg.init_from is not None:
+            model = ICVFValue.from_pretrained(cfg.init_from)
+            if model.config.obs_key != obs_key or list(model.config.obs_shape) != obs_shape:
+                raise VivaError(f"init_from {cfg.init_from} reads {model.config.obs_key!r} {model.config.obs_shape}, "
+                                f"but this dataset's observation is {obs_key!r} {obs_shape}")
+            if cfg.reset_heads:
+                model.reset_heads()
+            log.info("initialised from %s (its architecture and normalisation; --model is ignored)", cfg.init_from)
+        else:
+            model = ICVFValue(dataclasses.replace(cfg.model, obs_key=obs_key, obs_shape=obs_shape))
+            if not model.is_image:
+                model.set_normalization(*state_stats(index, obs_key))
+        target = copy.deepcopy(model)
+    target.requires_grad_(False)
+
+    device = accelerator.device
+    model.to(device)
+    target.to(device)
+    optimizer = make_optimizer(model, cfg)
+    if optim_state is not None:
+        optimizer.load_state_dict(optim_state)
+    if rng_state is not None:
+        _set_rng_state(rng_state)
+    model, optimizer = accelerator.prepare(model, optimizer)
+    unwrapped: ICVFValue = accelerator.unwrap_model(model)
+
+    # Outputs: the config, the loss log (cut back to the checkpoint when resuming), trackers.
+    log_path = out / LOG_FILE
+    if main:
+        out.mkdir(parents=True, exist_ok=True)
+        with open(out / CONFIG_FILE, "w") as f:
+            draccus.dump(cfg, f)
+        log_path.write_text("".join(line + "\n" for line in _read_log(log_path, start_step)))
+    if cfg.tracker != "none":
+        init_kwargs = {"wandb": {"dir": str(out)}} if cfg.tracker == "wandb" else {}
+        accelerator.init_trackers("icvf", config=_flat(draccus.encode(cfg)), init_kwargs=init_kwargs)
+
+    stream = BatchStream(index, sampler, obs_key, batch_size, cfg.seed, accelerator.process_index, start_step,
+                         cfg.crop_padding)
+    batches = iter(make_loader(stream, cfg.num_workers, pin_memory=device.type == "cuda"))
+
+    loss_fn = torch.compile(icvf_loss) if cfg.compile else icvf_loss
+
+    pbar = tqdm(total=cfg.steps, initial=start_step, desc="icvf", dynamic_ncols=True,
+                disable=not accelerator.is_local_main_process)
+    t_start = t_log = time.perf_counter()
+    window: list[float] = []
+    last_record: dict = {}
+    saved = resume_from
+    for step in range(start_step + 1, cfg.steps + 1):
+        batch = next(batches)
+        assert batch["step"] == step, f"batch stream out of order: got {batch['step']} at step {step}"
+        loss_value, metrics = update_step(accelerator, model, target, optimizer,
+                                          batch_to_device(batch, device), cfg, loss_fn)
+        if metrics is None:
+            pbar.close()
+            accelerator.end_training()
+            raise NonFiniteLossError(step, loss_value, saved)
+        window.append(loss_value)
+        pbar.update(1)
+
+        if step % cfg.log_every == 0 or step == cfg.steps:
+            now = time.perf_counter()
+            record = {"step": step, "loss": loss_value, "loss_avg": float(np.mean(window)),
+                      **{k: v.item() for k, v in metrics.items() if k != "loss"},
+                      "steps_per_s": len(window) / (now - t_log)}
+            if cfg.eval.every and step % cfg.eval.every == 0:
+                record["eval_episode_spearman"] = episode_value_spearman(
+                    unwrapped, index, obs_key, cfg.eval.num_episodes, cfg.seed)
+            window, t_log, last_record = [], now, record
+            accelerator.log({_tracker_name(k): v for k, v in record.items() if k != "step"}, step=step)
+            if main:
+                with open(log_path, "a") as f:
+                    f.write(json.dumps(record) + "\n")
+            pbar.set_postfix(loss=f"{record['loss_avg']:.4f}", sps=f"{record['steps_per_s']:.1f}")
+
+        if step % cfg.save_every == 0 or step == cfg.steps:
+            if main:
+                saved = save_checkpoint(out, step, unwrapped, target, optimizer, cfg)
+            accelerator.wait_for_everyone()
+    pbar.close()
+    wall = time.perf_counter() - t_start
+
+    metrics_out = {
+        "steps": cfg.steps,
+        "start_step": start_step,
+        "final_loss": last_record.get("loss_avg"),
+        "steps_per_s": (cfg.steps - start_step) / wall if wall > 0 else None,
+        "wall_time_s": wall,
+        "obs_key": obs_key,
+        "model_type": unwrapped.config.type,
+        "final_dir": str(out / FINAL_DIR),
+    }
+    if main:
+        save_final(out, unwrapped)
+        (out / METRICS_FILE).write_text(json.dumps(metrics_out, indent=2))
+    accelerator.wait_for_everyone()
+    accelerator.end_training()
+    return metrics_out

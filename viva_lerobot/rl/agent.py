@@ -1,0 +1,265 @@
+"""SAC-RLPD: soft actor-critic with the design choices that let it learn from prior data online.
+
+One `update` call is one environment step's worth of learning (rlpd.md): the batch holds
+`batch_size * utd_ratio` transitions, the critic takes `utd_ratio` steps on consecutive slices
+of it (a fresh random subset of target heads for each step's min, a Polyak update after each),
+then the actor and the temperature take ONE step each on the last slice.
+
+The losses are small pure functions below (`critic_target`, `critic_loss`, `actor_loss`,
+`temperature_loss`) so a reader can check each against the paper in one place.
+"""
+
+from __future__ import annotations
+
+import copy
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, fields
+
+import numpy as np
+import torch
+from torch import nn
+
+from viva_lerobot.rl.networks import CriticEnsemble, TanhGaussianActor
+from viva_lerobot.rl.replay import ACTION_CLIP, ACTIONS, MASKS, NEXT_OBSERVATIONS, OBSERVATIONS, REWARDS
+
+# A reward hook: (observations, next_observations, rewards) -> shaped rewards, all (B, ...) tensors.
+RewardFn = Callable[[torch.Tensor, torch.Tensor, torch.Tensor], torch.Tensor]
+
+
+@dataclass
+class SACRLPDConfig:
+    num_critics: int = 10  # E: the critic ensemble's size
+    critic_subset: int = 2  # K: heads in the target's min (1 for antmaze and pixel tasks)
+    hidden_dims: tuple[int, ...] = (256, 256)  # (256, 256, 256) for antmaze
+    lr: float = 3e-4  # Adam, the same for actor, critic and temperature
+    gamma: float = 0.99
+    tau: float = 0.005  # Polyak rate of the target critics, applied after every critic step
+    init_temperature: float = 1.0
+    target_entropy: float | None = None  # None: -|A| / 2
+    backup_entropy: bool = True  # subtract gamma * mask * alpha * log pi(a'|s') in the target (off for antmaze)
+    utd_ratio: int = 1  # G: critic steps per env step (20 for antmaze)
+    batch_size: int = 256  # per critic step; an update consumes batch_size * utd_ratio transitions
+    action_clip: float = ACTION_CLIP  # prior-data actions are clipped to +-this (replay.OfflineData)
+    bf16: bool = False  # critics' inner hidden layers in bfloat16 (fast on AMX CPUs); weights stay float32
+    seed: int = 0
+
+    @classmethod
+    def antmaze(cls, **overrides) -> SACRLPDConfig:
+        """rlpd.md's antmaze settings: UTD 20, three 256 layers, K = 1, no backup entropy."""
+        settings = {"utd_ratio": 20, "hidden_dims": (256, 256, 256), "critic_subset": 1, "backup_entropy": False}
+        return cls(**{**settings, **overrides})
+
+
+# --------------------------------------------------------------------------- the losses
+def critic_target(next_q: torch.Tensor, rewards: torch.Tensor, masks: torch.Tensor,
+                  next_log_probs: torch.Tensor, gamma: float, alpha: torch.Tensor,
+                  backup_entropy: bool) -> torch.Tensor:
+    """y = r + gamma * mask * min_k Qbar_k(s', a') [- gamma * mask * alpha * log pi(a'|s')].
+
+    next_q: (K, B), the K sampled target heads at (s', a'), a' ~ pi(s').
+    """
+    target = rewards + gamma * masks * next_q.min(dim=0).values
+    if backup_entropy:
+        target = target - gamma * masks * alpha * next_log_probs
+    return target
+
+
+def critic_loss(q: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """Mean over heads and batch of (Q_k(s, a) - y)^2; q: (E, B), target: (B,)."""
+    return (q - target).pow(2).mean()
+
+
+def actor_loss(log_probs: torch.Tensor, q: torch.Tensor, alpha: torch.Tensor) -> torch.Tensor:
+    """mean(alpha * log pi(a|s) - mean_k Q_k(s, a)), a ~ pi(s): the mean over ALL heads, not the min."""
+    return (alpha * log_probs - q.mean(dim=0)).mean()
+
+
+def temperature_loss(log_alpha: torch.Tensor, entropy: torch.Tensor, target_entropy: float) -> torch.Tensor:
+    """alpha * (H - H_target): descending it raises alpha when the entropy is below the target."""
+    return log_alpha.exp() * (entropy - target_entropy)
+
+
+# --------------------------------------------------------------------------- the agent
+class SACRLPD:
+    """The learner; `act` for env stepping, `update` for one env step's worth of learning."""
+
+    def __init__(self, obs_dim: int, action_dim: int, cfg: SACRLPDConfig | None = None,
+                 device: str | torch.device = "cpu"):
+        self.cfg = cfg = cfg or SACRLPDConfig()
+        if not 1 <= cfg.critic_subset <= cfg.num_critics:
+            raise ValueError(f"critic_subset must be in [1, {cfg.num_critics}], got {cfg.critic_subset}")
+        self.obs_dim, self.action_dim = obs_dim, action_dim
+        self.device = torch.device(device)
+        self.generator = torch.Generator(self.device).manual_seed(cfg.seed)  # action noise and subsets
+        with torch.random.fork_rng(devices=[]):  # seeded initial weights, global RNG left alone
+            torch.manual_seed(cfg.seed)
+            self.actor = TanhGaussianActor(obs_dim, action_dim, cfg.hidden_dims).to(self.device)
+            hidden_dtype = torch.bfloat16 if cfg.bf16 else torch.float32
+            self.critic = CriticEnsemble(obs_dim, action_dim, cfg.hidden_dims, cfg.num_critics,
+                                         hidden_dtype).to(self.device)
+        self.target_critic = copy.deepcopy(self.critic).requires_grad_(False)
+        self.log_alpha = nn.Parameter(torch.tensor(float(np.log(cfg.init_temperature)), device=self.device))
+        self.target_entropy = cfg.target_entropy if cfg.target_entropy is not None else -action_dim / 2
+
+        self.actor_opt = _adam(self.actor.parameters(), cfg.lr)
+        self.critic_opt = _adam(self.critic.parameters(), cfg.lr)
+        self.temperature_opt = _adam([self.log_alpha], cfg.lr)
+        self._critic_params = list(self.critic.parameters())
+        self._target_params = list(self.target_critic.parameters())
+
+    # ----------------------------------------------------------------------- acting
+    @property
+    def alpha(self) -> torch.Tensor:
+        return self.log_alpha.detach().exp()
+
+    @torch.no_grad()
+    def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
+        """Action(s) for one observation (obs_dim,) or a batch (N, obs_dim), as float32 numpy."""
+        x = torch.as_tensor(np.asarray(obs), dtype=torch.float32, device=self.device)
+        single = x.dim() == 1
+        x = x[None] if single else x
+        actions = self.actor.deterministic(x) if deterministic else self.actor.sample(x, self.generator)[0]
+        actions = actions.float().cpu().numpy()
+        return actions[0] if single else actions
+
+    # ----------------------------------------------------------------------- one step of each loss
+    def draw_subset(self) -> torch.Tensor | None:
+        """K distinct target heads for the min, drawn anew at every critic step (None: all heads)."""
+        if self.cfg.critic_subset == self.cfg.num_critics:
+            return None
+        perm = torch.randperm(self.cfg.num_critics, generator=self.generator, device=self.device)
+        return perm[: self.cfg.critic_subset]
+
+    @torch.no_grad()
+    def compute_critic_target(self, rewards, masks, next_obs, next_actions, next_log_probs,
+                              members: torch.Tensor | None) -> torch.Tensor:
+        next_q = self.target_critic(next_obs, next_actions, members)
+        return critic_target(next_q, rewards, masks, next_log_probs, self.cfg.gamma, self.alpha,
+                             self.cfg.backup_entropy)
+
+    def critic_step(self, obs, actions, rewards, masks, next_obs, next_actions, next_log_probs) -> torch.Tensor:
+        members = self.draw_subset()
+        target = self.compute_critic_target(rewards, masks, next_obs, next_actions, next_log_probs, members)
+        loss = critic_loss(self.critic(obs, actions), target)
+        self.critic_opt.zero_grad(set_to_none=True)
+        loss.backward()
+        self.critic_opt.step()
+        # Polyak: Qbar <- (1 - tau) * Qbar + tau * Q, after every critic step.
+        torch._foreach_lerp_(self._target_params, self._critic_params, self.cfg.tau)
+        return loss.detach()
+
+    def compute_actor_loss(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The actor loss and the policy's entropy estimate -mean(log pi) (detached)."""
+        actions, log_probs = self.actor.sample(obs, self.generator)
+        q = self.critic(obs, actions, param_grads=False)  # the actor step trains only the actor
+        return actor_loss(log_probs, q, self.alpha), -log_probs.detach().mean()
+
+    def actor_step(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        loss, entropy = self.compute_actor_loss(obs)
+        self.actor_opt.zero_grad(set_to_none=True)
+        loss.backward()
+        self.actor_opt.step()
+        return loss.detach(), entropy
+
+    def temperature_step(self, entropy: torch.Tensor) -> torch.Tensor:
+        loss = temperature_loss(self.log_alpha, entropy, self.target_entropy)
+        self.temperature_opt.zero_grad(set_to_none=True)
+        loss.backward()
+        self.temperature_opt.step()
+        return loss.detach()
+
+    # ----------------------------------------------------------------------- one env step of learning
+    def update(self, batch: dict[str, torch.Tensor], reward_fn: RewardFn | None = None,
+               return_metrics: bool = False) -> dict[str, float]:
+        """G critic steps on G slices of the batch, then one actor and one temperature step.
+
+        batch: `observations`, `actions`, `rewards`, `next_observations`, `masks` with
+        batch_size * utd_ratio rows (see replay.sample_symmetric). `reward_fn`, when given,
+        shapes the rewards at update time (e.g. the ViVa term from a frozen value); it is applied
+        once to the whole batch, the same as per slice since the value is frozen. Metrics are
+        turned into Python floats only when `return_metrics` is set (no per-step sync otherwise).
+        """
+        cfg = self.cfg
+        b = {k: v.to(self.device, non_blocking=True) for k, v in batch.items()}
+        obs, actions, next_obs = b[OBSERVATIONS], b[ACTIONS], b[NEXT_OBSERVATIONS]
+        rewards, masks = b[REWARDS].float().reshape(-1), b[MASKS].float().reshape(-1)
+        n = cfg.batch_size
+        if rewards.shape[0] != n * cfg.utd_ratio:
+            raise ValueError(f"batch has {rewards.shape[0]} rows, expected batch_size * utd_ratio = "
+                             f"{n} * {cfg.utd_ratio}")
+        if reward_fn is not None:
+            with torch.no_grad():
+                rewards = reward_fn(obs, next_obs, rewards).float().reshape(-1)
+
+        # a' ~ pi(s') for all G slices in one pass: the actor does not change during the critic steps.
+        with torch.no_grad():
+            next_actions, next_log_probs = self.actor.sample(next_obs, self.generator)
+
+        critic_losses = []
+        for i in range(cfg.utd_ratio):  # UTD: G critic steps on G consecutive slices
+            s = slice(i * n, (i + 1) * n)
+            critic_losses.append(self.critic_step(obs[s], actions[s], rewards[s], masks[s], next_obs[s],
+                                                  next_actions[s], next_log_probs[s]))
+        last = slice((cfg.utd_ratio - 1) * n, cfg.utd_ratio * n)
+        actor_loss_value, entropy = self.actor_step(obs[last])  # ONE actor step on the last slice
+        temp_loss_value = self.temperature_step(entropy)  # ONE temperature step on the last slice
+
+        if not return_metrics:
+            return {}
+        return {
+            "critic_loss": torch.stack(critic_losses).mean().item(),
+            "actor_loss": actor_loss_value.item(),
+            "temperature_loss": temp_loss_value.item(),
+            "temperature": self.alpha.item(),
+            "entropy": entropy.item(),
+            "reward_mean": rewards.mean().item(),
+        }
+
+    # ----------------------------------------------------------------------- checkpoints
+    def state_dict(self) -> dict:
+        """Tensors and plain types only: loadable with torch.load(weights_only=True)."""
+        return {
+            "config": asdict(self.cfg),
+            "obs_dim": self.obs_dim,
+            "action_dim": self.action_dim,
+            "actor": self.actor.state_dict(),
+            "critic": self.critic.state_dict(),
+            "target_critic": self.target_critic.state_dict(),
+            "log_alpha": self.log_alpha.detach().clone(),
+            "actor_opt": self.actor_opt.state_dict(),
+            "critic_opt": self.critic_opt.state_dict(),
+            "temperature_opt": self.temperature_opt.state_dict(),
+            "generator": self.generator.get_state(),
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        if (state["obs_dim"], state["action_dim"]) != (self.obs_dim, self.action_dim):
+            raise ValueError(f"checkpoint is for dims {(state['obs_dim'], state['action_dim'])}, "
+                             f"agent has {(self.obs_dim, self.action_dim)}")
+        self.actor.load_state_dict(state["actor"])
+        self.critic.load_state_dict(state["critic"])
+        self.target_critic.load_state_dict(state["target_critic"])
+        with torch.no_grad():
+            self.log_alpha.copy_(state["log_alpha"])
+        self.actor_opt.load_state_dict(state["actor_opt"])
+        self.critic_opt.load_state_dict(state["critic_opt"])
+        self.temperature_opt.load_state_dict(state["temperature_opt"])
+        self.generator.set_state(state["generator"])
+
+    @classmethod
+    def from_state_dict(cls, state: dict, device: str | torch.device = "cpu") -> SACRLPD:
+        known = {f.name for f in fields(SACRLPDConfig)}
+        config = {k: v for k, v in state["config"].items() if k in known}
+        config["hidden_dims"] = tuple(config["hidden_dims"])
+        agent = cls(state["obs_dim"], state["action_dim"], SACRLPDConfig(**config), device)
+        agent.load_state_dict(state)
+        return agent
+
+
+def _adam(params, lr: float) -> torch.optim.Adam:
+    """Adam with the fused kernel where this torch has it for the device, else the foreach one."""
+    params = list(params)
+    try:
+        return torch.optim.Adam(params, lr=lr, fused=True)
+    except (RuntimeError, TypeError):
+        return torch.optim.Adam(params, lr=lr, foreach=True)
