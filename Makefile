@@ -9,8 +9,8 @@ env:
 	@bash scripts/env.sh >/dev/null
 
 demo:
-	@V=$$(bash scripts/env.sh) && $$V/bin/viva-convert --source.type=pointmaze --source.corrupt=true \
-		--repo_id=local/pointmaze_medium_corrupt --root=$(OUT)/pointmaze_medium_corrupt --overwrite=true
+	@V=$$(bash scripts/env.sh) && $$V/bin/viva-convert --config_path=recipes/data_pointmaze_medium_corrupt.yaml \
+		--root=$(OUT)/pointmaze_medium_corrupt --overwrite=true
 
 test:
 	@V=$$(bash scripts/env.sh) && $$V/bin/python -m pytest -q

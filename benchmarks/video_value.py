@@ -1,8 +1,8 @@
 """Value curves of an image ICVF on the shared real videos: leave-one-out, and transfer in miniature.
 
-    python benchmarks/video_value.py                           # leave-one-out on the 4 robot demos (~10 min)
-    python benchmarks/video_value.py --held_out='[push_bottle]' # one held-out demo (~3 min)
-    python benchmarks/video_value.py --transfer=true           # + the pre-training ablation (~8 min more)
+    python benchmarks/video_value.py                           # leave-one-out on the 4 robot demos (~18 min)
+    python benchmarks/video_value.py --held_out='[push_bottle]' # one held-out demo (~5 min)
+    python benchmarks/video_value.py --transfer=true           # + the pre-training ablation (~15 min more)
     python benchmarks/video_value.py --loo=false --transfer=true --output_dir=runs/vv  # keep models and plots
 
 Prints ONE JSON line (everything else goes to stderr).
@@ -20,9 +20,12 @@ then fine-tune on 1 or 2 robot demos (two data sizes) with `--init_from` the pre
 and from scratch with the same number of steps; the figure is the mean rank correlation on the
 two demos that no run saw.
 
-Sizing (2 shared cores): the recipe's D4PG encoder (32-64-128-256) costs about 0.35 s a step
-on one core; `channels` = 16-32-64-64 costs about 0.11 s (3x less) and learns the same curves
-here, so it is the default, with one torch thread (two threads on two busy cores are slower).
+Sizing (2 cores shared with other work): the recipe's D4PG encoder (32-64-128-256) costs about
+0.35 s a step of batch 64 on one core; `channels` = 16-32-64-64 costs 0.11 s, and 0.05 s at batch
+32, with one torch thread (two threads on two busy cores are several times slower). What the
+curves need is steps: at 500 steps a held-out demo's curve is still mostly noise (pickplace_melon
+-0.78), by 1500-2000 steps it has settled, so the defaults are 2000 steps of batch 32 (4-5 min
+a held-out demo here, about 18 min for all four; `--held_out` picks fewer).
 """
 
 from __future__ import annotations
@@ -58,11 +61,12 @@ class BenchConfig:
     size: int = 64
     loo: bool = True  # the leave-one-out check
     held_out: list[str] = field(default_factory=lambda: list(DEMOS))
-    steps: int = 500  # pre-training steps of each leave-one-out value
+    steps: int = 2000  # pre-training steps of each leave-one-out value
     transfer: bool = False  # the pre-training ablation
-    pretrain_steps: int = 500  # transfer: pre-training on the generic videos
-    finetune_steps: int = 300  # transfer: fine-tuning (and training from scratch) on 1 or 2 demos
+    pretrain_steps: int = 2000  # transfer: pre-training on the generic videos
+    finetune_steps: int = 1000  # transfer: fine-tuning (and training from scratch) on 1 or 2 demos
     channels: list[int] | None = field(default_factory=lambda: [16, 32, 64, 64])  # None: the recipe's encoder
+    batch_size: int | None = 32  # None: the recipe's (64)
     torch_threads: int = 1
     untrained_seeds: int = 10
     seed: int = 0
@@ -116,6 +120,8 @@ class Bench:
                 f"--dataset.cache_dir={self.work / 'cache'}"]  # the run's own frame cache
         if self.cfg.channels:
             args.append(f"--model.encoder.channels={json.dumps(self.cfg.channels)}")
+        if self.cfg.batch_size:
+            args.append(f"--optimizer.batch_size={self.cfg.batch_size}")
         if init_from is not None:
             args.append(f"--init_from={init_from}")
         cfg = draccus.parse(config_class=TrainConfig, config_path=str(self.cfg.recipe), args=args)
@@ -219,6 +225,7 @@ def run(cfg: BenchConfig) -> dict:
                 result["transfer"] = bench.transfer()
     result["settings"] = {"recipe": str(cfg.recipe.relative_to(ROOT) if cfg.recipe.is_relative_to(ROOT) else cfg.recipe),
                           "fps": cfg.fps, "size": cfg.size, "channels": cfg.channels,
+                          "batch_size": cfg.batch_size,
                           "torch_threads": cfg.torch_threads, "seed": cfg.seed}
     result["wall_s"] = round(time.perf_counter() - start, 1)
     return result
