@@ -32,7 +32,6 @@ import torch
 
 from viva_lerobot.features import OBS_IMAGE, OBS_STATE
 from viva_lerobot.icvf.config import ImpalaEncoderConfig, MonolithicConfig, OptimizerConfig, TrainConfig
-from viva_lerobot.icvf.loss import icvf_loss
 from viva_lerobot.icvf.model import ICVFValue
 from viva_lerobot.icvf.sampler import ICVFSampler
 from viva_lerobot.icvf.trainer import (
@@ -65,7 +64,7 @@ def image_setting(num_frames: int) -> tuple[TrainConfig, ArrayIndex]:
     return cfg, ArrayIndex({OBS_IMAGE: frames}, dones, name="synthetic-video")
 
 
-def measure(cfg: TrainConfig, index: ArrayIndex, seconds: float, num_workers: int) -> dict:
+def measure(cfg: TrainConfig, index: ArrayIndex, seconds: float, num_workers: int, rounds: int = 4) -> dict:
     from accelerate import Accelerator
     from accelerate.state import AcceleratorState
 
@@ -83,21 +82,27 @@ def measure(cfg: TrainConfig, index: ArrayIndex, seconds: float, num_workers: in
     sampler = ICVFSampler(index.dones, cfg.icvf)
     stream = BatchStream(index, sampler, obs_key, cfg.optimizer.batch_size, seed=0, crop_padding=cfg.crop_padding)
 
-    loss_fn = torch.compile(icvf_loss) if cfg.compile else icvf_loss
-
-    def run(next_batch) -> float:
-        for _ in range(5):  # warm-up (and compilation)
-            update_step(accelerator, model, target, optimizer, next_batch(), cfg, loss_fn)
+    def run(next_batch, duration: float) -> float:
         n, start = 0, time.perf_counter()
-        while time.perf_counter() - start < seconds:
-            update_step(accelerator, model, target, optimizer, next_batch(), cfg, loss_fn)
+        while time.perf_counter() - start < duration:
+            update_step(accelerator, model, target, optimizer, next_batch(), cfg)
             n += 1
         return n / (time.perf_counter() - start)
 
     fixed = batch_to_device(stream.batch_at(1), accelerator.device)
-    without = run(lambda: fixed)
     batches = iter(make_loader(stream, num_workers, pin_memory=accelerator.device.type == "cuda"))
-    with_pipeline = run(lambda: batch_to_device(next(batches), accelerator.device))
+    def from_pipeline():
+        return batch_to_device(next(batches), accelerator.device)
+
+    for _ in range(5):  # warm-up
+        update_step(accelerator, model, target, optimizer, from_pipeline(), cfg)
+    # Alternate the two modes in short rounds and take medians: on a shared machine the load
+    # changes over time, and both modes should see the same conditions.
+    without, with_pipeline = [], []
+    for _ in range(rounds):
+        without.append(run(lambda: fixed, seconds / rounds))
+        with_pipeline.append(run(from_pipeline, seconds / rounds))
+    without, with_pipeline = float(np.median(without)), float(np.median(with_pipeline))
     # The pipeline alone, in this process: what one batch costs to sample, fetch and crop.
     n, start = 0, time.perf_counter()
     while time.perf_counter() - start < min(seconds, 2.0):
@@ -113,25 +118,22 @@ def measure(cfg: TrainConfig, index: ArrayIndex, seconds: float, num_workers: in
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--seconds", type=float, default=10.0, help="measuring time per setting and mode")
+    parser.add_argument("--seconds", type=float, default=12.0, help="measuring time per setting and mode")
     parser.add_argument("--num_workers", type=int, default=None, help="DataLoader workers (default: the recipe's)")
     parser.add_argument("--mixed_precision", default="no", choices=["no", "bf16"])
     parser.add_argument("--threads", type=int, default=None, help="torch intra-op threads (default: torch's)")
-    parser.add_argument("--compile", action="store_true", help="torch.compile the loss (as --compile=true)")
     parser.add_argument("--only", choices=["state", "image"], default=None)
     args = parser.parse_args()
     if args.threads:
         torch.set_num_threads(args.threads)
 
     result: dict = {"device": "cuda" if torch.cuda.is_available() else "cpu", "cpu": platform.processor(),
-                    "torch_threads": torch.get_num_threads(), "mixed_precision": args.mixed_precision,
-                    "compile": args.compile}
+                    "torch_threads": torch.get_num_threads(), "mixed_precision": args.mixed_precision}
     for name, setting, frames in (("state", state_setting, 200_000), ("image", image_setting, 5_000)):
         if args.only and args.only != name:
             continue
         cfg, index = setting(frames)
         cfg.mixed_precision = args.mixed_precision
-        cfg.compile = args.compile
         workers = cfg.num_workers if args.num_workers is None else args.num_workers
         r = measure(cfg, index, args.seconds, workers)
         result[f"{name}_steps_per_s"] = round(r["steps_per_s"], 2)

@@ -3,8 +3,17 @@
 # The method's antmaze settings: monolithic V = MLP(concat[s, s+, z]), 2 heads of [512, 512, 512]
 # with LayerNorm, expectile 0.9, Polyak 0.005, goal mix 0.8/0.1/0.1, p_samegoal 0.5,
 # intent_sametraj, Adam lr 3e-4 eps 1e-8, batch 256.
-# Departure for the CPU budget: discount 0.99 (the method's antmaze uses 0.999; with 0.999 the
-# value needs ~10x more steps to propagate over the maze than a 10-minute CPU run gives).
+# Departures for the CPU budget (PointMaze data is 100 Hz: the median random pair is ~100 steps
+# apart, 175 at the 90th percentile):
+# - discount 0.99 (the method's antmaze: 0.999, a 1000-step horizon that needs far more steps to
+#   propagate than a 10-minute CPU run gives);
+# - Polyak rate 0.02 (the method: 0.005). Measured here on the generated data, Spearman of V with
+#   minus the BFS distance over random pairs after 2k / 4k / 6k steps: 0.26 / 0.37 / 0.40 with
+#   tau 0.005, 0.67 / 0.61 / 0.54 with tau 0.02;
+# - bf16 autocast: ~1.7x faster on this CPU (AMX); the value outputs stay float32. On a CPU
+#   without AMX / avx512_bf16 set --mixed_precision=no;
+# - num_workers 0: a state batch costs ~0.2 ms to sample in-process; a worker would compete for
+#   the 2 cores.
 #   viva-train --config_path=recipes/icvf_pointmaze_corrupt.yaml --dataset.root=R --output_dir=DIR
 dataset:
   obs_key: observation.state
@@ -18,7 +27,7 @@ model:
 icvf:
   discount: 0.99
   expectile: 0.9
-  tau: 0.005
+  tau: 0.02
   p_trajgoal: 0.8
   p_randomgoal: 0.1
   p_currgoal: 0.1
@@ -30,10 +39,11 @@ optimizer:
   lr: 3.0e-4
   eps: 1.0e-8
   batch_size: 256
-steps: 15000
+steps: 20000
 log_every: 250
 save_every: 2500
 eval:
   every: 2500
   num_episodes: 8
-num_workers: 1
+mixed_precision: bf16
+num_workers: 0

@@ -231,9 +231,6 @@ class TrainConfig:
     crop_padding: int = 0  # images: random crop with this much edge padding, per image (0: off)
     tracker: str = "tensorboard"
     torch_threads: int | None = None  # intra-op threads of the training process (None: torch's default)
-    # torch.compile the loss (online + target forwards): fuses the elementwise work, about 2x on
-    # CPU for the state recipe, after a one-off compilation of a minute or two.
-    compile: bool = False
 
     def __post_init__(self):
         if self.mixed_precision not in MIXED_PRECISION:

@@ -367,13 +367,13 @@ def make_optimizer(model: torch.nn.Module, cfg: TrainConfig) -> torch.optim.Adam
 
 
 def update_step(accelerator, model, target: ICVFValue, optimizer, batch: dict[str, torch.Tensor],
-                cfg: TrainConfig, loss_fn=icvf_loss) -> tuple[float, dict | None]:
+                cfg: TrainConfig) -> tuple[float, dict | None]:
     """One ICVF update: loss, backward, Adam step, Polyak target update.
 
     Returns (loss value, metrics); metrics is None when the loss is not finite on some process,
-    in which case nothing was updated. `loss_fn` is icvf_loss or its torch.compile'd version."""
+    in which case nothing was updated."""
     with accelerator.autocast():
-        loss, metrics = loss_fn(model, target, batch, cfg.icvf)
+        loss, metrics = icvf_loss(model, target, batch, cfg.icvf)
     loss_value = loss.item()
     finite = math.isfinite(loss_value)
     if accelerator.num_processes > 1:  # every process stops together
@@ -473,8 +473,6 @@ def train(cfg: TrainConfig, index: FrameIndex | None = None) -> dict:
                          cfg.crop_padding)
     batches = iter(make_loader(stream, cfg.num_workers, pin_memory=device.type == "cuda"))
 
-    loss_fn = torch.compile(icvf_loss) if cfg.compile else icvf_loss
-
     pbar = tqdm(total=cfg.steps, initial=start_step, desc="icvf", dynamic_ncols=True,
                 disable=not accelerator.is_local_main_process)
     t_start = t_log = time.perf_counter()
@@ -485,7 +483,7 @@ def train(cfg: TrainConfig, index: FrameIndex | None = None) -> dict:
         batch = next(batches)
         assert batch["step"] == step, f"batch stream out of order: got {batch['step']} at step {step}"
         loss_value, metrics = update_step(accelerator, model, target, optimizer,
-                                          batch_to_device(batch, device), cfg, loss_fn)
+                                          batch_to_device(batch, device), cfg)
         if metrics is None:
             pbar.close()
             accelerator.end_training()
