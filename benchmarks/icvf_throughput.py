@@ -9,8 +9,8 @@ Two settings, each run through the trainer's own `update_step` (loss, backward, 
 the trainer's BatchStream (sampler + frame fetch + crop) through its DataLoader, as `train`
 does. pipeline_fraction = 1 - with / without: the share of a step the pipeline costs.
 
-    python benchmarks/icvf_throughput.py                       # both, float32
-    python benchmarks/icvf_throughput.py --seconds 5 --mixed_precision bf16 --num_workers 0
+    python benchmarks/icvf_throughput.py --mixed_precision bf16   # both settings, bf16 autocast
+    python benchmarks/icvf_throughput.py --only state --num_workers 1 --threads 1
 
 Reference: the ICVF JAX reference code does 38-43 steps/s on this 2-core machine for the state
 setting (monolithic (512, 512, 512), 2 heads, batch 256, state dim 29).
@@ -119,7 +119,9 @@ def measure(cfg: TrainConfig, index: ArrayIndex, seconds: float, num_workers: in
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seconds", type=float, default=12.0, help="measuring time per setting and mode")
-    parser.add_argument("--num_workers", type=int, default=None, help="DataLoader workers (default: the recipe's)")
+    # 0: the pipeline runs in the training process; on 2 cores a worker process competes with the
+    # two compute threads (measured: state pipeline_fraction 0.02 inline, 0.21 with one worker).
+    parser.add_argument("--num_workers", type=int, default=0, help="DataLoader worker processes")
     parser.add_argument("--mixed_precision", default="no", choices=["no", "bf16"])
     parser.add_argument("--threads", type=int, default=None, help="torch intra-op threads (default: torch's)")
     parser.add_argument("--only", choices=["state", "image"], default=None)
@@ -134,7 +136,7 @@ def main() -> None:
             continue
         cfg, index = setting(frames)
         cfg.mixed_precision = args.mixed_precision
-        workers = cfg.num_workers if args.num_workers is None else args.num_workers
+        workers = args.num_workers
         r = measure(cfg, index, args.seconds, workers)
         result[f"{name}_steps_per_s"] = round(r["steps_per_s"], 2)
         result[f"{name}_steps_per_s_no_pipeline"] = round(r["steps_per_s_no_pipeline"], 2)

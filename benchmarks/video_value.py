@@ -1,8 +1,8 @@
 """Value curves of an image ICVF on the shared real videos: leave-one-out, and transfer in miniature.
 
-    python benchmarks/video_value.py                           # leave-one-out on the 4 robot demos (~18 min)
-    python benchmarks/video_value.py --held_out='[push_bottle]' # one held-out demo (~5 min)
-    python benchmarks/video_value.py --transfer=true           # + the pre-training ablation (~15 min more)
+    python benchmarks/video_value.py                           # leave-one-out on the 4 robot demos (~12 min)
+    python benchmarks/video_value.py --held_out='[push_bottle]' # one held-out demo (~3.5 min)
+    python benchmarks/video_value.py --transfer=true           # + the pre-training ablation (~10 min more)
     python benchmarks/video_value.py --loo=false --transfer=true --output_dir=runs/vv  # keep models and plots
 
 Prints ONE JSON line (everything else goes to stderr).
@@ -24,8 +24,9 @@ Sizing (2 cores shared with other work): the recipe's D4PG encoder (32-64-128-25
 0.35 s a step of batch 64 on one core; `channels` = 16-32-64-64 costs 0.11 s, and 0.05 s at batch
 32, with one torch thread (two threads on two busy cores are several times slower). What the
 curves need is steps: at 500 steps a held-out demo's curve is still mostly noise (pickplace_melon
--0.78), by 1500-2000 steps it has settled, so the defaults are 2000 steps of batch 32 (4-5 min
-a held-out demo here, about 18 min for all four; `--held_out` picks fewer).
+-0.78), by 1500-2000 steps it has settled, so the defaults are 2000 steps of batch 32 (about
+3 min a held-out demo here, 12 min for all four; `--held_out` picks fewer). Runs are
+deterministic: the same command gives the same figures on the same machine.
 """
 
 from __future__ import annotations

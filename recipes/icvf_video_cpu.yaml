@@ -38,4 +38,6 @@ eval:
   every: 1000
   num_episodes: 8
 crop_padding: 4
-num_workers: 1
+# The pipeline (sample, fetch, crop) costs ~16 ms a batch against ~200 ms a step: run it in the
+# training process, a worker would compete for the 2 cores.
+num_workers: 0

@@ -142,7 +142,7 @@ def test_options_goal_index_and_errors(tmp_path):
 @pytest.mark.slow
 def test_leave_one_out_value_curve_on_a_held_out_demo():
     """Pre-trained on the generic videos and three demos, V(s_t, last frame) rises along the fourth
-    (rank correlation with t >= 0.8), where untrained values do not. About 5 minutes on 2 shared cores."""
+    (rank correlation with t >= 0.8), where untrained values do not. About 4 minutes on 2 shared cores."""
     proc = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "video_value.py"), "--held_out=[push_bottle]"],
                           check=False, capture_output=True, text=True, cwd=ROOT, timeout=1800)
     assert proc.returncode == 0, proc.stderr[-3000:]
