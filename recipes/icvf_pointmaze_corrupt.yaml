@@ -1,7 +1,7 @@
 # ICVF on the generated PointMaze-Medium data with the goal region removed (state x, y, vx, vy),
 # sized for about 10 minutes on a 2-core CPU.
 # The method's antmaze settings: monolithic V = MLP(concat[s, s+, z]), 2 heads of [512, 512, 512]
-# with LayerNorm, expectile 0.9, Polyak 0.005, goal mix 0.8/0.1/0.1, p_samegoal 0.5,
+# with LayerNorm, expectile 0.9, Polyak 0.005, goal mix 0.8/0.1/0.1 (here 0.9/0/0.1, below), p_samegoal 0.5,
 # intent_sametraj, Adam lr 3e-4 eps 1e-8, batch 256.
 # Departures for the CPU budget (PointMaze data is 100 Hz: the median random pair is ~100 steps
 # apart, 175 at the 90th percentile):
@@ -10,6 +10,12 @@
 # - Polyak rate 0.02 (the method: 0.005). Measured here on the generated data, Spearman of V with
 #   minus the BFS distance over random pairs after 2k / 4k / 6k steps: 0.26 / 0.37 / 0.40 with
 #   tau 0.005, 0.67 / 0.61 / 0.54 with tau 0.02;
+# - frame_stride 3: one value step is 3 frames (30 ms), so 1 / (1 - 0.99) = 100 value steps cover
+#   300 frames, the 90th percentile of pair distances in the Large maze;
+# - no random goals (p_randomgoal 0, its share to trajectory goals). A random goal is never reached
+#   by index equality, so it only teaches "far"; measured on the Medium data with frame_stride 3,
+#   Spearman (all / removed region) at 1k / 3k / 5k steps: 0.67/0.65, 0.55/0.56, 0.56/0.61 with
+#   0.8/0.1/0.1, against 0.67/0.65, 0.65/0.64, 0.70/0.68 with 0.9/0/0.1;
 # - bf16 autocast: ~1.7x faster on this CPU (AMX); the value outputs stay float32. On a CPU
 #   without AMX / avx512_bf16 set --mixed_precision=no;
 # - num_workers 0: a state batch costs ~0.2 ms to sample in-process; a worker would compete for
@@ -28,9 +34,10 @@ icvf:
   discount: 0.99
   expectile: 0.9
   tau: 0.02
-  p_trajgoal: 0.8
-  p_randomgoal: 0.1
+  p_trajgoal: 0.9
+  p_randomgoal: 0.0
   p_currgoal: 0.1
+  frame_stride: 3
   p_samegoal: 0.5
   intent_sametraj: true
   reward_scale: 1.0

@@ -132,6 +132,26 @@ def test_current_index_and_next_index(episodes):
     assert (~inside).any()
 
 
+def test_frame_stride_steps_k_frames_and_keeps_trajectory_goals_reachable(episodes):
+    dones, end = episodes
+    k = 3
+    sampler = ICVFSampler(dones, ICVFConfig(frame_stride=k, p_trajgoal=1.0, p_randomgoal=0.0, p_currgoal=0.0))
+    batch = sampler.sample(N_SAMPLES, np.random.default_rng(8))
+    i = batch.obs
+    np.testing.assert_array_equal(batch.next_obs, np.minimum(i + k, end[i]))
+    # Trajectory goals lie on the k-frame lattice from i, inside the episode, uniformly.
+    offset = batch.intent - i
+    assert (offset % k == 0).all() and (batch.intent <= end[i]).all() and (offset >= 0).all()
+    slots = (end[i] - i) // k + 1
+    _close((offset == 0).mean(), (1.0 / slots).mean())
+    far = slots >= 3  # the last lattice slot is as likely as the first
+    _close((offset[far] == k * (slots[far] - 1)).mean(), (1.0 / slots[far]).mean(), far.sum())
+    # Success is on the current state only: the goal i itself.
+    np.testing.assert_array_equal(batch.reward_intent == 0.0, batch.intent == i)
+    with pytest.raises(VivaError, match="frame_stride"):
+        ICVFSampler(dones, ICVFConfig(frame_stride=0))
+
+
 def test_dataset_weights_mix_datasets():
     dones = np.concatenate([_dones([10] * 100), _dones([30] * 100)])  # 1000 + 3000 frames
     segments = np.repeat([0, 1], [1000, 3000])

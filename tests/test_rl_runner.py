@@ -82,6 +82,35 @@ def test_viva_reward_terms_match_hand_computation():
     torch.testing.assert_close(out, r - 1)
 
 
+def test_stored_values_give_the_same_rewards_as_computing_them_per_batch():
+    """The runner stores V(s, g), V(s', g) per transition (prior data at load, online at the env step);
+    the shaped rewards of a 50/50 batch equal those of the value computed on the batch."""
+    from viva_lerobot.icvf.config import MonolithicConfig
+    from viva_lerobot.icvf.model import ICVFValue
+    from viva_lerobot.rl.replay import NEXT_VALUES, REWARDS, VALUES, OfflineData, ReplayBuffer, sample_symmetric
+    from viva_lerobot.rl.runner import state_values, viva_reward
+
+    torch.manual_seed(0)
+    value = ICVFValue(MonolithicConfig(obs_shape=[4], hidden_dims=[16, 16])).eval()
+    goal = np.array([1.0, 2.0, 0.0, 0.0], np.float32)
+    rng = np.random.default_rng(0)
+    s, a, s2 = rng.normal(size=(50, 4)), rng.normal(size=(50, 2)), rng.normal(size=(50, 4))
+    offline = OfflineData(s, a, rng.integers(0, 2, 50), s2, np.zeros(50), seed=1)
+    offline.set_values(state_values(value, goal, offline.observations), state_values(value, goal, offline.next_observations))
+    online = ReplayBuffer(4, 2, 100, seed=2, with_values=True)
+    for t in range(30):
+        o, o2 = rng.normal(size=4).astype(np.float32), rng.normal(size=4).astype(np.float32)
+        online.insert(o, rng.normal(size=2), float(t % 2), o2, False, *state_values(value, goal, np.stack([o, o2])))
+    with pytest.raises(ValueError, match="value"):
+        online.insert(o, rng.normal(size=2), 0.0, o2, False)
+    batch = sample_symmetric(online, offline, 16, 2)
+    for form in ("value", "potential"):
+        stored = viva_reward(batch[REWARDS], -1.0, 0.3, form, 0.9, batch[VALUES], batch[NEXT_VALUES])
+        computed = make_reward_fn(value, goal, 0.3, form, 0.9, -1.0)(
+            batch["observations"], batch["next_observations"], batch[REWARDS])
+        torch.testing.assert_close(stored, computed)
+
+
 def _easy(tmp_path, name, **kw):
     # One cell from start to goal: a random policy gets there in about 17% of 100-step episodes.
     cfg = RLConfig(method="sac", env=MazeEnvConfig(robot="point", maze="umaze", episode_length=100,

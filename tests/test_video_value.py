@@ -82,6 +82,14 @@ def test_eval_value_video_writes_curve(tiny_value, tmp_path):
     assert curve["spearman_time"] == metrics["spearman_time"] == curve["spearman"]["end"]
     assert (out / "value_curve.png").stat().st_size > 0
 
+    # The CLI's preprocessing and goal options reach the curve: 10 fps gives 20 frames, goal frame 14.
+    out2 = tmp_path / "eval2"
+    main([f"--model_dir={tiny_value}", f"--video={demo('push_bottle')}", f"--output_dir={out2}",
+          "--video_fps=10", "--video_goal_index=-6"])
+    curve2 = json.loads((out2 / "value_curve.json").read_text())["curve"]
+    assert curve2["preprocessing"]["fps"] == 10 and curve2["num_sampled_frames"] == 20
+    assert curve2["goal_frame"] == 14 and curve2["length"] == 15
+
 
 def test_curve_frames_match_the_converted_dataset(tiny_video_dataset, tmp_path):
     """video_value decodes a file as the converter did: its observations vs the stored (AV1) frames."""

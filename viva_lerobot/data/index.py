@@ -53,6 +53,27 @@ class _Part:
     fingerprint: str
 
 
+def _numeric_column(hf, key: str) -> np.ndarray:
+    """A whole numeric column as one numpy array, read from the arrow table in one go.
+
+    `np.asarray(hf.with_format("numpy")[key])` builds the array row by row (about 20 s for 50k
+    frames of a 4-vector here); the arrow path takes milliseconds. Fixed-size lists become
+    (N, length); anything else falls back to the datasets library's numpy formatting."""
+    import pyarrow as pa
+
+    col = hf.with_format("arrow")[key]
+    if isinstance(col, pa.ChunkedArray):
+        col = col.combine_chunks()
+    if pa.types.is_fixed_size_list(col.type) and col.null_count == 0:
+        width = col.type.list_size
+        flat = col.flatten()
+        if not pa.types.is_nested(flat.type) and flat.null_count == 0:
+            return flat.to_numpy(zero_copy_only=False).reshape(len(col), width)
+    elif not pa.types.is_nested(col.type) and col.null_count == 0:
+        return col.to_numpy(zero_copy_only=False)
+    return np.asarray(hf.with_format("numpy")[key])
+
+
 class EpisodeIndex:
     """Frames of several datasets in one index space `[0, num_frames)`.
 
@@ -108,12 +129,11 @@ class EpisodeIndex:
             part = _Part(root, repo_id, offset, n, dataset_fingerprint(root))
             self.parts.append(part)
             self.metas.append(viva)
-            hf = ds.hf_dataset.with_format("numpy")
             for k in self.features:
                 if self.features[k]["dtype"] in ("video", "image"):
                     self._image_sources.setdefault(k, []).append((ds, part))
                 else:
-                    col = np.asarray(hf[k])
+                    col = _numeric_column(ds.hf_dataset, k)
                     if col.ndim == 1:
                         col = col[:, None]
                     self._numeric.setdefault(k, []).append(col)

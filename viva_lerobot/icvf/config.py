@@ -159,6 +159,8 @@ class ICVFConfig:
     reward_scale: float = 1.0
     reward_shift: float = -1.0  # r = success * scale + shift: 0 at the goal, -1 elsewhere
     no_intent: bool = False  # ablation: z is a constant and the advantage is 0
+    # One value step = this many frames (s' = s + k; see sampler.py). 1: the reference.
+    frame_stride: int = 1
 
     def __post_init__(self):
         total = self.p_trajgoal + self.p_randomgoal + self.p_currgoal
@@ -201,10 +203,12 @@ class OptimizerConfig:
 
 @dataclass
 class EvalConfig:
-    """Cheap in-training check: rank correlation of V(s_t, g) with t, g the episode's last frame."""
+    """Cheap in-training check: rank correlation of V(s_t, g) with t, g the episode's last frame;
+    on maze state data also Spearman of V with minus the true distance over random pairs."""
 
     every: int = 0  # steps between checks; 0 turns it off
     num_episodes: int = 8
+    maze_pairs: int = 1000  # random (s, g) pairs for the maze check; 0 turns it off
 
 
 MIXED_PRECISION = ("no", "bf16", "fp16")

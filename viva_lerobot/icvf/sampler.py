@@ -14,6 +14,12 @@ indices is the data index's job. Every draw is vectorised over the batch.
 - intent z = sample_goal(i) (never a random goal with intent_sametraj: its share goes to the
   trajectory goals); outcome s+ = z with probability p_samegoal, else an independent sample.
 - success = (i == goal index); reward = success * scale + shift; mask = 1 - success.
+
+`frame_stride` k > 1 (not in the reference; off by default) makes one value step k frames:
+s' = min(i + k, end) and trajectory goals uniform on i, i + k, ... <= end, so every trajectory
+goal is reached exactly by the k-frame chain from i. For high-rate data (PointMaze records at
+100 Hz: crossing the Large maze takes ~500 frames) it lets the discount's horizon, 1 / (1 - gamma)
+value steps, span the maze without the slower propagation of a discount close to 1.
 """
 
 from __future__ import annotations
@@ -57,8 +63,11 @@ class ICVFSampler:
         done_idx = np.flatnonzero(dones)
         # end[i]: the first index >= i with a done, i.e. the last frame of i's episode.
         self.episode_end = done_idx[np.searchsorted(done_idx, np.arange(n))]
-        # s' = i + 1 inside an episode, s' = s at its last frame.
-        self.next_index = np.arange(n) + (~dones).astype(np.int64)
+        self.stride = k = int(cfg.frame_stride)
+        if k < 1:
+            raise VivaError(f"icvf.frame_stride must be >= 1, got {cfg.frame_stride}")
+        # s' = i + k inside an episode (clamped to its last frame), s' = s at its last frame.
+        self.next_index = np.minimum(np.arange(n) + k, self.episode_end)
 
         self.seg_start = self.seg_len = self.seg_p = None
         if weights is not None:
@@ -102,7 +111,8 @@ class ICVFSampler:
         """sample_goal(i) for every row: trajectory / random / current goal by the given mixture."""
         size = len(i)
         end = self.episode_end[i]
-        traj = i + (rng.random(size) * (end - i + 1)).astype(np.int64)  # uniform in [i, end]
+        k = self.stride  # uniform on i, i + k, ... <= end (k = 1: uniform in [i, end])
+        traj = i + k * (rng.random(size) * ((end - i) // k + 1)).astype(np.int64)
         random = self._uniform_frames(size, rng, exclude_last=False)
         u = rng.random(size)
         return np.where(u < p_trajgoal, traj, np.where(u < p_trajgoal + p_randomgoal, random, i))

@@ -330,6 +330,25 @@ def episode_value_spearman(model: ICVFValue, index: FrameIndex, obs_key: str, nu
     return float(np.nanmean(rhos))
 
 
+def maze_spearman(model: ICVFValue, index: FrameIndex, obs_key: str, num_pairs: int, seed: int) -> dict:
+    """On maze state data (meta/viva.json names the maze): Spearman of V(s, g) with minus the true
+    distance over random pairs, whole maze and removed region (`diagnostics.maze_value_metrics`,
+    the figures viva-eval-value reports), as eval_spearman_all / eval_spearman_removed. Else {}."""
+    from viva_lerobot import diagnostics as D
+
+    metas = getattr(index, "metas", None)
+    if not num_pairs or not metas or obs_key != OBS_STATE:
+        return {}
+    extra = metas[0].get("extra", {})
+    frame = D.MazeFrame.from_meta(extra)
+    if frame is None:
+        return {}
+    states = index.get(obs_key, np.arange(index.num_frames))
+    m = D.maze_value_metrics(lambda s, g: model.value(s, g).float().cpu().numpy(), states, frame,
+                             extra.get("corruption"), num_pairs, seed)
+    return {f"eval_{k}": m[k] for k in ("spearman_all", "spearman_removed") if k in m}
+
+
 # --- training -----------------------------------------------------------------------------------
 
 
@@ -499,6 +518,7 @@ def train(cfg: TrainConfig, index: FrameIndex | None = None) -> dict:
             if cfg.eval.every and step % cfg.eval.every == 0:
                 record["eval_episode_spearman"] = episode_value_spearman(
                     unwrapped, index, obs_key, cfg.eval.num_episodes, cfg.seed)
+                record.update(maze_spearman(unwrapped, index, obs_key, cfg.eval.maze_pairs, cfg.seed))
             window, t_log, last_record = [], now, record
             accelerator.log({_tracker_name(k): v for k, v in record.items() if k != "step"}, step=step)
             if main:

@@ -29,11 +29,10 @@ from viva_lerobot.errors import VivaError
 from viva_lerobot.rl.agent import SACRLPD, SACRLPDConfig
 from viva_lerobot.rl.envs import FlatMazeEnv, MazeEnvConfig
 from viva_lerobot.rl.jsrl import Curriculum, JSRLConfig, train_bc
-from viva_lerobot.rl.replay import ReplayBuffer, sample_symmetric
+from viva_lerobot.rl.replay import NEXT_VALUES, REWARDS, VALUES, ReplayBuffer, sample_symmetric
 
 log = logging.getLogger(__name__)
 METHODS = ("viva", "rlpd", "sac", "jsrl")
-REPLAY_ARRAYS = ("observations", "actions", "rewards", "next_observations", "masks")
 
 
 @dataclass
@@ -62,22 +61,47 @@ class RLConfig:
 
 
 # ----------------------------------------------------------------------------- reward
-def make_reward_fn(value, goal: np.ndarray | None, beta: float, form: str, gamma: float, shift: float):
-    """The update-time reward: shift + (ViVa term when a frozen value is given)."""
-    if form not in ("value", "potential"):
+REWARD_FORMS = ("value", "potential")
+
+
+def viva_reward(rewards: torch.Tensor, shift: float, beta: float = 0.0, form: str = "value",
+                gamma: float = 0.99, v: torch.Tensor | None = None, v_next: torch.Tensor | None = None) -> torch.Tensor:
+    """The one formula of the shaped reward: r + shift, plus beta * V(s, g) ("value") or
+    beta * (gamma * V(s', g) - V(s, g)) ("potential") when values are given."""
+    r = rewards + shift
+    if v is None:
+        return r
+    if form == "value":
+        return r + beta * v.to(r)
+    return r + beta * (gamma * v_next.to(r) - v.to(r))
+
+
+def check_reward_form(form: str) -> None:
+    if form not in REWARD_FORMS:
         raise VivaError(f"--reward_form must be 'value' or 'potential', got {form!r}")
+
+
+def make_reward_fn(value, goal: np.ndarray | None, beta: float, form: str, gamma: float, shift: float):
+    """The update-time reward, computing the frozen value on the batch (`viva_reward`)."""
+    check_reward_form(form)
     g = None if goal is None else torch.as_tensor(goal, dtype=torch.float32)[None]
 
     def reward_fn(obs: torch.Tensor, next_obs: torch.Tensor, rewards: torch.Tensor) -> torch.Tensor:
-        r = rewards + shift
         if value is None:
-            return r
-        v = value.value(obs, g).to(r)
-        if form == "value":
-            return r + beta * v
-        return r + beta * (gamma * value.value(next_obs, g).to(r) - v)
+            return viva_reward(rewards, shift)
+        v = value.value(obs, g)
+        v_next = value.value(next_obs, g) if form == "potential" else None
+        return viva_reward(rewards, shift, beta, form, gamma, v, v_next)
 
     return reward_fn
+
+
+def state_values(value, goal: np.ndarray, states: np.ndarray, batch_size: int = 8192) -> np.ndarray:
+    """V(s, g) of many states (float32), in batches under no_grad."""
+    g = torch.as_tensor(goal, dtype=torch.float32)[None]
+    out = [value.value(torch.from_numpy(np.ascontiguousarray(states[i:i + batch_size])), g).float().cpu().numpy()
+           for i in range(0, len(states), batch_size)]
+    return np.concatenate(out).reshape(-1) if out else np.zeros(0, np.float32)
 
 
 # ----------------------------------------------------------------------------- evaluation
@@ -119,7 +143,7 @@ def _save_checkpoint(out: Path, agent: SACRLPD, replay: ReplayBuffer, state: dic
     tmp.mkdir(parents=True)
     torch.save({"agent": agent.state_dict(), "torch_rng": torch.get_rng_state()}, tmp / "agent.pt")
     np.savez(tmp / "replay.npz", size=replay.size, next=replay._next,
-             **{k: getattr(replay, k)[:replay.size] for k in REPLAY_ARRAYS})
+             **{k: getattr(replay, k)[:replay.size] for k in replay.arrays})
     (tmp / "state.json").write_text(json.dumps(state))
     final = out / "checkpoint"
     old = out / f".checkpoint.old-{os.getpid()}"
@@ -136,7 +160,7 @@ def _load_checkpoint(out: Path, replay: ReplayBuffer, device: str):
     torch.set_rng_state(blob["torch_rng"])
     with np.load(ck / "replay.npz") as z:
         replay.size, replay._next = int(z["size"]), int(z["next"])
-        for k in REPLAY_ARRAYS:
+        for k in replay.arrays:
             getattr(replay, k)[:replay.size] = z[k]
     return agent, json.loads((ck / "state.json").read_text())
 
@@ -193,9 +217,14 @@ def run(cfg: RLConfig) -> dict:
         if tuple(value.config.obs_shape) != (obs_dim,):
             raise VivaError(f"{cfg.value_dir}: the value takes observations of shape {tuple(value.config.obs_shape)}, "
                             f"the env gives ({obs_dim},)")
-    reward_fn = make_reward_fn(value, goal, cfg.beta, cfg.reward_form, cfg.agent.gamma, cfg.reward_shift)
+    check_reward_form(cfg.reward_form)
+    if value is not None:  # the frozen value of every prior transition, once (see replay.VALUES)
+        offline.set_values(state_values(value, goal, offline.observations),
+                           state_values(value, goal, offline.next_observations))
 
-    replay = ReplayBuffer(obs_dim, act_dim, min(cfg.replay_capacity, cfg.steps), seed=cfg.seed)
+    replay = ReplayBuffer(obs_dim, act_dim, min(cfg.replay_capacity, cfg.steps), seed=cfg.seed,
+                          with_values=value is not None)
+    value_of = (lambda o: float(state_values(value, goal, np.asarray(o, np.float32)[None])[0])) if value is not None else None
     guide, curriculum = None, None
     if cfg.method == "jsrl":
         guide = train_bc(offline.observations, offline.actions, cfg.jsrl, cfg.seed)
@@ -218,6 +247,7 @@ def run(cfg: RLConfig) -> dict:
         f.write(json.dumps({"event": "start", "step": step, "method": cfg.method}) + "\n")
 
     obs, _ = env.reset(seed=int(rng.integers(2**31)))
+    obs_v = value_of(obs) if value_of else None
     ep_t, ep_ret, h = 0, 0.0, (curriculum.episode_h() if curriculum else 0)
     start_time, start_step = time.time(), step
     bar = tqdm(total=cfg.steps, initial=step, desc=f"{cfg.method} seed {cfg.seed}", unit="step", disable=not cfg.progress)
@@ -230,12 +260,14 @@ def run(cfg: RLConfig) -> dict:
         else:
             action = agent.act(obs)
         next_obs, r, term, trunc, info = env.step(action)
-        replay.insert(obs, action, r, next_obs, term)  # the mask is zero on true terminals only
-        obs, ep_t, ep_ret = next_obs, ep_t + 1, ep_ret + r
+        next_v = value_of(next_obs) if value_of else None
+        replay.insert(obs, action, r, next_obs, term, obs_v, next_v)  # mask zero on true terminals only
+        obs, obs_v, ep_t, ep_ret = next_obs, next_v, ep_t + 1, ep_ret + r
         step += 1
         if term or trunc:
             episodes += 1
             obs, _ = env.reset(seed=int(rng.integers(2**31)))
+            obs_v = value_of(obs) if value_of else None
             ep_t, ep_ret = 0, 0.0
             h = curriculum.episode_h() if curriculum else 0
         if step >= cfg.start_training:
@@ -244,7 +276,9 @@ def run(cfg: RLConfig) -> dict:
                 batch = sample_symmetric(replay, offline, n, cfg.agent.utd_ratio)
             else:
                 batch = replay.sample(n * cfg.agent.utd_ratio)
-            metrics = agent.update(batch, reward_fn, return_metrics=step % 1000 == 0) or metrics
+            batch[REWARDS] = viva_reward(batch[REWARDS], cfg.reward_shift, cfg.beta, cfg.reward_form, cfg.agent.gamma,
+                                         batch.get(VALUES), batch.get(NEXT_VALUES))
+            metrics = agent.update(batch, return_metrics=step % 1000 == 0) or metrics
         if step % cfg.eval_every == 0 or step == cfg.steps:
             ev = evaluate(agent, eval_env, cfg.eval_episodes, seed=10_000 + step)
             ev.update(step=step, episodes=episodes, wall_s=round(time.time() - start_time, 1),

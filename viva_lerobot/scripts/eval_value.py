@@ -38,6 +38,12 @@ class EvalValueConfig:
     num_pairs: int = 4000
     episodes: list[int] = field(default_factory=lambda: [0])  # episodes to draw value curves for
     video: Path | None = None  # a video file: the value curve toward its last frame (image values)
+    # Video preprocessing; None: what the value's training data used (its dataset card), else the
+    # converters' defaults. goal_index: the goal frame among the sampled frames (negative: from the end).
+    video_fps: float | None = None
+    video_resize_short: int | None = None
+    video_crop: int | None = None
+    video_goal_index: int | None = None
     seed: int = 0
     device: str = "cpu"
 
@@ -69,7 +75,8 @@ def evaluate(cfg: EvalValueConfig) -> dict:
     if cfg.video is not None:
         from viva_lerobot.video_value import video_value_curve
 
-        curve = video_value_curve(model, Path(cfg.video))
+        curve = video_value_curve(model, Path(cfg.video), fps=cfg.video_fps, resize_short=cfg.video_resize_short,
+                                  crop=cfg.video_crop, goal_index=cfg.video_goal_index)
         D.plot_curves(out_dir / "value_curve.png", curve, title=f"{Path(cfg.video).name}")
         metrics.update({"video": str(cfg.video), "spearman_time": curve["spearman_time"], "curve": curve})
         (out_dir / "value_curve.json").write_text(json.dumps(metrics, indent=2))
