@@ -10,7 +10,9 @@ env:
   episode_length: 300
 dataset_root: outputs/data/pointmaze_large_corrupt
 value_dir: outputs/icvf/pointmaze_large_corrupt/final
-beta: 0.01
+# beta * V(start, goal) is about -0.8 with the recipe's value (V rises from -39 at the start to 0
+# at the goal along the shortest path), the scale of the method's antmaze setting (0.001 x ~-600).
+beta: 0.02
 reward_form: value
 reward_shift: -1.0
 agent:
@@ -21,8 +23,9 @@ agent:
   utd_ratio: 2
   batch_size: 256
   backup_entropy: true
+  bf16: true  # hidden layers in bfloat16 (~1.2-1.5x here, AMX); set false on CPUs without bf16
 steps: 10000
 start_training: 1000
-eval_every: 1000
+eval_every: 500
 eval_episodes: 10
-checkpoint_every: 5000
+checkpoint_every: 2000

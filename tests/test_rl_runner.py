@@ -167,3 +167,13 @@ def test_killed_run_resumes_to_the_same_step_count(tmp_path):
     assert m["steps"] == 1600 and steps == list(range(200, 1601, 200)), steps
     events = [json.loads(l) for l in (out / "log.jsonl").read_text().splitlines() if '"event"' in l]
     assert [e["step"] for e in events][0] == 0 and events[-1]["step"] >= 800
+
+
+def test_release_free_memory_trims_the_heap_on_glibc():
+    import platform
+
+    from viva_lerobot.sysutil import release_free_memory
+
+    if platform.system() != "Linux" or platform.libc_ver()[0] != "glibc":
+        pytest.skip("malloc_trim is glibc's")
+    assert release_free_memory() is True

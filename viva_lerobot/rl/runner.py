@@ -26,6 +26,7 @@ import numpy as np
 import torch
 
 from viva_lerobot.errors import VivaError
+from viva_lerobot.sysutil import release_free_memory
 from viva_lerobot.rl.agent import SACRLPD, SACRLPDConfig
 from viva_lerobot.rl.envs import FlatMazeEnv, MazeEnvConfig
 from viva_lerobot.rl.jsrl import Curriculum, JSRLConfig, train_bc
@@ -33,6 +34,7 @@ from viva_lerobot.rl.replay import NEXT_VALUES, REWARDS, VALUES, ReplayBuffer, s
 
 log = logging.getLogger(__name__)
 METHODS = ("viva", "rlpd", "sac", "jsrl")
+TRIM_EVERY = 20  # env steps between heap trims (sysutil.release_free_memory: glibc fragments otherwise)
 
 
 @dataclass
@@ -279,6 +281,8 @@ def run(cfg: RLConfig) -> dict:
             batch[REWARDS] = viva_reward(batch[REWARDS], cfg.reward_shift, cfg.beta, cfg.reward_form, cfg.agent.gamma,
                                          batch.get(VALUES), batch.get(NEXT_VALUES))
             metrics = agent.update(batch, return_metrics=step % 1000 == 0) or metrics
+            if step % TRIM_EVERY == 0:
+                release_free_memory()
         if step % cfg.eval_every == 0 or step == cfg.steps:
             ev = evaluate(agent, eval_env, cfg.eval_episodes, seed=10_000 + step)
             ev.update(step=step, episodes=episodes, wall_s=round(time.time() - start_time, 1),
