@@ -30,9 +30,10 @@ class DemoConfig:
     data_recipe: Path = Path("recipes/data_pointmaze_large_corrupt.yaml")
     icvf_recipe: Path = Path("recipes/icvf_pointmaze_corrupt.yaml")
     rl_recipe: Path = Path("recipes/rl_pointmaze_corrupt.yaml")
-    icvf_steps: int = 6000
-    rl_steps: int = 12000
+    icvf_steps: int = 6000  # the ICVF recipe's 20000 take ~8 min here; 6000 already order the path (README)
+    rl_steps: int | None = None  # None: the RL recipe's budget
     methods: list[str] = field(default_factory=lambda: ["viva", "rlpd"])
+    rl_overrides: list[str] = field(default_factory=list)  # more viva-rl arguments, e.g. ["--eval_episodes=5"]
     seed: int = 0
 
 
@@ -71,7 +72,9 @@ def demo(cfg: DemoConfig) -> Path:
     _run("RL: ViVa and RLPD, one seed", [
         "viva_lerobot.scripts.sweep", f"--recipe={cfg.rl_recipe}", f"--methods=[{','.join(cfg.methods)}]",
         f"--seeds=[{cfg.seed}]", f"--results_dir={out / 'results'}", f"--runs_dir={out / 'runs'}",
-        f"--overrides=[--steps={cfg.rl_steps},--dataset_root={data},--value_dir={value / 'final'}]"], log)
+        "--overrides=[" + ",".join(([f"--steps={cfg.rl_steps}"] if cfg.rl_steps else [])
+                                   + [f"--dataset_root={data}", f"--value_dir={value / 'final'}"]
+                                   + list(cfg.rl_overrides)) + "]"], log)
     report = write_report(cfg, out, data, evald, time.time() - t_start)
     print(f"\nreport: {report}")
     return report

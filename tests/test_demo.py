@@ -1,0 +1,42 @@
+"""`viva-demo` end to end at a toy size: every stage runs its real command and the report holds
+the figures those commands wrote."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.mark.slow
+def test_demo_runs_every_stage_and_reports_their_figures(tmp_path, monkeypatch):
+    from viva_lerobot.scripts.demo import main
+
+    monkeypatch.chdir(ROOT)  # the demo reads recipes/ relative to the repository root
+    data_recipe = tmp_path / "data.yaml"
+    data_recipe.write_text("source:\n  type: pointmaze\n  maze: large\n  episodes: 12\n  episode_length: 80\n"
+                           "  seed: 0\n  corrupt: true\nrepo_id: test/demo_data\n")
+    out = tmp_path / "demo"
+    args = [f"--output_dir={out}", f"--data_recipe={data_recipe}", "--icvf_steps=20", "--rl_steps=160",
+            "--rl_overrides=[--start_training=80,--eval_every=80,--eval_episodes=1,--checkpoint_every=1000,"
+            "--agent.num_critics=2]"]
+    main(args)
+    report = (out / "report.md").read_text()
+    metrics = json.loads((out / "eval_value" / "value_metrics.json").read_text())
+    assert f"{metrics['spearman_all']:.3f}" in report and f"{metrics['spearman_removed']:.3f}" in report
+    for method in ("viva", "rlpd"):
+        run = json.loads((out / "runs" / "pointmaze_corrupt" / f"{method}_seed0" / "metrics.json").read_text())
+        assert run["steps"] == 160 and [h["step"] for h in run["history"]] == [80, 160]
+        assert f"| {method} |" in report
+    assert (out / "eval_value" / "value_heatmap.png").stat().st_size > 0
+    assert (out / "results" / "pointmaze_corrupt" / "curves.png").stat().st_size > 0
+    stages = [json.loads(line)["stage"] for line in (out / "stages.jsonl").read_text().splitlines()]
+    assert len(stages) == 4
+
+    # A rerun skips the finished stages (data, value, evaluation; the sweep reuses its runs).
+    main(args)
+    stages = [json.loads(line)["stage"] for line in (out / "stages.jsonl").read_text().splitlines()]
+    assert len(stages) == 5 and stages[-1].startswith("RL")
