@@ -1,17 +1,15 @@
-"""`viva-demo` end to end at a toy size: every stage runs its real command and the report holds
-the figures those commands wrote."""
+"""`viva-demo` end to end at a toy size (about 40 s, in the default selection: the one test of the
+whole pipeline): every stage runs its real command and the report holds the figures those
+commands wrote."""
 
 from __future__ import annotations
 
 import json
 from pathlib import Path
 
-import pytest
-
 ROOT = Path(__file__).resolve().parents[1]
 
 
-@pytest.mark.slow
 def test_demo_runs_every_stage_and_reports_their_figures(tmp_path, monkeypatch):
     from viva_lerobot.scripts.demo import main
 

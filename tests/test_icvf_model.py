@@ -175,7 +175,12 @@ def test_config_type_flags_select_variants():
 @pytest.mark.parametrize("name", ["icvf_pointmaze_corrupt", "icvf_antmaze", "icvf_ego4d", "icvf_video_cpu"])
 def test_recipes_load(name):
     cfg = draccus.parse(TrainConfig, config_path=RECIPES / f"{name}.yaml", args=["--output_dir=x"])
-    assert cfg.icvf.p_trajgoal == 0.8 and cfg.icvf.p_randomgoal == 0.1 and cfg.icvf.p_currgoal == 0.1
+    if name == "icvf_pointmaze_corrupt":  # its documented departures: no random goals, 3-frame steps
+        assert (cfg.icvf.p_trajgoal, cfg.icvf.p_randomgoal, cfg.icvf.p_currgoal) == (0.9, 0.0, 0.1)
+        assert cfg.icvf.frame_stride == 3
+    else:  # the method's goal mixture
+        assert cfg.icvf.p_trajgoal == 0.8 and cfg.icvf.p_randomgoal == 0.1 and cfg.icvf.p_currgoal == 0.1
+        assert cfg.icvf.frame_stride == 1
     assert cfg.icvf.intent_sametraj and cfg.icvf.p_samegoal == 0.5 and cfg.icvf.expectile == 0.9
     assert isinstance(cfg.model, MonolithicConfig)
     if name == "icvf_ego4d":  # the method's Ego4D table
