@@ -3,14 +3,17 @@
 SHELL := /bin/bash
 OUT ?= outputs/demo
 
-.PHONY: demo test test-slow env
+.PHONY: demo data-medium test test-slow env
 
 env:
 	@bash scripts/env.sh >/dev/null
 
 demo:
+	@V=$$(bash scripts/env.sh) && $$V/bin/viva-demo --output_dir=$(OUT)
+
+data-medium:
 	@V=$$(bash scripts/env.sh) && $$V/bin/viva-convert --config_path=recipes/data_pointmaze_medium_corrupt.yaml \
-		--root=$(OUT)/pointmaze_medium_corrupt --overwrite=true
+		--root=outputs/data/pointmaze_medium_corrupt --overwrite=true
 
 test:
 	@V=$$(bash scripts/env.sh) && $$V/bin/python -m pytest -q

@@ -34,6 +34,14 @@ def test_demo_runs_every_stage_and_reports_their_figures(tmp_path, monkeypatch):
     stages = [json.loads(line)["stage"] for line in (out / "stages.jsonl").read_text().splitlines()]
     assert len(stages) == 4
 
+    # The sweep's progress line reads a run's last evaluation.
+    from viva_lerobot.rl.sweep import SweepConfig, _status
+
+    sweep_cfg = SweepConfig(recipe=Path("recipes/rl_pointmaze_corrupt.yaml"), runs_dir=out / "runs")
+    last = run["history"][-1]
+    assert _status(sweep_cfg, "rlpd", 0) == f"rlpd seed 0: step 160, success {last['success']:.2f}"
+    assert _status(sweep_cfg, "sac", 0) == "sac seed 0: starting"
+
     # A rerun skips the finished stages (data, value, evaluation; the sweep reuses its runs).
     main(args)
     stages = [json.loads(line)["stage"] for line in (out / "stages.jsonl").read_text().splitlines()]

@@ -36,6 +36,7 @@ class SweepConfig:
     parallel: int = 0  # processes at once; 0: the number of cores
     overrides: list[str] = field(default_factory=list)  # extra viva-rl arguments, e.g. ["--steps=2000"]
     threads_per_run: int = 1
+    status_every_s: float = 60.0  # seconds between progress lines of the running runs
 
 
 def recipe_name(recipe: Path) -> str:
@@ -62,6 +63,20 @@ def _launch(cfg: SweepConfig, method: str, seed: int) -> dict:
         raise VivaError(f"{method} seed {seed} failed (exit {r.returncode}); see {out / 'stdout.log'}")
     print(f"  done: {method} seed {seed} in {time.time() - t0:.0f} s", flush=True)
     return json.loads((out / "metrics.json").read_text())
+
+
+def _status(cfg: SweepConfig, method: str, seed: int) -> str:
+    """'viva seed 0: step 3500, success 0.10' from the run's log (its last evaluation)."""
+    log_path = run_dir(cfg, method, seed) / "log.jsonl"
+    last = None
+    if log_path.exists():
+        for line in log_path.read_text().splitlines():
+            rec = json.loads(line)
+            if "success" in rec:
+                last = rec
+    if last is None:
+        return f"{method} seed {seed}: starting"
+    return f"{method} seed {seed}: step {last['step']}, success {last['success']:.2f}"
 
 
 def summarize(results: dict[str, list[dict]]) -> list[dict]:
@@ -133,6 +148,14 @@ def sweep(cfg: SweepConfig) -> list[dict]:
     print(f"viva-sweep: {len(jobs)} runs of {cfg.recipe}, {parallel} at a time", flush=True)
     with ThreadPoolExecutor(parallel) as pool:
         futures = {job: pool.submit(_launch, cfg, *job) for job in jobs}
+        while not all(f.done() for f in futures.values()):  # a status line while runs go on
+            for _ in range(int(cfg.status_every_s * 10)):
+                if all(f.done() for f in futures.values()):
+                    break
+                time.sleep(0.1)
+            status = [_status(cfg, *job) for job, f in futures.items() if f.running()]
+            if status and not all(f.done() for f in futures.values()):
+                print("  " + "; ".join(status), flush=True)
         done = {job: f.result() for job, f in futures.items()}
     results = {m: [done[(m, s)] for s in cfg.seeds] for m in cfg.methods}
     name = recipe_name(cfg.recipe)
