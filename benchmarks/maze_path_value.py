@@ -1,0 +1,78 @@
+"""V(s, goal) of a frozen value along the shortest path of an RL maze task, and where a trained
+agent's deterministic episodes end. Diagnostics for the RL recipe (figures in the README).
+
+    python benchmarks/maze_path_value.py --value_dir=outputs/icvf/pointmaze_large_corrupt/final
+    python benchmarks/maze_path_value.py --value_dir=... --runs outputs/sweeps/pointmaze_corrupt/viva_seed0
+
+Prints one JSON line: V at each cell centre of the BFS path from the task's start to its goal
+(at rest, goal state as the RL runner builds it), its rank correlation with the position on the
+path, and per agent run (its `checkpoint/agent.pt` or `agent_final.pt`) the final xy and the
+smallest BFS distance to the goal over 2 deterministic episodes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+from scipy.stats import spearmanr
+
+from viva_lerobot.icvf.model import ICVFValue
+from viva_lerobot.mazes import eval_start_xy
+from viva_lerobot.rl.agent import SACRLPD
+from viva_lerobot.rl.envs import FlatMazeEnv, MazeEnvConfig
+from viva_lerobot.rl.prior import goal_state, load_prior
+from viva_lerobot.rl.runner import state_values
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--value_dir", required=True)
+    parser.add_argument("--dataset_root", default="outputs/data/pointmaze_large_corrupt")
+    parser.add_argument("--maze", default="large")
+    parser.add_argument("--episode_length", type=int, default=600)
+    parser.add_argument("--runs", nargs="*", default=[])
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+
+    cfg = MazeEnvConfig(robot="point", maze=args.maze, episode_length=args.episode_length)
+    grid, goal_xy = cfg.grid(), cfg.goal_xy()
+    value = ICVFValue.from_pretrained(args.value_dir).eval()
+    prior, _ = load_prior(args.dataset_root, goal_xy)
+    g = goal_state(prior.observations, goal_xy)
+    cell, goal_cell = grid.xy_to_cell(eval_start_xy(grid)[None])[0], grid.xy_to_cell(goal_xy[None])[0]
+    path = [cell]
+    while not np.array_equal(cell, goal_cell):
+        cell = grid.next_cell(cell, goal_cell)
+        path.append(cell)
+    states = np.zeros((len(path), prior.observations.shape[1]), np.float32)
+    states[:, :2] = grid.cell_to_xy(np.array(path))
+    v = state_values(value, g, states)
+    out = {"path_cells": len(path), "path_values": np.round(v, 2).tolist(),
+           "spearman_path": float(spearmanr(v, np.arange(len(v))).statistic), "runs": {}}
+
+    env = FlatMazeEnv(cfg)
+    for run in args.runs:
+        ck = Path(run) / "checkpoint" / "agent.pt"
+        ck = ck if ck.exists() else Path(run) / "agent_final.pt"
+        blob = torch.load(ck, weights_only=True)
+        agent = SACRLPD.from_state_dict(blob.get("agent", blob))
+        episodes = []
+        for e in range(2):
+            o, _ = env.reset(seed=10 + e)
+            best = np.inf
+            for _ in range(args.episode_length):
+                o, _, term, trunc, _ = env.step(agent.act(o, deterministic=True))
+                best = min(best, float(grid.distance(o[None, :2], goal_xy[None])[0]))
+                if term or trunc:
+                    break
+            episodes.append({"success": bool(term), "final_xy": np.round(o[:2], 2).tolist(), "min_bfs_distance": best})
+        out["runs"][str(run)] = episodes
+    print(json.dumps(out))
+
+
+if __name__ == "__main__":
+    main()
