@@ -18,7 +18,7 @@ from converters.pointmaze import corruption_for, maze_extra, maze_features
 from viva_lerobot import features as F
 from viva_lerobot.data.writer import Episode, Provenance
 from viva_lerobot.errors import SourceError, VivaError
-from viva_lerobot.mazes import D4RL_GOAL_CELL, MazeGrid, gym_to_d4rl_xy
+from viva_lerobot.mazes import MazeGrid, eval_goal_xy, gym_to_d4rl_xy
 
 REQUIRED_KEYS = ("observations", "actions", "rewards", "terminals", "timeouts", "infos/goal")
 D4RL_FPS = 20  # AntMaze: frame_skip 5 x 0.01 s
@@ -91,7 +91,7 @@ class D4RLMazeSource(SourceConfig, MazeSourceFields):
         grid = MazeGrid.from_name(self.maze, self.robot)
         goal = self.goal
         if goal is None:  # D4RL's evaluation goal, in D4RL's frame
-            goal = gym_to_d4rl_xy(grid, grid.cell_to_xy(np.array(D4RL_GOAL_CELL[self.maze]))).tolist()
+            goal = gym_to_d4rl_xy(grid, eval_goal_xy(grid)).tolist()
         corruption = corruption_for(grid, self.corrupt, self.corrupt_radius, goal)
         bounds = split_episodes(data["terminals"], data["timeouts"])
         prov = Provenance(converter="d4rl_maze", source_files=[str(path.resolve())])

@@ -27,9 +27,9 @@ def test_pointmaze_roundtrip_and_corruption(pointmaze_small):
     assert corr["dropped_episodes"] + corr["kept_episodes"] == 24
     assert corr["dropped_episodes"] > 0 and corr["kept_episodes"] == ds.meta.total_episodes
     assert meta["dropped"]["episodes within corrupt_radius of the goal"] == corr["dropped_episodes"]
-    # The goal defaults to the top-right cell's centre, the radius to one cell.
+    # The goal defaults to the centre of the paper's (D4RL's) goal cell, the radius to one cell.
     grid = MazeGrid.from_name("medium")
-    np.testing.assert_allclose(corr["goal"], grid.cell_to_xy(grid.top_right_cell))
+    np.testing.assert_allclose(corr["goal"], grid.cell_to_xy(np.array([6, 6])))
     assert corr["radius"] == 1.0
     # No kept frame comes within the radius; the source (regenerated, seeded) did.
     states = column(ds, F.OBS_STATE)

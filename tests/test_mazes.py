@@ -35,25 +35,31 @@ def test_bfs_distances_medium():
                 assert D[k, ids[n]] == 1
     # Hand-checked on the map: bottom-left (6, 1) to top-right (1, 6).
     # Path: (6,1)(6,2)(6,3)(5,3)(5,4)(4,4)(3,4)(2,4)(2,5)(1,5)(1,6) = 10 moves.
-    assert tuple(grid.bottom_left_cell) == (6, 1) and tuple(grid.top_right_cell) == (1, 6)
     assert D[ids[(6, 1)], ids[(1, 6)]] == 10
+    # The paper's Medium task, D4RL's reset (1, 1) to goal (6, 6):
+    # (1,1)(1,2)(2,2)(3,2)(3,3)(3,4)(4,4)(4,5)(4,6)(5,6)(6,6) = 10 moves.
+    assert tuple(grid.eval_start_cell) == (1, 1) and tuple(grid.eval_goal_cell) == (6, 6)
+    assert D[ids[(1, 1)], ids[(6, 6)]] == 10
     # Triangle inequality holds for BFS distances.
     assert (D[:, None, :] <= D[:, :, None] + D[None, :, :]).all()
 
 
 def test_distance_is_bfs_times_cell_size():
     pm, ant = MazeGrid.from_name("large", "point"), MazeGrid.from_name("large", "ant")
-    a, b = pm.cell_to_xy(pm.bottom_left_cell), pm.cell_to_xy(pm.top_right_cell)
+    a, b = pm.cell_to_xy(pm.eval_start_cell), pm.cell_to_xy(pm.eval_goal_cell)
     d_point = pm.distance(a[None], b[None])[0]
-    d_ant = ant.distance(ant.cell_to_xy(ant.bottom_left_cell)[None], ant.cell_to_xy(ant.top_right_cell)[None])[0]
-    assert d_point > 0 and d_ant == 4 * d_point
-    assert tuple(pm.bottom_left_cell) == (7, 1) and tuple(pm.top_right_cell) == (1, 10)
+    d_ant = ant.distance(ant.cell_to_xy(ant.eval_start_cell)[None], ant.cell_to_xy(ant.eval_goal_cell)[None])[0]
+    assert d_ant == 4 * d_point
+    # The paper's Large task, hand-counted on the map: (1,1)(2,1)(3,1)(3,2)(3,3)(3,4)(3,5)(3,6)
+    # (4,6)(5,6)(5,7)(5,8)(6,8)(7,8)(7,9) = 14 moves.
+    assert tuple(pm.eval_start_cell) == (1, 1) and tuple(pm.eval_goal_cell) == (7, 9)
+    assert d_point == 14.0
 
 
 def test_next_cell_walks_the_shortest_path():
     grid = MazeGrid.from_name("large")
     ids = {tuple(c): k for k, c in enumerate(grid.free_cells)}
-    cell, goal = grid.bottom_left_cell, grid.top_right_cell
+    cell, goal = grid.eval_start_cell, grid.eval_goal_cell
     total = grid.cell_distances[ids[tuple(cell)], ids[tuple(goal)]]
     for step in range(total):
         nxt = grid.next_cell(cell, goal)

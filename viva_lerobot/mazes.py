@@ -3,7 +3,7 @@
 The maps come from gymnasium-robotics itself (so the data, the simulator and the ground
 truth agree); this module adds the cell <-> xy conversion, all-pairs BFS shortest-path
 distances on the free-cell grid (the ground truth for value checks) and the evaluation
-start/goal used by the paper (start bottom-left, goal top-right).
+start/goal used by the paper (D4RL's: start bottom-left, goal top-right in D4RL's frame).
 """
 
 from __future__ import annotations
@@ -21,6 +21,14 @@ _ENV_NAME = {"umaze": "UMaze", "medium": "Medium", "large": "Large"}
 CELL_SIZE = {"point": 1.0, "ant": 4.0}
 # Sparse success radius of gymnasium-robotics' mazes (reward is 1 when ||xy - goal|| <= 0.45).
 SUCCESS_RADIUS = 0.45
+# The paper's evaluation task is D4RL's: start in the reset cell (1, 1), goal in the far corner
+# (row, col) below. D4RL's y-up plots draw them bottom-left and top-right. gymnasium-robotics
+# builds the same map with y flipped, so its plots draw the same cells top-left and bottom-right;
+# the cells, not the picture, make the task (Large: 14 cells of shortest path). The map's own
+# bottom-left (7, 1) to top-right (1, 10) in gymnasium's frame is another, longer task (17 cells,
+# from the end of a dead-end pocket).
+D4RL_RESET_CELL = (1, 1)
+D4RL_GOAL_CELL = {"umaze": (3, 1), "medium": (6, 6), "large": (7, 9)}
 
 
 def env_id(maze: str, robot: str = "point") -> str:
@@ -93,16 +101,14 @@ class MazeGrid:
         s = self.cell_size
         return (-w * s / 2, w * s / 2, -h * s / 2, h * s / 2)
 
-    # --- evaluation start and goal (the paper: start bottom-left, goal top-right) ---
+    # --- evaluation start and goal (the paper's, which are D4RL's: see D4RL_RESET_CELL) ---
     @property
-    def bottom_left_cell(self) -> np.ndarray:
-        cells = self.free_cells
-        return cells[np.lexsort((cells[:, 1], -cells[:, 0]))[0]]
+    def eval_start_cell(self) -> np.ndarray:
+        return np.array(D4RL_RESET_CELL)
 
     @property
-    def top_right_cell(self) -> np.ndarray:
-        cells = self.free_cells
-        return cells[np.lexsort((-cells[:, 1], cells[:, 0]))[0]]
+    def eval_goal_cell(self) -> np.ndarray:
+        return np.array(D4RL_GOAL_CELL[self.name])
 
     # --- shortest paths ---
     @cached_property
@@ -161,13 +167,13 @@ class MazeGrid:
 
 
 def eval_goal_xy(grid: MazeGrid) -> np.ndarray:
-    """The evaluation goal of the paper's protocol: the centre of the top-right free cell."""
-    return grid.cell_to_xy(grid.top_right_cell)
+    """The evaluation goal of the paper's protocol (D4RL's goal cell), in gymnasium-robotics' xy."""
+    return grid.cell_to_xy(grid.eval_goal_cell)
 
 
 def eval_start_xy(grid: MazeGrid) -> np.ndarray:
-    """The evaluation start: the centre of the bottom-left free cell."""
-    return grid.cell_to_xy(grid.bottom_left_cell)
+    """The evaluation start (D4RL's reset cell), in gymnasium-robotics' xy."""
+    return grid.cell_to_xy(grid.eval_start_cell)
 
 
 def near_goal(xy: np.ndarray, goal_xy: np.ndarray, radius: float) -> np.ndarray:
@@ -219,9 +225,6 @@ def gym_to_d4rl_xy(grid: MazeGrid, xy: np.ndarray) -> np.ndarray:
     return out
 
 
-# D4RL AntMaze's evaluation goal cells (row, col): the far corner from the reset cell (1, 1),
-# drawn top-right in D4RL's y-up plots.
-D4RL_GOAL_CELL = {"umaze": (3, 1), "medium": (6, 6), "large": (7, 9)}
 
 
 def maze_state(obs: dict, robot: str) -> np.ndarray:

@@ -1,6 +1,6 @@
 """The online environments: gymnasium-robotics mazes with the paper's fixed evaluation task.
 
-Start in the bottom-left free cell, goal in the top-right one (configurable), sparse reward
+Start and goal are the paper's (D4RL's reset and goal cells, `mazes.D4RL_RESET_CELL`; configurable), sparse reward
 (1 within 0.45 of the goal), the episode ends at success (a true terminal) or at the time
 limit (a truncation, which must not zero the bootstrap mask).
 """
@@ -20,16 +20,16 @@ class MazeEnvConfig:
     robot: str = "point"  # "point" (PointMaze) or "ant" (AntMaze)
     maze: str = "large"
     episode_length: int = 300
-    start_cell: list[int] | None = None  # default: the bottom-left free cell
-    goal_cell: list[int] | None = None  # default: the top-right free cell
+    start_cell: list[int] | None = None  # (row, col); default: the paper's (D4RL's reset cell (1, 1))
+    goal_cell: list[int] | None = None  # default: the paper's (mazes.D4RL_GOAL_CELL)
 
     def grid(self) -> MazeGrid:
         return MazeGrid.from_name(self.maze, self.robot)
 
     def cells(self) -> tuple[np.ndarray, np.ndarray]:
         g = self.grid()
-        start = np.asarray(self.start_cell) if self.start_cell is not None else g.bottom_left_cell
-        goal = np.asarray(self.goal_cell) if self.goal_cell is not None else g.top_right_cell
+        start = np.asarray(self.start_cell) if self.start_cell is not None else g.eval_start_cell
+        goal = np.asarray(self.goal_cell) if self.goal_cell is not None else g.eval_goal_cell
         return start, goal
 
     def goal_xy(self) -> np.ndarray:
