@@ -12,6 +12,7 @@ import torch
 
 from viva_lerobot import features as F
 from viva_lerobot.data.index import EpisodeIndex
+from viva_lerobot.errors import VivaError
 from viva_lerobot.mazes import SUCCESS_RADIUS
 from viva_lerobot.rl.envs import FlatMazeEnv, MazeEnvConfig
 from viva_lerobot.rl.prior import goal_state, load_prior
@@ -24,8 +25,8 @@ def test_env_protocol_start_goal_truncation():
     grid = cfg.grid()
     obs, _ = env.reset(seed=0)
     assert obs.shape == (4,) and obs.dtype == np.float32
-    assert tuple(grid.xy_to_cell(obs[:2])) == tuple(grid.bottom_left_cell)
-    np.testing.assert_allclose(cfg.goal_xy(), grid.cell_to_xy(grid.top_right_cell))
+    assert tuple(grid.xy_to_cell(obs[:2])) == (1, 1)  # the paper's task: D4RL's reset cell to its goal cell
+    np.testing.assert_allclose(cfg.goal_xy(), grid.cell_to_xy(np.array([7, 9])))
     for t in range(25):
         obs, r, term, trunc, _ = env.step(np.zeros(2, np.float32))
         assert r == 0.0 and not term
@@ -60,6 +61,19 @@ def test_prior_relabelled_for_the_task(pointmaze_small):
     g = goal_state(data.observations, np.array([1.5, -2.5], np.float32))
     assert g[:2].tolist() == [1.5, -2.5]
     assert any(np.allclose(g[2:], s[2:]) for s in data.observations)
+
+
+def test_prior_in_d4rl_frame_is_refused(pointmaze_small, tmp_path):
+    import shutil
+
+    root = tmp_path / "d4rl_frame"
+    shutil.copytree(pointmaze_small, root)
+    meta_path = root / "meta" / "viva.json"
+    meta = json.loads(meta_path.read_text())
+    meta["extra"]["coordinates"] = "d4rl"
+    meta_path.write_text(json.dumps(meta))
+    with pytest.raises(VivaError, match="d4rl_frame.*D4RL's coordinate frame.*minari"):
+        load_prior(root, np.zeros(2, np.float32))
 
 
 def test_viva_reward_terms_match_hand_computation():
@@ -177,3 +191,25 @@ def test_release_free_memory_trims_the_heap_on_glibc():
     if platform.system() != "Linux" or platform.libc_ver()[0] != "glibc":
         pytest.skip("malloc_trim is glibc's")
     assert release_free_memory() is True
+
+
+@pytest.mark.parametrize("name", ["rl_pointmaze_corrupt", "rl_antmaze_large_corrupt"])
+def test_rl_recipes_load(name):
+    from pathlib import Path
+
+    import draccus
+
+    from viva_lerobot.rl.agent import SACRLPDConfig
+
+    recipe = Path(__file__).resolve().parents[1] / "recipes" / f"{name}.yaml"
+    cfg = draccus.parse(RLConfig, config_path=recipe, args=[])
+    assert cfg.method == "viva" and cfg.reward_shift == -1.0 and cfg.agent.num_critics == 10
+    if name == "rl_antmaze_large_corrupt":  # the method's antmaze settings (rlpd.md)
+        paper = SACRLPDConfig.antmaze()
+        assert (cfg.agent.utd_ratio, tuple(cfg.agent.hidden_dims), cfg.agent.critic_subset, cfg.agent.backup_entropy) \
+            == (paper.utd_ratio, tuple(paper.hidden_dims), paper.critic_subset, paper.backup_entropy)
+        assert cfg.beta == 0.001 and cfg.env.robot == "ant" and cfg.env.episode_length == 1000
+    else:
+        assert cfg.env.robot == "point" and cfg.env.maze == "large"
+    start, goal = cfg.env.cells()
+    assert tuple(start) == (1, 1) and tuple(goal) == (7, 9)  # the paper's task

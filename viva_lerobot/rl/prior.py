@@ -24,6 +24,13 @@ def load_prior(root: Path | str, goal_xy: np.ndarray, action_clip: float = 1 - 1
     index = index or EpisodeIndex([root], keys=[F.OBS_STATE, F.ACTION], progress=False)
     if F.ACTION not in index.keys:
         raise VivaError(f"{root}: prior data for RL needs actions ({F.ACTION})")
+    for meta in index.metas:
+        if meta.get("extra", {}).get("coordinates") == "d4rl":
+            # The online env runs in gymnasium-robotics' frame (y flipped against D4RL's), and an
+            # ant's body state has no exact mirror image, so the two halves of a batch would disagree.
+            raise VivaError(f"{root}: prior data in D4RL's coordinate frame (converted from a D4RL hdf5 file); "
+                            "online RL runs in gymnasium-robotics' frame: convert the Minari version of the "
+                            "dataset instead (viva-convert --source.type=minari)")
     idx = np.flatnonzero(~index.dones)  # every frame with a successor in its episode
     obs = index.get(F.OBS_STATE, idx)
     nxt = index.get(F.OBS_STATE, idx + 1)
