@@ -14,6 +14,7 @@ from viva_lerobot.errors import VivaError
 from viva_lerobot.features import OBS_IMAGE, OBS_STATE
 from viva_lerobot.icvf.config import (
     D4PGEncoderConfig,
+    FourierEncoderConfig,
     ImpalaEncoderConfig,
     MLPEncoderConfig,
     MonolithicConfig,
@@ -90,6 +91,37 @@ def test_save_pretrained_from_pretrained_round_trip(tmp_path, cls):
     assert type(loaded.config) is cls and loaded.config == model.config
     assert loaded.config.encoder == MLPEncoderConfig(hidden_dims=[12])
     torch.testing.assert_close(loaded.obs_mean, model.obs_mean)  # normalisation travels with the model
+    s, s_plus, z = _obs()
+    torch.testing.assert_close(loaded(s, s_plus, z), model(s, s_plus, z), rtol=0, atol=0)
+
+
+def test_fourier_encoder_features_phases_and_round_trip(tmp_path):
+    from viva_lerobot.icvf.encoders import FourierEncoder
+
+    enc = FourierEncoder(FourierEncoderConfig(num_features=5, scale=2.0, dims=2, seed=3), [6])
+    x = torch.randn(4, 6)
+    out = enc(x)
+    assert out.shape == (4, 6 + 10) and enc.out_dim == 16
+    phase = 2 * np.pi * x[:, :2].numpy().astype(np.float64) @ enc.freqs.numpy().astype(np.float64)
+    np.testing.assert_allclose(out[:, :6].numpy(), x.numpy())  # the state itself comes first
+    np.testing.assert_allclose(out[:, 6:11].numpy(), np.sin(phase), atol=1e-5)
+    np.testing.assert_allclose(out[:, 11:].numpy(), np.cos(phase), atol=1e-5)
+    # only the first `dims` dimensions are projected: moving a velocity leaves the features alone
+    y = x.clone()
+    y[:, 3] += 1.0
+    torch.testing.assert_close(enc(y)[:, 6:], out[:, 6:])
+    # phases are computed in float32 under bf16 autocast (bf16 would be off by ~0.5 rad at 100 rad)
+    big = torch.full((1, 6), 8.0)
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        f_auto = enc(big)
+    torch.testing.assert_close(f_auto[:, 6:].float(), enc(big)[:, 6:], atol=1e-5, rtol=0)
+    with pytest.raises(ValueError, match="dims 7"):
+        FourierEncoder(FourierEncoderConfig(dims=7), [6])
+    # the frequencies travel with the saved model
+    model = _state_model(encoder=FourierEncoderConfig(num_features=4, seed=1))
+    model.save_pretrained(tmp_path)
+    loaded = ICVFValue.from_pretrained(tmp_path)
+    torch.testing.assert_close(loaded.encoder.freqs, model.encoder.freqs, rtol=0, atol=0)
     s, s_plus, z = _obs()
     torch.testing.assert_close(loaded(s, s_plus, z), model(s, s_plus, z), rtol=0, atol=0)
 
@@ -175,9 +207,9 @@ def test_config_type_flags_select_variants():
 @pytest.mark.parametrize("name", ["icvf_pointmaze_corrupt", "icvf_antmaze", "icvf_ego4d", "icvf_video_cpu"])
 def test_recipes_load(name):
     cfg = draccus.parse(TrainConfig, config_path=RECIPES / f"{name}.yaml", args=["--output_dir=x"])
-    if name == "icvf_pointmaze_corrupt":  # its documented departures: no random goals, 3-frame steps
+    if name == "icvf_pointmaze_corrupt":  # its documented departures: no random goals, 6-frame steps
         assert (cfg.icvf.p_trajgoal, cfg.icvf.p_randomgoal, cfg.icvf.p_currgoal) == (0.9, 0.0, 0.1)
-        assert cfg.icvf.frame_stride == 3
+        assert cfg.icvf.frame_stride == 6
     else:  # the method's goal mixture
         assert cfg.icvf.p_trajgoal == 0.8 and cfg.icvf.p_randomgoal == 0.1 and cfg.icvf.p_currgoal == 0.1
         assert cfg.icvf.frame_stride == 1

@@ -45,6 +45,23 @@ class MLPEncoderConfig(EncoderConfig):
     layer_norm: bool = True
 
 
+@EncoderConfig.register_subclass("fourier")
+@dataclass
+class FourierEncoderConfig(EncoderConfig):
+    """Random Fourier features of the state (Tancik et al. 2020): concat[x, sin(2 pi x B), cos(2 pi x B)]
+    with a fixed B ~ N(0, scale^2) over the first `dims` state dimensions (all when None).
+
+    A plain MLP on low-dimensional coordinates is biased toward smooth functions, and a maze value is
+    not smooth: it jumps across every wall. Not in the method (which feeds the raw state); offered for
+    state mazes, where it keeps V from leaking through walls (README, value quality).
+    """
+
+    num_features: int = 64
+    scale: float = 1.0  # std of the frequencies, cycles per unit of the normalised state (one std of the data)
+    dims: int | None = 2  # the xy position of a maze state
+    seed: int = 0
+
+
 @EncoderConfig.register_subclass("impala")
 @dataclass
 class ImpalaEncoderConfig(EncoderConfig):

@@ -18,6 +18,7 @@ from viva_lerobot.icvf.config import (
     EncoderConfig,
     IdentityEncoderConfig,
     ImpalaEncoderConfig,
+    FourierEncoderConfig,
     MLPEncoderConfig,
     ResNetV2EncoderConfig,
 )
@@ -74,6 +75,25 @@ class IdentityEncoder(Encoder):
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         return obs.flatten(1)
+
+
+class FourierEncoder(Encoder):
+    def __init__(self, cfg: FourierEncoderConfig, obs_shape: list[int]):
+        super().__init__()
+        d = math.prod(obs_shape)
+        self.dims = d if cfg.dims is None else cfg.dims
+        if not 0 < self.dims <= d:
+            raise ValueError(f"fourier encoder: dims {cfg.dims} must be in 1..{d} (the state size)")
+        g = torch.Generator().manual_seed(cfg.seed)
+        self.register_buffer("freqs", torch.randn(self.dims, cfg.num_features, generator=g) * cfg.scale)
+        self.out_dim = d + 2 * cfg.num_features
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        x = obs.flatten(1)
+        # float32 even under bf16 autocast: phases reach ~100 rad, where bf16 is off by ~0.5 rad
+        with torch.autocast(device_type=x.device.type, enabled=False):
+            proj = (2 * math.pi) * (x[:, :self.dims].float() @ self.freqs)
+        return torch.cat([x, torch.sin(proj).to(x.dtype), torch.cos(proj).to(x.dtype)], dim=1)
 
 
 class MLPEncoder(Encoder):
@@ -216,6 +236,8 @@ def make_encoder(cfg: EncoderConfig, obs_shape: list[int]) -> Encoder:
         return IdentityEncoder(obs_shape)
     if isinstance(cfg, MLPEncoderConfig):
         return MLPEncoder(cfg, obs_shape)
+    if isinstance(cfg, FourierEncoderConfig):
+        return FourierEncoder(cfg, obs_shape)
     if isinstance(cfg, ImpalaEncoderConfig):
         return ImpalaEncoder(cfg, obs_shape)
     if isinstance(cfg, ResNetV2EncoderConfig):
