@@ -132,6 +132,11 @@ def test_from_pretrained_names_a_missing_or_wrong_folder(tmp_path, monkeypatch):
     monkeypatch.setattr(huggingface_hub.constants, "HF_HUB_OFFLINE", True)
     with pytest.raises(VivaError, match="no such local folder"):
         ICVFValue.from_pretrained(str(tmp_path / "missing" / "final"))
+    # a training checkpoint: weights without config.json
+    _state_model().save_pretrained(tmp_path / "ckpt")
+    (tmp_path / "ckpt" / "config.json").rename(tmp_path / "ckpt" / "model_config.json")
+    with pytest.raises(VivaError, match="ckpt has weights but no config.json"):
+        ICVFValue.from_pretrained(tmp_path / "ckpt")
 
 
 def test_image_model_round_trip_and_uint8_layouts(tmp_path):

@@ -255,6 +255,9 @@ class ICVFValue(
             if not (path / "model.safetensors").exists():
                 raise VivaError(f"{path} is not a saved ICVF value (no model.safetensors; a training run "
                                 "writes it to <output_dir>/final/)")
+            if not (path / "config.json").exists():
+                raise VivaError(f"{path} has weights but no config.json, so it is not a saved value (a training "
+                                "checkpoint keeps model_config.json: load <output_dir>/final/ instead)")
             return super().from_pretrained(path, **kwargs)
         try:
             return super().from_pretrained(pretrained_model_name_or_path, **kwargs)
