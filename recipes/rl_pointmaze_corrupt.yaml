@@ -1,11 +1,12 @@
 # Online RL on PointMaze-Large with corrupted prior data (the goal region removed), CPU-sized.
-# Start bottom-left, goal top-right, 600-step episodes ending at success; sparse reward.
+# The paper's task: start in D4RL's reset cell (1, 1), goal in its goal cell (7, 9) (mazes.py),
+# 600-step episodes ending at success; sparse reward.
 # Episode length: the point mass moves at most 0.052 per step (velocity capped near 5.2, dt 0.01)
-# and the shortest path is 17 cells, so even a perfect policy needs ~300 steps: 300-step episodes
-# (the first sizing) left no room to learn. 600 is twice the optimum; a uniform random policy
-# still never reaches the goal (0 of 40 episodes at 300, 600 and 1000 steps, measured here).
+# and the shortest path is 14 cells, so even a perfect policy needs ~270 steps: 300-step episodes
+# (the first sizing) leave no room to learn. 600 is about twice the optimum; a uniform random
+# policy still never reaches the goal (0 of 40 episodes at 300 and at 600 steps, measured here).
 # Needs the data of recipes/data_pointmaze_large_corrupt.yaml and a value trained on it with
-# recipes/icvf_pointmaze_corrupt.yaml (README: "Reproducing the results").
+# recipes/icvf_pointmaze_corrupt.yaml (README: "Online RL").
 #   viva-rl --config_path=recipes/rl_pointmaze_corrupt.yaml --method=viva --seed=0 --output_dir=DIR
 method: viva
 env:
@@ -14,10 +15,13 @@ env:
   episode_length: 600
 dataset_root: outputs/data/pointmaze_large_corrupt
 value_dir: outputs/icvf/pointmaze_large_corrupt/final
-# beta * V(start, goal) is about -0.8 with the recipe's value (V rises from -39 at the start to 0
-# at the goal along the shortest path), the scale of the method's antmaze setting (0.001 x ~-600).
-beta: 0.02
-reward_form: value
+# The potential form, beta * (gamma * V(s', g) - V(s, g)), with beta 3. Tuned on seed 0, 8000 steps
+# (final success): value form beta 0.02: 0, beta 0.1: 0 (both end in the dead-end pocket beside the
+# goal, where the value leaks through the wall, README); potential beta 1: 0.2, beta 3: see README.
+# The value form pays for being near the goal at every step, so the agent settles where V is
+# highest within reach, pocket included; the potential form pays only for progress.
+beta: 3.0
+reward_form: potential
 reward_shift: -1.0
 agent:
   num_critics: 10
