@@ -8,6 +8,6 @@ source:
   action_noise: 0.3
   seed: 0
   corrupt: true          # drop every episode that comes within corrupt_radius of the goal
-  corrupt_radius: 1.0    # one cell; the goal defaults to the top-right cell (the paper's eval goal)
+  corrupt_radius: 1.0    # one cell; the goal defaults to D4RL's goal cell (6, 6), the paper's eval goal
 repo_id: local/pointmaze_medium_corrupt
 root: outputs/data/pointmaze_medium_corrupt
