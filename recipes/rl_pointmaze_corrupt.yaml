@@ -4,7 +4,8 @@
 # Episode length: the point mass moves at most 0.052 per step (velocity capped near 5.2, dt 0.01)
 # and the shortest path is 14 cells, so even a perfect policy needs ~270 steps: 300-step episodes
 # (the first sizing) leave no room to learn. 600 is about twice the optimum; a uniform random
-# policy still never reaches the goal (0 of 40 episodes at 300 and at 600 steps, measured here).
+# policy still never reaches the goal (0 of 40 episodes at 300 and at 600 steps:
+# python benchmarks/random_policy.py).
 # Needs the data of recipes/data_pointmaze_large_corrupt.yaml and a value trained on it with
 # recipes/icvf_pointmaze_corrupt.yaml (README: "Online RL").
 #   viva-rl --config_path=recipes/rl_pointmaze_corrupt.yaml --method=viva --seed=0 --output_dir=DIR
