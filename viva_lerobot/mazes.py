@@ -225,8 +225,6 @@ def gym_to_d4rl_xy(grid: MazeGrid, xy: np.ndarray) -> np.ndarray:
     return out
 
 
-
-
 def maze_state(obs: dict, robot: str) -> np.ndarray:
     """The flat state of a gymnasium-robotics maze observation dict, in D4RL's layout (xy first).
 

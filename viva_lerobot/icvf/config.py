@@ -52,8 +52,8 @@ class FourierEncoderConfig(EncoderConfig):
     with a fixed B ~ N(0, scale^2) over the first `dims` state dimensions (all when None).
 
     A plain MLP on low-dimensional coordinates is biased toward smooth functions, and a maze value is
-    not smooth: it jumps across every wall. Not in the method (which feeds the raw state); offered for
-    state mazes, where it keeps V from leaking through walls (README, value quality).
+    not smooth: it jumps across every wall. Not in the method (which feeds the raw state); an option
+    for state mazes. On PointMaze-Large it ranked worse than the raw state (README), so no recipe uses it.
     """
 
     num_features: int = 64

@@ -16,9 +16,9 @@ from torch import nn
 from viva_lerobot.icvf.config import (
     D4PGEncoderConfig,
     EncoderConfig,
+    FourierEncoderConfig,
     IdentityEncoderConfig,
     ImpalaEncoderConfig,
-    FourierEncoderConfig,
     MLPEncoderConfig,
     ResNetV2EncoderConfig,
 )

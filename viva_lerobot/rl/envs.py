@@ -1,8 +1,8 @@
 """The online environments: gymnasium-robotics mazes with the paper's fixed evaluation task.
 
-Start and goal are the paper's (D4RL's reset and goal cells, `mazes.D4RL_RESET_CELL`; configurable), sparse reward
-(1 within 0.45 of the goal), the episode ends at success (a true terminal) or at the time
-limit (a truncation, which must not zero the bootstrap mask).
+Start and goal are the paper's (D4RL's reset and goal cells, `mazes.D4RL_RESET_CELL`;
+configurable), sparse reward (1 within 0.45 of the goal), the episode ends at success (a true
+terminal) or at the time limit (a truncation, which must not zero the bootstrap mask).
 """
 
 from __future__ import annotations

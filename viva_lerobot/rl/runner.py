@@ -232,11 +232,11 @@ def run(cfg: RLConfig) -> dict:
         guide = train_bc(offline.observations, offline.actions, cfg.jsrl, cfg.seed)
         curriculum = Curriculum(cfg.jsrl, cfg.env.episode_length, rng)
 
-    step, history, episodes, successes = 0, [], 0, 0  # successes: training episodes that reached the goal
+    step, history, episodes, train_successes = 0, [], 0, 0  # training episodes that reached the goal
     if cfg.resume and (out / "checkpoint").exists():
         agent, st = _load_checkpoint(out, replay, cfg.device)
         step, history, episodes = st["step"], st["history"], st["episodes"]
-        successes = st.get("successes", 0)
+        train_successes = st.get("train_successes", 0)
         rng.bit_generator.state = st["rng"]
         replay.rng.bit_generator.state = st["replay_rng"]
         if offline is not None:
@@ -269,7 +269,7 @@ def run(cfg: RLConfig) -> dict:
         step += 1
         if term or trunc:
             episodes += 1
-            successes += int(term)
+            train_successes += int(term)
             obs, _ = env.reset(seed=int(rng.integers(2**31)))
             obs_v = value_of(obs) if value_of else None
             ep_t, ep_ret = 0, 0.0
@@ -287,7 +287,8 @@ def run(cfg: RLConfig) -> dict:
                 release_free_memory()
         if step % cfg.eval_every == 0 or step == cfg.steps:
             ev = evaluate(agent, eval_env, cfg.eval_episodes, seed=10_000 + step)
-            ev.update(step=step, episodes=episodes, train_successes=successes, wall_s=round(time.time() - start_time, 1),
+            ev.update(step=step, episodes=episodes, train_successes=train_successes,
+                      wall_s=round(time.time() - start_time, 1),
                       steps_per_s=round((step - start_step) / max(time.time() - start_time, 1e-9), 2), **metrics)
             if curriculum is not None:
                 curriculum.on_eval(ev["success"])
@@ -297,7 +298,8 @@ def run(cfg: RLConfig) -> dict:
                 f.write(json.dumps(ev) + "\n")
             bar.set_postfix(success=ev["success"], ret=round(ev["return"], 2))
         if step % cfg.checkpoint_every == 0 and step < cfg.steps:
-            st = {"step": step, "history": history, "episodes": episodes, "successes": successes, "rng": rng.bit_generator.state,
+            st = {"step": step, "history": history, "episodes": episodes, "train_successes": train_successes,
+                  "rng": rng.bit_generator.state,
                   "replay_rng": replay.rng.bit_generator.state,
                   "offline_rng": offline.rng.bit_generator.state if offline is not None else None,
                   "curriculum": curriculum.state() if curriculum else None}
