@@ -68,8 +68,10 @@ def measure(cfg: TrainConfig, index: ArrayIndex, seconds: float, num_workers: in
     from accelerate import Accelerator
     from accelerate.state import AcceleratorState
 
+    from viva_lerobot.precision import resolve
+
     AcceleratorState._reset_state()
-    accelerator = Accelerator(mixed_precision=cfg.mixed_precision)
+    accelerator = Accelerator(mixed_precision=resolve(cfg.mixed_precision, "cuda" if torch.cuda.is_available() else "cpu").name)
     obs_key = index.keys[0]
     obs_shape = list(index.get(obs_key, np.array([0])).shape[1:])
     torch.manual_seed(0)
@@ -122,15 +124,21 @@ def main() -> None:
     # 0: the pipeline runs in the training process; on 2 cores a worker process competes with the
     # two compute threads (measured: state pipeline_fraction 0.02 inline, 0.21 with one worker).
     parser.add_argument("--num_workers", type=int, default=0, help="DataLoader worker processes")
-    parser.add_argument("--mixed_precision", default="no", choices=["no", "bf16"])
+    # auto: bf16 only where the hardware has it (viva_lerobot.precision), as the trainer does.
+    parser.add_argument("--mixed_precision", default="auto", choices=["auto", "no", "bf16"])
     parser.add_argument("--threads", type=int, default=None, help="torch intra-op threads (default: torch's)")
     parser.add_argument("--only", choices=["state", "image"], default=None)
     args = parser.parse_args()
     if args.threads:
         torch.set_num_threads(args.threads)
 
-    result: dict = {"device": "cuda" if torch.cuda.is_available() else "cpu", "cpu": platform.processor(),
-                    "torch_threads": torch.get_num_threads(), "mixed_precision": args.mixed_precision}
+    from viva_lerobot.precision import cpu_info, resolve
+
+    device = "cuda" if torch.cuda.is_available() else "cpu"
+    chosen = resolve(args.mixed_precision, device)
+    result: dict = {"device": device, "cpu": cpu_info()[0] or platform.processor(),
+                    "torch_threads": torch.get_num_threads(), "mixed_precision": chosen.label,
+                    "precision_reason": chosen.reason}
     for name, setting, frames in (("state", state_setting, 200_000), ("image", image_setting, 5_000)):
         if args.only and args.only != name:
             continue

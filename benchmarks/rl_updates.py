@@ -5,15 +5,16 @@ the antmaze configuration of rlpd.md: 10 critics, UTD 20, hidden (256, 256, 256)
 state 29, action 8, a target min over 1 sampled critic, no backup entropy. One "update" is one
 env step's worth of learning: 20 critic steps, then one actor and one temperature step.
 
-    python benchmarks/rl_updates.py                 # float32 and bf16, prints one JSON line
-    python benchmarks/rl_updates.py --rounds 3 --no-bf16
+    python benchmarks/rl_updates.py                 # float32, and bf16 where the hardware has it
+    python benchmarks/rl_updates.py --rounds 3 --bf16=skip   # or --bf16=force to time emulated bf16 too
 
 The implementations are timed in alternating rounds (a few updates of each, repeated), so a
 shared machine's changing load falls on all of them alike.
 
-The JSON line's `viva_updates_per_s` and `speedup` are for the agent's default precision
-(float32); `viva_bf16_updates_per_s` and `speedup_bf16` report the `bf16=True` flag (the
-critics' inner hidden layers in bfloat16).
+The JSON line's `viva_updates_per_s` and `speedup` are for float32; `viva_bf16_updates_per_s` and
+`speedup_bf16` report bf16 hidden layers, measured only where the CPU or GPU has bf16 arithmetic
+(`viva_lerobot.precision`; elsewhere bf16 is emulated and many times slower, and the line says why
+it was skipped).
 
 lerobot's SAC cannot be configured to be exactly the same network; the differences left are:
 - it puts a state encoder (Linear -> LayerNorm -> tanh, shared by actor and critics) in front of
@@ -55,7 +56,7 @@ def random_batch(n: int, generator: torch.Generator) -> dict[str, torch.Tensor]:
 def make_viva(batches: list[dict], bf16: bool):
     """A no-argument callable doing one update of this project's agent on the next batch."""
     cfg = SACRLPDConfig.antmaze(num_critics=NUM_CRITICS, utd_ratio=UTD, hidden_dims=HIDDEN, batch_size=BATCH,
-                                critic_subset=SUBSET, backup_entropy=False, bf16=bf16)
+                                critic_subset=SUBSET, backup_entropy=False, precision="bf16" if bf16 else "no")
     agent = SACRLPD(STATE_DIM, ACTION_DIM, cfg)
     stream = cycle(batches)
     return lambda: agent.update(next(stream))
@@ -136,14 +137,18 @@ def main() -> None:
     parser.add_argument("--lerobot-per-round", type=int, default=1, help="updates of lerobot's SAC per round")
     parser.add_argument("--warmup", type=int, default=2)
     parser.add_argument("--threads", type=int, default=2)
-    parser.add_argument("--no-bf16", action="store_true", help="skip the bf16 measurement")
+    parser.add_argument("--bf16", choices=["auto", "skip", "force"], default="auto",
+                        help="auto: time bf16 only where the hardware has it; force: also where it is emulated")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
 
     gen = torch.Generator().manual_seed(0)
     batches = [random_batch(BATCH * UTD, gen) for _ in range(4)]
+    from viva_lerobot.precision import cpu_info, resolve
+
     steps = {"lerobot": make_lerobot(batches), "viva": make_viva(batches, bf16=False)}
-    if not args.no_bf16:
+    auto = resolve("auto", "cpu")
+    if args.bf16 == "force" or (args.bf16 == "auto" and auto.is_bf16):
         steps["viva_bf16"] = make_viva(batches, bf16=True)
     per_round = {name: args.lerobot_per_round if name == "lerobot" else args.viva_per_round for name in steps}
     rates = interleaved_rates(steps, per_round, args.rounds, args.warmup)
@@ -153,6 +158,9 @@ def main() -> None:
     if "viva_bf16" in rates:
         result |= {"viva_bf16_updates_per_s": round(rates["viva_bf16"], 3),
                    "speedup_bf16": round(rates["viva_bf16"] / rates["lerobot"], 2)}
+    else:
+        result["bf16_skipped"] = auto.reason if args.bf16 == "auto" else "--bf16=skip"
+    result["cpu"] = cpu_info()[0]
     result["config"] = {
         "num_critics": NUM_CRITICS, "utd_ratio": UTD, "hidden_dims": list(HIDDEN), "batch_size": BATCH,
         "state_dim": STATE_DIM, "action_dim": ACTION_DIM, "critic_subset": SUBSET, "backup_entropy": False,

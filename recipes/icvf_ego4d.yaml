@@ -39,5 +39,5 @@ eval:
   every: 25000
   num_episodes: 8
 crop_padding: 16
-mixed_precision: bf16
+mixed_precision: auto  # bf16 autocast on a GPU with bf16 (compute capability 8.0+), else float32
 num_workers: 4

@@ -18,8 +18,8 @@
 #   by index equality, so it only teaches "far"; measured on the Medium data with frame_stride 3,
 #   Spearman (all / removed region) at 1k / 3k / 5k steps: 0.67/0.65, 0.55/0.56, 0.56/0.61 with
 #   0.8/0.1/0.1, against 0.67/0.65, 0.65/0.64, 0.70/0.68 with 0.9/0/0.1;
-# - bf16 autocast: ~1.7x faster on this CPU (AMX); the value outputs stay float32. On a CPU
-#   without AMX / avx512_bf16 set --mixed_precision=no;
+# - precision auto: bf16 autocast where the CPU has AMX / avx512_bf16 (~1.7x faster on an AMX Xeon;
+#   the value outputs stay float32), float32 elsewhere (bf16 is emulated there: 60x slower on an AVX2 EPYC);
 # - num_workers 0: a state batch costs ~0.2 ms to sample in-process; a worker would compete for
 #   the 2 cores.
 #   viva-train --config_path=recipes/icvf_pointmaze_corrupt.yaml --dataset.root=R --output_dir=DIR
@@ -54,5 +54,5 @@ save_every: 2500
 eval:
   every: 2500
   num_episodes: 8
-mixed_precision: bf16
+mixed_precision: auto
 num_workers: 0

@@ -30,7 +30,7 @@ agent:
   utd_ratio: 20
   batch_size: 256
   backup_entropy: false
-  bf16: false
+  precision: auto  # bf16 hidden layers on a GPU with bf16 (compute capability 8.0+), else float32
 steps: 300000
 start_training: 5000
 eval_every: 10000

@@ -32,7 +32,7 @@ agent:
   utd_ratio: 2
   batch_size: 256
   backup_entropy: true
-  bf16: true  # hidden layers in bfloat16 (~1.2-1.5x here, AMX); set false on CPUs without bf16
+  precision: auto  # bf16 hidden layers only where the CPU/GPU has bf16 (1.2-1.5x on an AMX Xeon), float32 elsewhere
 steps: 8000
 start_training: 1000
 eval_every: 500

@@ -370,11 +370,11 @@ def test_state_dict_round_trip_with_weights_only(tmp_path):
     assert restored.alpha.item() == agent.alpha.item()
 
 
-@pytest.mark.parametrize("bf16", [False, True])
-def test_learns_a_contextual_bandit(bf16):
+@pytest.mark.parametrize("precision", ["no", "bf16"])
+def test_learns_a_contextual_bandit(precision):
     """One-step task, reward -||a - s/2||^2: the deterministic action must approach s/2."""
     cfg = SACRLPDConfig(num_critics=2, critic_subset=2, hidden_dims=(64, 64), batch_size=128, lr=3e-3,
-                        bf16=bf16, seed=0)
+                        precision=precision, seed=0)
     agent = SACRLPD(2, 2, cfg)
     g = torch.Generator().manual_seed(0)
     test_obs = torch.rand(256, 2, generator=g) * 2 - 1

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 import draccus
 
 from viva_lerobot.errors import VivaError
+from viva_lerobot.precision import normalize as normalize_precision
 
 # --- encoders (one encoder, shared by s, s+ and z) ---------------------------------------------
 
@@ -228,7 +229,6 @@ class EvalConfig:
     maze_pairs: int = 1000  # random (s, g) pairs for the maze check; 0 turns it off
 
 
-MIXED_PRECISION = ("no", "bf16", "fp16")
 TRACKERS = ("tensorboard", "wandb", "none")
 
 
@@ -247,15 +247,15 @@ class TrainConfig:
     resume: bool = False  # continue from output_dir/checkpoints/last
     init_from: str | None = None  # a pretrained value (folder or hub id) to fine-tune
     reset_heads: bool = False  # with init_from: keep the encoder, re-initialise the value heads
-    mixed_precision: str = "no"
+    # auto (bf16 only where the CPU has AMX / AVX512-BF16 or the GPU has bf16) | no (float32) | bf16 | fp16 (GPU)
+    mixed_precision: str = "auto"
     num_workers: int = 1  # DataLoader worker processes that sample and fetch batches (0: in-process)
     crop_padding: int = 0  # images: random crop with this much edge padding, per image (0: off)
     tracker: str = "tensorboard"
     torch_threads: int | None = None  # intra-op threads of the training process (None: torch's default)
 
     def __post_init__(self):
-        if self.mixed_precision not in MIXED_PRECISION:
-            raise VivaError(f"mixed_precision must be one of {MIXED_PRECISION}, got {self.mixed_precision!r}")
+        self.mixed_precision = normalize_precision(self.mixed_precision, "mixed_precision")
         if self.tracker not in TRACKERS:
             raise VivaError(f"tracker must be one of {TRACKERS}, got {self.tracker!r}")
         for name in ("steps", "log_every", "save_every"):

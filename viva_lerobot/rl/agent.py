@@ -19,6 +19,9 @@ import numpy as np
 import torch
 from torch import nn
 
+from viva_lerobot.errors import VivaError
+from viva_lerobot.precision import normalize as normalize_precision
+from viva_lerobot.precision import resolve as resolve_precision
 from viva_lerobot.rl.networks import CriticEnsemble, TanhGaussianActor
 from viva_lerobot.rl.replay import ACTION_CLIP, ACTIONS, MASKS, NEXT_OBSERVATIONS, OBSERVATIONS, REWARDS
 
@@ -40,8 +43,15 @@ class SACRLPDConfig:
     utd_ratio: int = 1  # G: critic steps per env step (20 for antmaze)
     batch_size: int = 256  # per critic step; an update consumes batch_size * utd_ratio transitions
     action_clip: float = ACTION_CLIP  # prior-data actions are clipped to +-this (replay.OfflineData)
-    bf16: bool = False  # critics' inner hidden layers in bfloat16 (fast on AMX CPUs); weights stay float32
+    # The critics' inner hidden layers: auto (bf16 only where the hardware has it, viva_lerobot.precision)
+    # | no (float32) | bf16. Weights stay float32 either way.
+    precision: str = "auto"
     seed: int = 0
+
+    def __post_init__(self):
+        self.precision = normalize_precision(self.precision, "agent.precision")
+        if self.precision == "fp16":
+            raise VivaError("agent.precision=fp16 is not supported: use auto, no or bf16")
 
     @classmethod
     def antmaze(cls, **overrides) -> SACRLPDConfig:
@@ -90,11 +100,12 @@ class SACRLPD:
             raise ValueError(f"critic_subset must be in [1, {cfg.num_critics}], got {cfg.critic_subset}")
         self.obs_dim, self.action_dim = obs_dim, action_dim
         self.device = torch.device(device)
+        self.precision = resolve_precision(cfg.precision, self.device, "agent.precision")
         self.generator = torch.Generator(self.device).manual_seed(cfg.seed)  # action noise and subsets
         with torch.random.fork_rng(devices=[]):  # seeded initial weights, global RNG left alone
             torch.manual_seed(cfg.seed)
             self.actor = TanhGaussianActor(obs_dim, action_dim, cfg.hidden_dims).to(self.device)
-            hidden_dtype = torch.bfloat16 if cfg.bf16 else torch.float32
+            hidden_dtype = torch.bfloat16 if self.precision.is_bf16 else torch.float32
             self.critic = CriticEnsemble(obs_dim, action_dim, cfg.hidden_dims, cfg.num_critics,
                                          hidden_dtype).to(self.device)
         self.target_critic = copy.deepcopy(self.critic).requires_grad_(False)

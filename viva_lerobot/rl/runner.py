@@ -246,6 +246,7 @@ def run(cfg: RLConfig) -> dict:
         log.info("resumed %s at env step %d", out, step)
     else:
         agent = SACRLPD(obs_dim, act_dim, cfg.agent, device=cfg.device)
+    log.info("viva-rl agent %s", agent.precision.describe())
     with (out / "log.jsonl").open("a") as f:
         f.write(json.dumps({"event": "start", "step": step, "method": cfg.method}) + "\n")
 
@@ -312,6 +313,7 @@ def run(cfg: RLConfig) -> dict:
         "halfway_success": halfway_success(history, cfg.steps),
         "steps_to_0.8": steps_to(history, 0.8),
         "history": history, "wall_s": round(time.time() - start_time, 1),
+        "precision": agent.precision.label,
     }
     tmp = out / "metrics.json.tmp"
     tmp.write_text(json.dumps(result, indent=2))
