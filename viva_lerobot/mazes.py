@@ -14,6 +14,12 @@ from functools import cached_property
 
 import numpy as np
 
+from viva_lerobot.errors import VivaError
+
+
+class MazeNameError(VivaError, ValueError):
+    """An unknown maze or robot name (a user setting: one line at the command line)."""
+
 MAZE_NAMES = ("umaze", "medium", "large")
 _MAP_ATTR = {"umaze": "U_MAZE", "medium": "MEDIUM_MAZE", "large": "LARGE_MAZE"}
 _ENV_NAME = {"umaze": "UMaze", "medium": "Medium", "large": "Large"}
@@ -37,12 +43,12 @@ def env_id(maze: str, robot: str = "point") -> str:
         return f"PointMaze_{_ENV_NAME[maze]}-v3"
     if robot == "ant":
         return f"AntMaze_{_ENV_NAME[maze]}-v5"
-    raise ValueError(f"unknown robot {robot!r}: expected 'point' or 'ant'")
+    raise MazeNameError(f"unknown robot {robot!r}: expected 'point' or 'ant'")
 
 
 def check_maze_name(maze: str) -> None:
     if maze not in MAZE_NAMES:
-        raise ValueError(f"unknown maze {maze!r}: expected one of {', '.join(MAZE_NAMES)}")
+        raise MazeNameError(f"unknown maze {maze!r}: expected one of {', '.join(MAZE_NAMES)}")
 
 
 @dataclass(frozen=True)
@@ -235,4 +241,4 @@ def maze_state(obs: dict, robot: str) -> np.ndarray:
         return np.asarray(obs["observation"], np.float32)
     if robot == "ant":
         return np.concatenate([obs["achieved_goal"], obs["observation"]], axis=-1).astype(np.float32)
-    raise ValueError(f"unknown robot {robot!r}: expected 'point' or 'ant'")
+    raise MazeNameError(f"unknown robot {robot!r}: expected 'point' or 'ant'")

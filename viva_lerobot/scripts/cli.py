@@ -1,9 +1,23 @@
-"""What every console command shares: draccus parsing and one-line errors with a non-zero exit."""
+"""What every console command shares: draccus parsing and one-line errors with a non-zero exit.
+
+- A bad setting (an unknown flag, a value of the wrong type, a value a config's `__post_init__`
+  refuses, a recipe file that does not exist or does not parse) is one line,
+  `<command>: error: ...`, and exit code 2, like argparse's own usage errors.
+- A VivaError while running (bad input, a missing file) is the same one line and exit 2.
+- Ctrl-C and SIGTERM both stop the run through the same path (exit 130 / 143), so the
+  `finally` and `except BaseException` clean-ups (temporary folders, writer threads) run for
+  both. Only SIGKILL leaves debris; the next run cleans it (see writer.clean_stale_temporaries).
+- Anything else is a bug and keeps its traceback.
+"""
 
 from __future__ import annotations
 
+import contextlib
+import io
 import logging
+import re
 import shlex
+import signal
 import sys
 from collections.abc import Callable
 from typing import TypeVar
@@ -14,7 +28,13 @@ from viva_lerobot.errors import VivaError
 
 T = TypeVar("T")
 EXIT_USER_ERROR = 2
+EXIT_INTERRUPTED = 130
+EXIT_TERMINATED = 143
 _command: list[str] | None = None
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised in the main thread so that clean-up code runs as for Ctrl-C."""
 
 
 def command_line() -> str:
@@ -22,21 +42,91 @@ def command_line() -> str:
     return " ".join(shlex.quote(a) for a in (_command if _command is not None else sys.argv))
 
 
-def run(name: str, config_class: type[T], fn: Callable[[T], object], argv: list[str] | None = None) -> None:
-    """Parse `config_class` from the command line (`--config_path=...` and `--a.b=c` overrides), run `fn`.
+def _config_errors() -> tuple[type[BaseException], ...]:
+    """What draccus and the YAML reader raise for a bad setting or recipe file."""
+    import yaml
 
-    A VivaError (bad input, a missing file) prints `name: error: ...` and exits with code 2;
-    anything else is a bug and keeps its traceback.
-    """
+    errors: list[type[BaseException]] = [VivaError, FileNotFoundError, IsADirectoryError, yaml.YAMLError,
+                                         ValueError, TypeError, KeyError]
+    for name in ("ParsingError", "DecodingError", "EncodingError"):
+        err = getattr(draccus.utils, name, None)
+        if isinstance(err, type):
+            errors.append(err)
+    return tuple(errors)
+
+
+def _type_hint(class_path: str) -> str:
+    """'add --<field>.type=<one of a, b, c>' for a draccus choice registry named by its import path."""
+    import importlib
+
+    module, _, name = class_path.rpartition(".")
+    try:
+        choices = list(getattr(importlib.import_module(module), name).get_known_choices())
+    except (ImportError, AttributeError):
+        return "add its --<field>.type=..."
+    return f"add its --<field>.type=<one of {', '.join(choices)}> (e.g. --source.type=..., --model.type=...)"
+
+
+def _one_line(e: BaseException) -> str:
+    text = " ".join(str(e).split()) or type(e).__name__
+    # draccus wraps an error of a nested config: keep the field and the underlying message.
+    nested = re.search(r'Failed when parsing value=.* into field "(?:.*\.)?([\w.]+)" of type .*Underlying error is '
+                       r'"(?:\w*(?:Error|Exception): )?(.*)"$', text)
+    if nested:
+        text = nested.group(2)
+    untyped = re.search(r"Expected a dict with a 'type' key for <class '([\w.]+)'>, got (\{.*\})", text)
+    if untyped:
+        text = f"the options {untyped.group(2)} belong to a config that needs its type first: " + _type_hint(untyped.group(1))
+    return text if len(text) <= 600 else text[:600] + " ..."
+
+
+def parse(name: str, config_class: type[T], argv: list[str] | None) -> T:
+    """The config from the command line; a bad setting exits 2 with one line naming it."""
+    captured = io.StringIO()
+    try:
+        # argparse prints the whole usage (hundreds of lines for a nested config) before its error
+        # line: keep only the error line. --help goes to stdout and is left alone.
+        with contextlib.redirect_stderr(captured):
+            return draccus.parse(config_class=config_class, args=argv)
+    except SystemExit as e:
+        if e.code in (0, None):
+            raise
+        lines = [line for line in captured.getvalue().splitlines() if line.strip()]
+        msg = lines[-1] if lines else f"bad arguments (exit {e.code})"
+        msg = msg.split("error:", 1)[1].strip() if "error:" in msg else msg
+        _fail(name, f"{msg} (see --help)")
+    except _config_errors() as e:
+        text = _one_line(e)
+        _fail(name, text if isinstance(e, VivaError) or "Underlying error" in str(e) else f"bad setting: {text}")
+    raise AssertionError("unreachable")
+
+
+def _fail(name: str, message: str, code: int = EXIT_USER_ERROR):
+    print(f"{name}: error: {message}", file=sys.stderr)
+    sys.exit(code)
+
+
+def _on_sigterm(signum, frame):
+    raise Terminated()
+
+
+def run(name: str, config_class: type[T], fn: Callable[[T], object], argv: list[str] | None = None) -> None:
+    """Parse `config_class` from the command line (`--config_path=...` and `--a.b=c` overrides), run `fn`."""
     global _command
     _command = [name, *(sys.argv[1:] if argv is None else argv)]
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
-    cfg = draccus.parse(config_class=config_class, args=argv)
+    cfg = parse(name, config_class, argv)
+    previous = None
+    with contextlib.suppress(ValueError):  # ValueError: not the main thread (then SIGTERM keeps its default)
+        previous = signal.signal(signal.SIGTERM, _on_sigterm)
     try:
         fn(cfg)
     except VivaError as e:
-        print(f"{name}: error: {e}", file=sys.stderr)
-        sys.exit(EXIT_USER_ERROR)
+        _fail(name, str(e))
+    except Terminated:
+        _fail(name, "terminated (SIGTERM); temporary files were removed", EXIT_TERMINATED)
     except KeyboardInterrupt:
-        print(f"{name}: interrupted", file=sys.stderr)
-        sys.exit(130)
+        _fail(name, "interrupted", EXIT_INTERRUPTED)
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
