@@ -11,9 +11,12 @@ import abc
 from collections.abc import Iterable
 from dataclasses import dataclass
 
+from pathlib import Path
+
 import draccus
 
 from viva_lerobot.data.writer import Episode, Provenance
+from viva_lerobot.errors import SourceError
 
 
 @dataclass
@@ -49,3 +52,23 @@ class MazeSourceFields:
     corrupt: bool = False
     corrupt_radius: float | None = None  # default: one maze cell
     goal: list[float] | None = None  # xy; default: the evaluation goal of the maze
+
+
+def require_folder(path: Path, what: str) -> Path:
+    """`path` if it is a folder; else one clear SourceError: it does not exist, or it is a file."""
+    if path.is_dir():
+        return path
+    if path.exists():
+        raise SourceError(path, f"is a file, not a folder ({what} must be a folder)")
+    raise SourceError(path, f"{what} does not exist")
+
+
+def require_file(path: Path, what: str) -> Path:
+    """`path` if it is a non-empty file; else one clear SourceError naming what is wrong."""
+    if path.is_dir():
+        raise SourceError(path, f"is a folder, not a file ({what} must be a file)")
+    if not path.exists():
+        raise SourceError(path, f"{what} not found")
+    if path.stat().st_size == 0:
+        raise SourceError(path, f"empty file (0 bytes): not a {what}")
+    return path

@@ -15,14 +15,17 @@ downloaded are left out and counted. Each episode's task is its video's scenario
 from __future__ import annotations
 
 import json
+import logging
 from dataclasses import dataclass
 from pathlib import Path
 
-from converters.base import Conversion, SourceConfig
+from converters.base import Conversion, SourceConfig, require_folder
 from converters.video_common import Clip, VideoSourceFields, video_conversion
 from viva_lerobot.errors import SourceError, VivaError
 
 NO_SCENARIO_TASK = "ego4d video"
+MAX_LISTED = 100  # uids of left-out clips kept in meta/viva.json (the count is always there)
+log = logging.getLogger(__name__)
 
 
 @SourceConfig.register_subclass("ego4d")
@@ -39,9 +42,7 @@ class Ego4DSource(SourceConfig, VideoSourceFields):
     def read(self) -> Conversion:
         if self.root is None:
             raise VivaError("--source.root is required: the folder the ego4d CLI downloaded into (it holds v2/)")
-        root = Path(self.root).expanduser().resolve()
-        if not root.is_dir():
-            raise SourceError(root, "Ego4D root folder does not exist")
+        root = require_folder(Path(self.root).expanduser().resolve(), "the Ego4D root folder")
         meta_path = Path(self.metadata).expanduser().resolve() if self.metadata else root / self.version / "ego4d.json"
         meta = read_metadata(meta_path)
         folder = root / self.version / self.dataset
@@ -59,10 +60,15 @@ class Ego4DSource(SourceConfig, VideoSourceFields):
             missing = 0
         else:
             present = [e for e in entries if (folder / f"{e['uid']}.mp4").exists()]
-            missing = len(entries) - len(present)
+            absent = [e["uid"] for e in entries if (folder / f"{e['uid']}.mp4").exists() is False]
+            missing = len(absent)
             if not present:
                 raise SourceError(folder, f"none of the {len(entries)} selected {self.dataset} of {meta_path.name} "
                                   "is downloaded here" + ("" if folder.is_dir() else " (the folder does not exist)"))
+            if missing:
+                log.warning("%d of the %d selected %s listed in %s are not downloaded in %s and are left out "
+                            "(the first: %s)", missing, len(entries), self.dataset, meta_path.name, folder,
+                            ", ".join(absent[:5]))
             entries = present
         if self.max_hours is not None:
             entries = cap_hours(entries, self.max_hours)
@@ -76,11 +82,13 @@ class Ego4DSource(SourceConfig, VideoSourceFields):
                 scenario_counts[sc] = scenario_counts.get(sc, 0) + 1
         extra = {"ego4d": {
             "metadata": str(meta_path), "dataset": self.dataset, "listed": listed, "selected": len(clips),
-            "not_downloaded": missing, "scenarios": scenario_counts,
+            "not_downloaded": missing, "not_downloaded_uids": absent[:MAX_LISTED] if not self.uids else [],
+            "scenarios": scenario_counts,
             "selection": {"uids": len(self.uids) if self.uids else None, "scenarios": self.scenarios,
                           "max_hours": self.max_hours},
         }}
-        return video_conversion("ego4d", clips, self, extra)
+        dropped = {f"listed {self.dataset} not downloaded": missing} if missing else {}
+        return video_conversion("ego4d", clips, self, extra, dropped=dropped)
 
 
 def read_metadata(path: Path) -> dict:
@@ -100,7 +108,7 @@ def metadata_entries(meta: dict, path: Path, clips: bool) -> list[dict]:
     """One dict per clip (or per video): uid, video_uid, duration, scenarios, task."""
     videos = {}
     for i, v in enumerate(meta["videos"]):
-        if "video_uid" not in v:
+        if not isinstance(v, dict) or "video_uid" not in v:
             raise SourceError(path, f"videos[{i}] has no video_uid")
         videos[v["video_uid"]] = v
     out = []
@@ -108,21 +116,36 @@ def metadata_entries(meta: dict, path: Path, clips: bool) -> list[dict]:
         if not isinstance(meta.get("clips"), list):
             raise SourceError(path, "no 'clips' list (needed for --source.dataset=clips)")
         for i, c in enumerate(meta["clips"]):
-            if "clip_uid" not in c:
+            if not isinstance(c, dict) or "clip_uid" not in c:
                 raise SourceError(path, f"clips[{i}] has no clip_uid")
             video = videos.get(c.get("video_uid"), {})
-            start, end = c.get("video_start_sec"), c.get("video_end_sec")
-            duration = float(end) - float(start) if start is not None and end is not None else None
-            out.append(_entry(c["clip_uid"], c.get("video_uid"), duration, video))
+            start = _seconds(c.get("video_start_sec"), path, f"clips[{i}].video_start_sec")
+            end = _seconds(c.get("video_end_sec"), path, f"clips[{i}].video_end_sec")
+            duration = end - start if start is not None and end is not None else None
+            out.append(_entry(str(c["clip_uid"]), c.get("video_uid"), duration, video))
     else:
-        for v in meta["videos"]:
-            d = v.get("duration_sec")
-            out.append(_entry(v["video_uid"], v["video_uid"], float(d) if d is not None else None, v))
+        for i, v in enumerate(meta["videos"]):
+            d = _seconds(v.get("duration_sec"), path, f"videos[{i}].duration_sec")
+            out.append(_entry(str(v["video_uid"]), v["video_uid"], d, v))
     return out
 
 
+def _seconds(value, path: Path, field: str) -> float | None:
+    """A time in seconds from the metadata (None when absent); anything else is a SourceError."""
+    if value is None:
+        return None
+    try:
+        t = float(value)
+    except (TypeError, ValueError):
+        raise SourceError(path, f"{field} is not a number: {value!r}") from None
+    if t != t or t in (float("inf"), float("-inf")) or t < 0:
+        raise SourceError(path, f"{field} must be a finite, non-negative number of seconds, got {value!r}")
+    return t
+
+
 def _entry(uid: str, video_uid: str | None, duration: float | None, video: dict) -> dict:
-    scenarios = [str(s) for s in video.get("scenarios") or []]
+    raw = video.get("scenarios") or []
+    scenarios = [str(s) for s in (raw if isinstance(raw, list) else [raw])]
     return {"uid": uid, "video_uid": video_uid, "duration": duration, "scenarios": scenarios,
             "task": "; ".join(scenarios) or NO_SCENARIO_TASK}
 

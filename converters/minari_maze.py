@@ -46,13 +46,27 @@ class MinariMazeSource(SourceConfig, MazeSourceFields):
         grid = MazeGrid.from_name(self.maze, self.robot)
         corruption = corruption_for(grid, self.corrupt, self.corrupt_radius, self.goal)
         prov = Provenance(converter="minari", source_files=[f"minari:{self.dataset_id}"])
-        first = next(ds.iterate_episodes())
+        where = f"minari:{self.dataset_id}"
+        try:
+            first = next(ds.iterate_episodes())
+        except StopIteration:
+            raise SourceError(where, "the dataset has no episodes") from None
+        except Exception as e:  # h5py's OSError for a damaged file, KeyError for a missing group, ...
+            raise SourceError(where, f"cannot read its episodes ({type(e).__name__}: {_first_line(e)})") from e
         if not isinstance(first.observations, dict) or "observation" not in first.observations:
             raise SourceError(f"minari:{self.dataset_id}", "observations are not maze dicts with 'observation'")
         state_dim = maze_state({k: v[:1] for k, v in first.observations.items()}, self.robot).shape[1]
         action_dim = int(np.prod(first.actions.shape[1:]))
 
         def episodes():
+            try:
+                yield from read_episodes()
+            except SourceError:
+                raise
+            except Exception as e:  # a file damaged past its first episode
+                raise SourceError(where, f"cannot read its episodes ({type(e).__name__}: {_first_line(e)})") from e
+
+        def read_episodes():
             for ep in ds.iterate_episodes():
                 T = len(ep.actions)
                 obs = {k: np.asarray(v) for k, v in ep.observations.items()}
@@ -82,3 +96,8 @@ class MinariMazeSource(SourceConfig, MazeSourceFields):
         return Conversion(episodes=episodes(), features=maze_features(state_dim, action_dim), fps=FPS[self.robot],
                           provenance=prov, robot_type=f"{self.robot}maze",
                           total=None if corruption else ds.total_episodes)
+
+
+def _first_line(e: BaseException) -> str:
+    text = str(e).strip()
+    return text.splitlines()[0][:200] if text else "(no message)"

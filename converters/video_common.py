@@ -45,6 +45,9 @@ VIDEO_EXTENSIONS = (".mp4", ".webm", ".avi", ".mov")
 DEFAULT_FPS = 5
 # Two sample times closer than this (seconds) count as the same instant.
 _TIME_EPS = 1e-6
+# A clip that decodes more than this many frames fewer than its container announces is truncated
+# (a cut download still opens and decodes its first part); containers round their counts by a frame or so.
+TRUNCATION_TOLERANCE = 2
 
 
 def available_cores() -> int:
@@ -194,6 +197,12 @@ def sampled_frames(path: str | Path, fps: float, counts: dict | None = None,
 
     counts = {} if counts is None else counts
     counts.setdefault("source_frames_decoded", 0)
+    try:
+        size = os.path.getsize(path)
+    except FileNotFoundError:
+        raise SourceError(path, "file not found") from None
+    if size == 0:
+        raise SourceError(path, "empty file (0 bytes)")
     with av.open(str(path)) as container:
         if not container.streams.video:
             raise SourceError(path, "no video stream")
@@ -221,6 +230,10 @@ def sampled_frames(path: str | Path, fps: float, counts: dict | None = None,
             prev, prev_rgb, prev_t = frame, None, t
         if prev is None:
             raise SourceError(path, "no frames could be decoded")
+        announced = announced_frames(stream)
+        if announced and n + 1 < announced - TRUNCATION_TOLERANCE:
+            raise SourceError(path, f"truncated: decoded {n + 1} of the {announced} frames its container "
+                                    "announces (a cut or damaged file)")
         if prev.duration:
             last = float(prev.duration * prev.time_base)
         else:
@@ -231,6 +244,16 @@ def sampled_frames(path: str | Path, fps: float, counts: dict | None = None,
                 prev_rgb = prev.to_ndarray(format="rgb24")
             yield k / fps, prev_rgb
             k += 1
+
+
+def announced_frames(stream) -> int:
+    """The frame count a video stream's container states (its own count, else duration x rate; 0: unknown)."""
+    if stream.frames:
+        return int(stream.frames)
+    rate = float(stream.average_rate or stream.guessed_rate or 0)
+    if stream.duration and stream.time_base and rate:
+        return int(round(float(stream.duration * stream.time_base) * rate))
+    return 0
 
 
 def _decode_errors() -> tuple[type[BaseException], ...]:
@@ -359,13 +382,15 @@ def video_features(s: VideoSettings) -> dict[str, dict]:
     return {F.OBS_IMAGE: F.image_feature(h, w, video=True), F.DONE: F.scalar_feature("bool")}
 
 
-def video_conversion(converter: str, clips: list[Clip], fields: VideoSourceFields, extra: dict) -> Conversion:
-    """The `Conversion` of a list of clips: sharded, written by worker processes, then aggregated."""
+def video_conversion(converter: str, clips: list[Clip], fields: VideoSourceFields, extra: dict,
+                     dropped: dict[str, int] | None = None) -> Conversion:
+    """The `Conversion` of a list of clips: sharded, written by worker processes, then aggregated.
+    `dropped`: what the source left out before conversion (reason -> count), for the card and the log."""
     s = fields.video_settings()
     if not clips:
         raise VivaError(f"{converter}: no clips to convert")
     known = [c.duration for c in clips if c.duration]
-    prov = Provenance(converter=converter, source_files=[c.path for c in clips])
+    prov = Provenance(converter=converter, source_files=[c.path for c in clips], dropped=dict(dropped or {}))
     prov.extra.update(extra)
     prov.extra["video"] = {
         "sampling_fps": s.fps, "resize_short": s.resize_short, "center_crop": s.crop, "size": s.size,

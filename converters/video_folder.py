@@ -14,7 +14,7 @@ import csv
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from converters.base import Conversion, SourceConfig
+from converters.base import Conversion, SourceConfig, require_folder
 from converters.video_common import (
     VIDEO_EXTENSIONS,
     Clip,
@@ -37,8 +37,7 @@ class VideoFolderSource(SourceConfig, VideoSourceFields):
             raise VivaError("--source.root (a folder of videos) or --source.manifest (a CSV of file, task) is required")
         manifest = Path(self.manifest).expanduser().resolve() if self.manifest is not None else None
         root = Path(self.root).expanduser().resolve() if self.root is not None else manifest.parent
-        if not root.is_dir():
-            raise SourceError(root, "video folder does not exist")
+        require_folder(root, "the video folder")
         files = read_manifest(manifest, root) if manifest is not None else find_videos(root, self.extensions)
         clips = [Clip(path=str(p), task=task, duration=probe_duration(p)) for p, task in files]
         tasks: dict[str, int] = {}
@@ -51,8 +50,7 @@ class VideoFolderSource(SourceConfig, VideoSourceFields):
 
 def find_videos(root: Path, extensions: list[str]) -> list[tuple[Path, str]]:
     """(file, task) for every video under `root`, sorted; the task is the file's folder name."""
-    if not root.is_dir():
-        raise SourceError(root, "video folder does not exist")
+    require_folder(root, "the video folder")
     exts = {e.lower() if e.startswith(".") else f".{e.lower()}" for e in extensions}
     files = sorted(p for p in root.rglob("*")
                    if p.suffix.lower() in exts and p.is_file()
@@ -66,14 +64,22 @@ def read_manifest(path: Path, root: Path) -> list[tuple[Path, str]]:
     """(file, task) rows of a CSV manifest with columns `file` and `task`; every file must exist."""
     if not path.exists():
         raise SourceError(path, "manifest not found")
-    with open(path, newline="") as f:
+    try:
+        return _manifest_rows(path, root)
+    except (UnicodeDecodeError, csv.Error) as e:
+        raise SourceError(path, f"not a readable CSV manifest ({type(e).__name__}: {e})") from None
+
+
+def _manifest_rows(path: Path, root: Path) -> list[tuple[Path, str]]:
+    with open(path, newline="", encoding="utf-8") as f:
         reader = csv.DictReader(f)
         columns = [c.strip() for c in reader.fieldnames or []]
         if "file" not in columns or "task" not in columns:
             raise SourceError(path, f"manifest needs columns 'file' and 'task', it has {columns}")
         rows = []
         for line, row in enumerate(reader, start=2):
-            row = {(k or "").strip(): (v or "").strip() for k, v in row.items()}
+            # Missing fields are None; extra fields (beyond the header) come as a list under None: ignored.
+            row = {k.strip(): (v or "").strip() for k, v in row.items() if k is not None and not isinstance(v, list)}
             if not row["file"]:
                 continue
             if not row["task"]:

@@ -13,7 +13,12 @@ minari = pytest.importorskip("minari", reason="the minari extra is not installed
 
 @pytest.fixture
 def minari_pointmaze(tmp_path, monkeypatch):
-    """Three random-action PointMaze episodes stored as a local Minari dataset.
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "minari"))
+    return record_minari_pointmaze()
+
+
+def record_minari_pointmaze():
+    """Three random-action PointMaze episodes stored as a local Minari dataset (under $MINARI_DATASETS_PATH).
 
     Recorded with the real env and written with minari's own `create_dataset_from_buffers`
     (its DataCollector would need jax, which this project does not install).
@@ -22,7 +27,6 @@ def minari_pointmaze(tmp_path, monkeypatch):
     import gymnasium_robotics
     from minari.data_collector.episode_buffer import EpisodeBuffer
 
-    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "minari"))
     gym.register_envs(gymnasium_robotics)
     env = gym.make("PointMaze_Medium-v3", continuing_task=True, max_episode_steps=40)
     buffers = []

@@ -175,11 +175,12 @@ def test_ego4d_counts_tasks_and_schema(clean, ego4d_root):
     skipped = {Path(s["file"]).stem: s["reason"] for s in meta["skipped"]}
     assert set(skipped) == set(BAD)
     assert "cannot decode" in skipped["c-random"] and "cannot decode" in skipped["c-truncated"]
-    assert meta["dropped"] == {"clips that could not be decoded": 2}
+    assert meta["dropped"] == {"clips that could not be decoded": 2, "listed clips not downloaded": 1}
     assert meta["extra"]["counts"]["clips_converted"] == len(CLIPS)
     assert meta["extra"]["ego4d"]["not_downloaded"] == 1
     card = (clean / "README.md").read_text()
     assert "c-random.mp4" in card and "c-truncated.mp4" in card and "cannot decode" in card
+    assert "1 listed clips not downloaded" in card
 
 
 def test_stored_frames_match_preprocessed_source(clean):

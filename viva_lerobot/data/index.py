@@ -84,7 +84,7 @@ class EpisodeIndex:
 
     def __init__(self, roots, repo_ids: list[str] | None = None, cache_dir: str | Path | None = None,
                  keys: list[str] | None = None, progress: bool = True):
-        from lerobot.datasets.lerobot_dataset import LeRobotDataset
+        from viva_lerobot.data.local import open_local_dataset
 
         roots = [Path(r).expanduser().resolve() for r in ([roots] if isinstance(roots, (str, Path)) else roots)]
         if not roots:
@@ -99,11 +99,9 @@ class EpisodeIndex:
         starts, ends, ds_of_ep = [], [], []
         offset = 0
         for d, root in enumerate(roots):
-            if not (root / "meta" / "info.json").exists():
-                raise VivaError(f"{root}: not a LeRobot dataset (no meta/info.json)")
-            viva = read_viva_meta(root)
+            viva = read_viva_meta(root) if (root / "meta").is_dir() else {}
             repo_id = (repo_ids[d] if repo_ids else None) or viva.get("repo_id") or f"local/{root.name}"
-            ds = LeRobotDataset(repo_id, root=root)
+            ds = open_local_dataset(root, repo_id)  # never falls back to the hub
             feats = {k: v for k, v in ds.meta.features.items() if k not in LEROBOT_INDEX_KEYS}
             wanted = list(feats) if keys is None else keys
             missing = [k for k in wanted if k not in feats]

@@ -125,6 +125,56 @@ def _tmp_path(root: Path) -> Path:
     return root.parent / f".{root.name}.tmp-{os.getpid()}"
 
 
+def is_lerobot_dataset(folder: Path) -> bool:
+    return (Path(folder) / "meta" / "info.json").is_file()
+
+
+def check_output_folder(root: Path, overwrite: bool) -> None:
+    """Refuse to write over anything but a LeRobot dataset or an empty folder.
+
+    `--overwrite=true` replaces a dataset; it must never empty a folder of someone's other files."""
+    if not root.exists() and not root.is_symlink():
+        return
+    if not root.is_dir():
+        raise VivaError(f"{root}: exists and is not a folder; choose another --root")
+    if not overwrite:
+        raise VivaError(f"{root}: output folder already exists (pass --overwrite=true to replace it)")
+    if is_lerobot_dataset(root):
+        return
+    entries = sorted(p.name for p in root.iterdir())
+    if entries:
+        shown = ", ".join(entries[:3]) + (f" and {len(entries) - 3} more" if len(entries) > 3 else "")
+        raise VivaError(f"{root}: --overwrite=true replaces only a LeRobot dataset (a folder with meta/info.json) "
+                        f"or an empty folder, and this one holds other files ({shown}); nothing was changed: "
+                        "choose another --root or move those files yourself")
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # alive, someone else's
+        return True
+    return True
+
+
+def clean_stale_temporaries(root: Path) -> list[Path]:
+    """Remove what killed conversions into `root` left beside it: `.<name>.tmp-<pid>` and
+    `.<name>.old-<pid>` folders whose process is gone (SIGKILL skips every clean-up). Returns them."""
+    removed = []
+    if not root.parent.is_dir():
+        return removed
+    for p in root.parent.glob(f".{root.name}.*-*"):
+        kind, _, pid = p.name[len(root.name) + 2:].rpartition("-")
+        if kind not in ("tmp", "old") or not pid.isdigit() or int(pid) == os.getpid() or _pid_alive(int(pid)):
+            continue
+        log.warning("removing %s, left by conversion process %s that is no longer running", p, pid)
+        shutil.rmtree(p, ignore_errors=True) if p.is_dir() else p.unlink(missing_ok=True)
+        removed.append(p)
+    return removed
+
+
 def write_dataset(
     episodes: Iterable[Episode] | ShardedEpisodes,
     *,
@@ -153,12 +203,12 @@ def write_dataset(
     disable_progress_bar()  # one bar per conversion, not one per saved episode
 
     root = Path(root).expanduser().resolve()
-    if root.exists() and not overwrite:
-        raise VivaError(f"{root}: output folder already exists (pass --overwrite=true to replace it)")
+    check_output_folder(root, overwrite)
     for k in features:
         if k in LEROBOT_INDEX_KEYS:
             raise VivaError(f"feature {k!r} is reserved by lerobot")
     root.parent.mkdir(parents=True, exist_ok=True)
+    clean_stale_temporaries(root)
     if isinstance(episodes, ShardedEpisodes):
         return _write_sharded(episodes, repo_id=repo_id, root=root, fps=fps, features=features,
                               provenance=provenance, robot_type=robot_type, overwrite=overwrite, progress=progress)
@@ -246,8 +296,9 @@ def _frame_value(x: np.ndarray, spec: dict):
 
 def _move_into_place(tmp: Path, root: Path, overwrite: bool) -> None:
     if root.exists():
-        if not overwrite:
-            raise VivaError(f"{root}: output folder appeared while converting; left the new dataset at {tmp}")
+        if not overwrite or not (is_lerobot_dataset(root) or not any(root.iterdir())):
+            raise VivaError(f"{root}: a folder appeared there while converting, and it is not a dataset this "
+                            "conversion may replace; the conversion was discarded and that folder left as it is")
         old = root.parent / f".{root.name}.old-{os.getpid()}"
         os.replace(root, old)
         os.replace(tmp, root)
@@ -356,8 +407,19 @@ class _WorkDir:
             shutil.rmtree(p, ignore_errors=True) if p.is_dir() else p.unlink(missing_ok=True)
         return done
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, exc_type, exc, tb) -> None:
+        """On failure, keep the folder only where a rerun can use it: when it holds finished shards
+        with episodes (and the failure is not "nothing to write"); else remove it, lock included."""
+        finished = [p for p in self.path.iterdir() if p.is_dir() and (p / VIVA_META_FILE).exists()]
         self._lock.close()
+        if exc_type is None:
+            return  # the caller removes the folder once the output is in place
+        if finished and not issubclass(exc_type, NoEpisodes):
+            log.warning("kept %d finished shard(s) in %s: rerun the same command to reuse them "
+                        "(or delete that folder to start over)", len(finished), self.path)
+            (self.path / ".lock").unlink(missing_ok=True)
+            return
+        shutil.rmtree(self.path, ignore_errors=True)
 
 
 def _run_shards(todo: list[Shard], args: tuple, num_workers: int, bar) -> None:
@@ -498,15 +560,20 @@ def dataset_card(summary: dict, features: Mapping[str, dict]) -> str:
 def read_viva_meta(root: str | Path) -> dict:
     """The provenance written by `write_dataset` (an empty dict for datasets made elsewhere)."""
     p = Path(root) / VIVA_META_FILE
-    return json.loads(p.read_text()) if p.exists() else {}
+    if not p.exists():
+        return {}
+    try:
+        return json.loads(p.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise VivaError(f"{p}: damaged provenance file ({e}); reconvert the dataset or delete that file") from e
 
 
 def push_to_hub(root: str | Path, repo_id: str, private: bool = False) -> None:
     """Upload with lerobot's own `push_to_hub`; offline, fail clearly and keep the local dataset."""
-    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+    from viva_lerobot.data.local import open_local_dataset
 
+    ds = open_local_dataset(root, repo_id)  # a damaged folder is one line, and is never "repaired" from the hub
     try:
-        ds = LeRobotDataset(repo_id, root=root)
         ds.push_to_hub(private=private)
     except Exception as e:  # the hub client raises many types (connection, auth, http)
         raise VivaError(

@@ -63,9 +63,9 @@ def convert(cfg: ConvertConfig) -> Path:
 def describe(root: Path) -> str:
     """A short human summary of a converted dataset: where it is and what it holds."""
     meta = read_viva_meta(root)
-    from lerobot.datasets.lerobot_dataset import LeRobotDatasetMetadata
+    from viva_lerobot.data.local import open_local_metadata
 
-    info = LeRobotDatasetMetadata(meta.get("repo_id", root.name), root=root)
+    info = open_local_metadata(root, meta.get("repo_id", root.name))
     lines = [
         f"dataset: {root}",
         f"  repo_id: {info.repo_id}   episodes: {info.total_episodes}   frames: {info.total_frames}   fps: {info.fps}",
