@@ -12,6 +12,7 @@ of buffers inside the model, so a loaded value needs nothing else.
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 from pathlib import Path
 
@@ -258,6 +259,10 @@ class ICVFValue(
             if not (path / "config.json").exists():
                 raise VivaError(f"{path} has weights but no config.json, so it is not a saved value (a training "
                                 "checkpoint keeps model_config.json: load <output_dir>/final/ instead)")
+            try:
+                json.loads((path / "config.json").read_text())
+            except (json.JSONDecodeError, UnicodeDecodeError) as e:
+                raise VivaError(f"{path / 'config.json'}: damaged ({e}); the value cannot be loaded") from e
             return super().from_pretrained(path, **kwargs)
         try:
             return super().from_pretrained(pretrained_model_name_or_path, **kwargs)
@@ -272,8 +277,18 @@ class ICVFValue(
             from safetensors.torch import load_model
 
             hub_args = ("revision", "cache_dir", "force_download", "local_files_only", "token")
-            model = cls(**{k: v for k, v in kwargs.items() if k not in hub_args})
-            load_model(model, str(Path(model_id) / "model.safetensors"), strict=strict, device=map_location)
+            try:
+                model = cls(**{k: v for k, v in kwargs.items() if k not in hub_args})
+            except Exception as e:  # a config.json that decodes but describes no valid model
+                raise VivaError(f"{Path(model_id) / 'config.json'}: not a valid value config "
+                                f"({type(e).__name__}: {e})") from e
+            weights = Path(model_id) / "model.safetensors"
+            try:
+                load_model(model, str(weights), strict=strict, device=map_location)
+            except Exception as e:  # SafetensorError (damaged bytes), RuntimeError (shapes or keys that differ)
+                raise VivaError(f"{weights}: cannot load the weights ({type(e).__name__}: "
+                                f"{' '.join(str(e).split())[:300]}); the file is damaged or belongs to another "
+                                "model") from e
             return model
         return super()._from_pretrained(model_id=model_id, map_location=map_location, strict=strict, **kwargs)
 

@@ -52,14 +52,31 @@ METRICS_FILE = "metrics.json"
 CONFIG_FILE = "train_config.yaml"
 
 
+CHECKSUMS_FILE = "checksums.json"
+# A checkpoint is "healthy" when its weights are finite and below this bound and its loss is finite and
+# within LOSS_BLOWUP of the lowest loss of the run so far. A value net's weights are O(1); a diverging
+# update sends them far past the bound long before the loss itself turns inf.
+WEIGHT_BOUND = 1e6
+LOSS_BLOWUP = 1e3
+
+
 class NonFiniteLossError(VivaError):
-    def __init__(self, step: int, value: float, last_checkpoint: Path | None):
-        kept = f"the last good checkpoint is {last_checkpoint}" if last_checkpoint else "no checkpoint was written yet"
+    def __init__(self, step: int, value: float, healthy: Path | None, latest: Path | None = None,
+                 latest_why: str = ""):
+        if healthy is not None:
+            kept = f"the last healthy checkpoint is {healthy}"
+            if latest is not None and latest != healthy:
+                kept += f" (the later {latest.name} is not: {latest_why})"
+        elif latest is not None:
+            kept = f"no healthy checkpoint was written ({latest} is not: {latest_why})"
+        else:
+            kept = "no checkpoint was written yet"
         super().__init__(
             f"non-finite loss ({value}) at step {step}: training stopped before applying that update; {kept}. "
             "Lower the learning rate (--optimizer.lr) or check the data for NaN/inf."
         )
         self.step = step
+        self.healthy = healthy
 
 
 # --- the frame index ----------------------------------------------------------------------------
@@ -252,8 +269,43 @@ def _tensors(module: torch.nn.Module) -> dict[str, torch.Tensor]:
     return {k: v.detach().cpu().contiguous() for k, v in module.state_dict().items()}
 
 
+def _sha256(path: Path) -> str:
+    import hashlib
+
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def max_abs_weight(module: torch.nn.Module) -> float:
+    """The largest |parameter| of a module (inf or nan when some parameter is not finite)."""
+    worst = 0.0
+    for p in module.parameters():
+        if not torch.isfinite(p).all():
+            return float("inf")
+        if p.numel():
+            worst = max(worst, p.detach().abs().max().item())
+    return worst
+
+
+def checkpoint_health(state: dict, lowest_loss: float | None) -> str:
+    """'' when a checkpoint's recorded state is healthy (see WEIGHT_BOUND), else why it is not."""
+    w, loss = state.get("max_abs_weight"), state.get("loss_avg")
+    if w is not None and not (math.isfinite(w) and w <= WEIGHT_BOUND):
+        return f"its weights reach {w:.3g} (bound {WEIGHT_BOUND:g})"
+    if loss is not None and not math.isfinite(loss):
+        return f"its loss was {loss}"
+    if loss is not None and lowest_loss is not None and loss > LOSS_BLOWUP * max(lowest_loss, 1e-12):
+        return f"its loss {loss:.3g} is over {LOSS_BLOWUP:g}x the run's lowest ({lowest_loss:.3g})"
+    return ""
+
+
 def save_checkpoint(output_dir: Path, step: int, model: ICVFValue, target: ICVFValue,
-                    optimizer: torch.optim.Optimizer, cfg: TrainConfig) -> Path:
+                    optimizer: torch.optim.Optimizer, cfg: TrainConfig, loss_avg: float | None = None) -> Path:
+    """Write checkpoints/<step>/ atomically, with a sha256 of every file (checksums.json) so a damaged
+    checkpoint is recognised on resume, and the step's loss and largest weight (state.json)."""
     root = output_dir / CHECKPOINTS_DIR
     root.mkdir(parents=True, exist_ok=True)
     final, tmp = root / f"{step:09d}", root / f".tmp-{step:09d}"
@@ -264,9 +316,12 @@ def save_checkpoint(output_dir: Path, step: int, model: ICVFValue, target: ICVFV
     torch.save(optimizer.state_dict(), tmp / "optimizer.pt")
     torch.save(_rng_state(), tmp / "rng.pt")
     (tmp / "model_config.json").write_text(json.dumps(model_config_to_dict(model.config), indent=2))
-    (tmp / "state.json").write_text(json.dumps({"step": step}))
+    (tmp / "state.json").write_text(json.dumps({"step": step, "loss_avg": loss_avg,
+                                                "max_abs_weight": max_abs_weight(model)}))
     with open(tmp / CONFIG_FILE, "w") as f:
         draccus.dump(cfg, f)
+    sums = {p.name: _sha256(p) for p in sorted(tmp.iterdir())}
+    (tmp / CHECKSUMS_FILE).write_text(json.dumps(sums, indent=2))
     if final.exists():  # the same step written again (a resumed run): replace it
         shutil.rmtree(final)
     os.replace(tmp, final)
@@ -282,16 +337,75 @@ def last_checkpoint(output_dir: Path) -> Path | None:
     return link.resolve() if link.exists() else None
 
 
+def checkpoints(output_dir: Path) -> list[Path]:
+    """The run's checkpoint folders, newest first."""
+    root = output_dir / CHECKPOINTS_DIR
+    if not root.is_dir():
+        return []
+    return sorted((p for p in root.iterdir() if p.is_dir() and not p.is_symlink() and p.name.isdigit()),
+                  key=lambda p: int(p.name), reverse=True)
+
+
+def verify_checkpoint(ckpt: Path) -> None:
+    """Raise VivaError naming the file when a checkpoint is incomplete or its bytes changed since it was written."""
+    sums_path = ckpt / CHECKSUMS_FILE
+    if not sums_path.exists():  # written before checksums existed: the loaders below still check the files
+        return
+    try:
+        sums = json.loads(sums_path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise VivaError(f"{sums_path}: damaged ({e})") from e
+    for name, digest in sums.items():
+        f = ckpt / name
+        if not f.exists():
+            raise VivaError(f"{f}: missing from the checkpoint")
+        if _sha256(f) != digest:
+            raise VivaError(f"{f}: damaged (its sha256 differs from the one written with the checkpoint)")
+
+
 def load_checkpoint(ckpt: Path) -> tuple[int, ICVFValue, ICVFValue, dict, dict]:
-    """(step, model, target, optimizer state, rng state) of a checkpoint folder."""
-    model_cfg = model_config_from_dict(json.loads((ckpt / "model_config.json").read_text()))
-    model, target = ICVFValue(model_cfg), ICVFValue(model_cfg)
-    model.load_state_dict(load_file(ckpt / "model.safetensors"))
-    target.load_state_dict(load_file(ckpt / "target.safetensors"))
-    optim_state = torch.load(ckpt / "optimizer.pt", weights_only=True)
-    rng_state = torch.load(ckpt / "rng.pt", weights_only=True)
-    step = json.loads((ckpt / "state.json").read_text())["step"]
+    """(step, model, target, optimizer state, rng state) of a checkpoint folder; VivaError naming the file
+    when any part of it is missing or damaged."""
+    verify_checkpoint(ckpt)
+    current = ckpt / "model_config.json"
+    try:
+        model_cfg = model_config_from_dict(json.loads(current.read_text()))
+        model, target = ICVFValue(model_cfg), ICVFValue(model_cfg)
+        for module, name in ((model, "model.safetensors"), (target, "target.safetensors")):
+            current = ckpt / name
+            module.load_state_dict(load_file(current))
+        current = ckpt / "optimizer.pt"
+        optim_state = torch.load(current, weights_only=True)
+        current = ckpt / "rng.pt"
+        rng_state = torch.load(current, weights_only=True)
+        current = ckpt / "state.json"
+        step = json.loads(current.read_text())["step"]
+    except VivaError:
+        raise
+    except Exception as e:  # safetensors, pickle, json and shape errors all mean: this file is unusable
+        raise VivaError(f"{current}: cannot be read ({type(e).__name__}: {str(e).splitlines()[0][:200] if str(e) else ''})") from e
     return step, model, target, optim_state, rng_state
+
+
+def load_latest_good_checkpoint(output_dir: Path) -> tuple[Path, tuple]:
+    """The newest checkpoint that loads; a damaged newer one is skipped with a warning that says so."""
+    found = checkpoints(output_dir)
+    if not found:
+        raise VivaError(f"--resume=true but {output_dir / CHECKPOINTS_DIR} holds no checkpoint")
+    problems = []
+    for ckpt in found:
+        try:
+            loaded = load_checkpoint(ckpt)
+        except VivaError as e:
+            problems.append(str(e))
+            log.warning("checkpoint %s is damaged (%s); trying the one before it", ckpt.name, e)
+            continue
+        if problems:
+            log.warning("resuming from %s, the newest checkpoint that is intact (skipped %d damaged)",
+                        ckpt, len(problems))
+        return ckpt, loaded
+    raise VivaError(f"--resume=true but every checkpoint in {output_dir / CHECKPOINTS_DIR} is damaged; "
+                    f"the newest: {problems[0]}")
 
 
 def save_final(output_dir: Path, model: ICVFValue) -> Path:
@@ -414,25 +528,55 @@ def train(cfg: TrainConfig, index: FrameIndex | None = None) -> dict:
     from accelerate.state import AcceleratorState
     from accelerate.utils import set_seed
 
+    from accelerate import PartialState
+
+    from viva_lerobot import precision as P
+    from viva_lerobot.distributed import check_launch, threads_per_process
+
+    from accelerate.utils import parse_flag_from_env
+
     out = Path(cfg.output_dir)
-    if cfg.torch_threads:
-        torch.set_num_threads(cfg.torch_threads)
+    # The process state first (as Accelerator would make it: ACCELERATE_USE_CPU selects gloo on CPU), to
+    # check the launch and choose threads and precision before the Accelerator exists.
+    state = PartialState(cpu=parse_flag_from_env("ACCELERATE_USE_CPU"))
+    check_launch(state)
+    threads = threads_per_process(state, cfg.torch_threads)
+    if threads:
+        torch.set_num_threads(threads)
+    launcher = os.environ.get("ACCELERATE_MIXED_PRECISION", "no").lower()
+    if cfg.mixed_precision == "auto" and launcher in ("bf16", "fp16"):  # `accelerate launch --mixed_precision=bf16`
+        chosen = P.resolve(launcher, state.device)
+        chosen = P.Precision(chosen.name, f"accelerate launch --mixed_precision={launcher}; {chosen.reason}")
+    else:
+        chosen = P.resolve(cfg.mixed_precision, state.device)
     # train() may run several times in one process (tests, sweeps) with another mixed precision:
     # start from a fresh accelerate state (the distributed PartialState is kept).
     AcceleratorState._reset_state()
     accelerator = Accelerator(
-        mixed_precision=cfg.mixed_precision,
+        mixed_precision=chosen.name,
         log_with=None if cfg.tracker == "none" else cfg.tracker,
         project_dir=str(out),
     )
     main = accelerator.is_main_process
+    if main:
+        log.info("viva-train %s", chosen.describe())
 
-    resume_from = last_checkpoint(out) if cfg.resume else None
-    if cfg.resume and resume_from is None:
-        raise VivaError(f"--resume=true but {out / CHECKPOINTS_DIR / LAST_LINK} does not exist")
     if not cfg.resume and (out / CHECKPOINTS_DIR).is_dir() and any((out / CHECKPOINTS_DIR).iterdir()):
         raise VivaError(f"{out} already holds checkpoints: pass --resume=true to continue that run, or choose "
                         "another --output_dir")
+    resume_from, loaded = None, None
+    if cfg.resume:
+        if not (out / CHECKPOINTS_DIR).is_dir():
+            raise VivaError(f"--resume=true but {out / CHECKPOINTS_DIR} does not exist (nothing to resume)")
+        resume_from, loaded = load_latest_good_checkpoint(out)
+        done_step = loaded[0]
+        if done_step > cfg.steps:
+            raise VivaError(f"--resume=true: the checkpoint {resume_from} is at step {done_step}, past --steps="
+                            f"{cfg.steps}; pass --steps={done_step} or more to continue that run")
+        if done_step == cfg.steps and (out / METRICS_FILE).exists() and (out / FINAL_DIR / "config.json").exists():
+            log.info("%s already finished at step %d; nothing to do (raise --steps to train further)", out, done_step)
+            accelerator.end_training()
+            return json.loads((out / METRICS_FILE).read_text())
 
     # Data: the index, the observation, the sampler.
     index = index if index is not None else open_index(cfg)
@@ -448,7 +592,7 @@ def train(cfg: TrainConfig, index: FrameIndex | None = None) -> dict:
     set_seed(cfg.seed)
     start_step, optim_state, rng_state = 0, None, None
     if resume_from is not None:
-        start_step, model, target, optim_state, rng_state = load_checkpoint(resume_from)
+        start_step, model, target, optim_state, rng_state = loaded
         log.info("resuming %s from step %d", out, start_step)
     else:
         if cfg.init_from is not None:
@@ -497,7 +641,8 @@ def train(cfg: TrainConfig, index: FrameIndex | None = None) -> dict:
     t_start = t_log = time.perf_counter()
     window: list[float] = []
     last_record: dict = {}
-    saved = resume_from
+    saved, healthy, saved_why = resume_from, resume_from, ""
+    lowest_loss: float | None = None
     for step in range(start_step + 1, cfg.steps + 1):
         batch = next(batches)
         assert batch["step"] == step, f"batch stream out of order: got {batch['step']} at step {step}"
@@ -506,7 +651,7 @@ def train(cfg: TrainConfig, index: FrameIndex | None = None) -> dict:
         if metrics is None:
             pbar.close()
             accelerator.end_training()
-            raise NonFiniteLossError(step, loss_value, saved)
+            raise NonFiniteLossError(step, loss_value, healthy, saved, saved_why)
         window.append(loss_value)
         pbar.update(1)
 
@@ -520,6 +665,8 @@ def train(cfg: TrainConfig, index: FrameIndex | None = None) -> dict:
                     unwrapped, index, obs_key, cfg.eval.num_episodes, cfg.seed)
                 record.update(maze_spearman(unwrapped, index, obs_key, cfg.eval.maze_pairs, cfg.seed))
             window, t_log, last_record = [], now, record
+            if math.isfinite(record["loss_avg"]):
+                lowest_loss = record["loss_avg"] if lowest_loss is None else min(lowest_loss, record["loss_avg"])
             accelerator.log({_tracker_name(k): v for k, v in record.items() if k != "step"}, step=step)
             if main:
                 with open(log_path, "a") as f:
@@ -528,7 +675,12 @@ def train(cfg: TrainConfig, index: FrameIndex | None = None) -> dict:
 
         if step % cfg.save_every == 0 or step == cfg.steps:
             if main:
-                saved = save_checkpoint(out, step, unwrapped, target, optimizer, cfg)
+                # The loss over the steps since the last log line (just logged: that line's average).
+                loss_avg = float(np.mean(window)) if window else last_record.get("loss_avg", loss_value)
+                saved = save_checkpoint(out, step, unwrapped, target, optimizer, cfg, loss_avg=loss_avg)
+                saved_why = checkpoint_health(json.loads((saved / "state.json").read_text()), lowest_loss)
+                if not saved_why:
+                    healthy = saved
             accelerator.wait_for_everyone()
     pbar.close()
     wall = time.perf_counter() - t_start
@@ -540,6 +692,8 @@ def train(cfg: TrainConfig, index: FrameIndex | None = None) -> dict:
         "steps_per_s": (cfg.steps - start_step) / wall if wall > 0 else None,
         "wall_time_s": wall,
         "obs_key": obs_key,
+        "precision": chosen.label,
+        "precision_reason": chosen.reason,
         "model_type": unwrapped.config.type,
         "final_dir": str(out / FINAL_DIR),
     }
