@@ -31,6 +31,7 @@ from viva_lerobot.rl.agent import SACRLPD, SACRLPDConfig
 from viva_lerobot.rl.envs import FlatMazeEnv, MazeEnvConfig
 from viva_lerobot.rl.jsrl import Curriculum, JSRLConfig, train_bc
 from viva_lerobot.rl.replay import NEXT_VALUES, REWARDS, VALUES, ReplayBuffer, sample_symmetric
+from viva_lerobot.rl.reward import REWARD_FORMS, check_reward_form, viva_reward  # noqa: F401  (re-exported)
 
 log = logging.getLogger(__name__)
 METHODS = ("viva", "rlpd", "sac", "jsrl")
@@ -63,26 +64,6 @@ class RLConfig:
 
 
 # ----------------------------------------------------------------------------- reward
-REWARD_FORMS = ("value", "potential")
-
-
-def viva_reward(rewards: torch.Tensor, shift: float, beta: float = 0.0, form: str = "value",
-                gamma: float = 0.99, v: torch.Tensor | None = None, v_next: torch.Tensor | None = None) -> torch.Tensor:
-    """The one formula of the shaped reward: r + shift, plus beta * V(s, g) ("value") or
-    beta * (gamma * V(s', g) - V(s, g)) ("potential") when values are given."""
-    r = rewards + shift
-    if v is None:
-        return r
-    if form == "value":
-        return r + beta * v.to(r)
-    return r + beta * (gamma * v_next.to(r) - v.to(r))
-
-
-def check_reward_form(form: str) -> None:
-    if form not in REWARD_FORMS:
-        raise VivaError(f"--reward_form must be 'value' or 'potential', got {form!r}")
-
-
 def make_reward_fn(value, goal: np.ndarray | None, beta: float, form: str, gamma: float, shift: float):
     """The update-time reward, computing the frozen value on the batch (`viva_reward`)."""
     check_reward_form(form)
