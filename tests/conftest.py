@@ -35,3 +35,68 @@ def pointmaze_small(tmp_path_factory):
 @pytest.fixture(autouse=True)
 def _isolated_cache(tmp_path, monkeypatch):
     monkeypatch.setenv("VIVA_CACHE", str(tmp_path / "viva-cache"))
+
+
+# --- a LeRobot dataset that this toolkit did not write ------------------------------------------
+
+FOREIGN_SIZE = (48, 64)  # (H, W) of both cameras: not square, as robot cameras are
+
+
+def write_foreign_dataset(root: Path, repo_id: str, *, episodes: int = 3, length: int = 16, actions: bool = True,
+                          seed: int = 0) -> Path:
+    """A two-camera robot dataset written with lerobot's own LeRobotDataset.create / add_frame /
+    save_episode / finalize (not with viva_lerobot's writer): `observation.state` (4), camera
+    `front` stored as video, camera `wrist` stored as PNG images, `action` (2) unless
+    `actions=False`, a string task. A bright square slides across both cameras as t grows."""
+    import numpy as np
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    h, w = FOREIGN_SIZE
+    cam = {"shape": (h, w, 3), "names": ["height", "width", "channels"]}
+    features = {
+        "observation.state": {"dtype": "float32", "shape": (4,), "names": ["x", "y", "gripper", "t"]},
+        "observation.images.front": {"dtype": "video", **cam},
+        "observation.images.wrist": {"dtype": "image", **cam},
+    }
+    if actions:
+        features["action"] = {"dtype": "float32", "shape": (2,), "names": ["dx", "dy"]}
+    ds = LeRobotDataset.create(repo_id=repo_id, fps=10, features=features, root=root, robot_type="so100_follower",
+                               use_videos=True)
+    rng = np.random.default_rng(seed)
+    for e in range(episodes):
+        y0 = int(rng.integers(4, h - 16))
+        for t in range(length):
+            x = 2 + round((w - 14) * t / (length - 1))
+            front = np.full((h, w, 3), 40, np.uint8)
+            front[y0:y0 + 10, x:x + 10] = (230, 200, 60)
+            wrist = np.full((h, w, 3), 90, np.uint8)
+            wrist[h // 2 - 6:h // 2 + 6, :x + 6] = (30, 160, 220)
+            frame = {"observation.state": np.array([x / w, y0 / h, t % 2, t / length], np.float32),
+                     "observation.images.front": front, "observation.images.wrist": wrist,
+                     "task": "slide the cube to the right"}
+            if actions:
+                frame["action"] = rng.normal(size=2).astype(np.float32)
+            ds.add_frame(frame)
+        ds.save_episode()
+    ds.finalize()
+    return root
+
+
+@pytest.fixture(scope="session")
+def foreign_dataset(tmp_path_factory) -> Path:
+    return write_foreign_dataset(tmp_path_factory.mktemp("foreign") / "so100_slide", "someone/so100_slide")
+
+
+TINY_STATE_VALUE = ["--model.hidden_dims=[32,32]", "--mixed_precision='no'", "--optimizer.batch_size=32", "--steps=6", "--log_every=3",
+                    "--save_every=6", "--eval.every=0", "--tracker=none", "--num_workers=0", "--torch_threads=1"]
+
+
+@pytest.fixture(scope="session")
+def pointmaze_value(pointmaze_small, tmp_path_factory) -> Path:
+    """A tiny state value trained for a few steps by the real `viva-train` on `pointmaze_small`."""
+    from viva_lerobot.scripts.train import main
+
+    out = tmp_path_factory.mktemp("pm_value") / "run"
+    main([f"--config_path={ROOT / 'recipes' / 'icvf_pointmaze_corrupt.yaml'}", f"--dataset.root={pointmaze_small}",
+          f"--dataset.cache_dir={out.parent / 'cache'}", f"--output_dir={out}", *TINY_STATE_VALUE])
+    return out / "final"

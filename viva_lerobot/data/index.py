@@ -74,6 +74,53 @@ def _numeric_column(hf, key: str) -> np.ndarray:
     return np.asarray(hf.with_format("numpy")[key])
 
 
+_INDEXABLE = ("video", "image", "bool")  # besides numeric dtypes (float*, int*, uint*)
+
+
+def _indexable(spec: dict) -> bool:
+    """Features the index can hold: numbers (arrays), booleans and images; not strings."""
+    if spec["dtype"] in _INDEXABLE:
+        return True
+    try:
+        return np.dtype(spec["dtype"]).kind in "fiub"
+    except TypeError:  # "string" and other non-numpy dtypes
+        return False
+
+
+def _shared_features(opened: list, keys: list[str] | None) -> dict[str, dict]:
+    """The features to index: `keys` (each must be in every dataset, with one shape), or by default
+    every numeric or image feature that all the datasets have with the same shape; the others are
+    left out (a dataset without actions mixed with one that has them, a camera only one has)."""
+    first_root, first = opened[0][0], opened[0][4]
+    if keys is not None:
+        for root, _, _, _, feats in opened:
+            missing = [k for k in keys if k not in feats]
+            if missing:
+                raise VivaError(f"{root}: dataset has no feature(s) {missing} (it has {sorted(feats)})")
+            for k in keys:
+                if tuple(feats[k]["shape"]) != tuple(first[k]["shape"]):
+                    raise VivaError(f"{root}: feature {k!r} has shape {tuple(feats[k]['shape'])}, "
+                                    f"but {tuple(first[k]['shape'])} in {first_root}")
+            bad = [k for k in keys if not _indexable(feats[k])]
+            if bad:
+                raise VivaError(f"{root}: feature(s) {bad} are not numbers or images (dtype "
+                                f"{[feats[k]['dtype'] for k in bad]})")
+        return {k: first[k] for k in keys}
+    shared = {}
+    for k, spec in first.items():
+        if not _indexable(spec):
+            continue
+        others = [feats.get(k) for _, _, _, _, feats in opened[1:]]
+        if all(o is not None and tuple(o["shape"]) == tuple(spec["shape"]) and
+               (o["dtype"] in ("video", "image")) == (spec["dtype"] in ("video", "image")) for o in others):
+            shared[k] = spec
+    left_out = sorted({k for *_, feats in opened for k in feats} - set(shared))
+    if left_out:
+        log.info("indexing %s; left out (not in every dataset with one shape, or not numbers/images): %s",
+                 sorted(shared), left_out)
+    return shared
+
+
 class EpisodeIndex:
     """Frames of several datasets in one index space `[0, num_frames)`.
 
@@ -98,6 +145,7 @@ class EpisodeIndex:
         self.features: dict[str, dict] = {}
         starts, ends, ds_of_ep = [], [], []
         offset = 0
+        opened = []
         for d, root in enumerate(roots):
             if not (root / "meta" / "info.json").exists():
                 raise VivaError(f"{root}: not a LeRobot dataset (no meta/info.json)")
@@ -105,16 +153,9 @@ class EpisodeIndex:
             repo_id = (repo_ids[d] if repo_ids else None) or viva.get("repo_id") or f"local/{root.name}"
             ds = LeRobotDataset(repo_id, root=root)
             feats = {k: v for k, v in ds.meta.features.items() if k not in LEROBOT_INDEX_KEYS}
-            wanted = list(feats) if keys is None else keys
-            missing = [k for k in wanted if k not in feats]
-            if missing:
-                raise VivaError(f"{root}: dataset has no feature(s) {missing} (it has {sorted(feats)})")
-            if d == 0:
-                self.features = {k: feats[k] for k in wanted}
-            else:
-                for k in self.features:
-                    if k not in feats or tuple(feats[k]["shape"]) != tuple(self.features[k]["shape"]):
-                        raise VivaError(f"{root}: feature {k!r} is missing or has another shape than in {roots[0]}")
+            opened.append((root, viva, repo_id, ds, feats))
+        self.features = _shared_features(opened, keys)
+        for d, (root, viva, repo_id, ds, feats) in enumerate(opened):
             eps = ds.meta.episodes
             s = np.asarray(eps["dataset_from_index"], dtype=np.int64)
             e = np.asarray(eps["dataset_to_index"], dtype=np.int64)
@@ -207,16 +248,17 @@ class EpisodeIndex:
         from tqdm.auto import tqdm
 
         meta = ds.meta
-        dtype = self.features[key]["dtype"]
+        dtype = meta.features[key]["dtype"]  # per dataset: a camera may be video in one, images in another
         bar = tqdm(range(meta.total_episodes), desc=f"caching frames of {part.root.name}", unit="ep",
                    disable=not self.progress)
         if dtype == "image":
-            hf = ds.hf_dataset
+            # Without lerobot's transform (which gives float CHW tensors): the stored PNGs as PIL images.
+            hf = ds.hf_dataset.with_format(None).select_columns([key])
             for e in bar:
                 ep = meta.episodes[e]
                 s, t = ep["dataset_from_index"], ep["dataset_to_index"]
-                for i in range(s, t):
-                    out[i] = np.asarray(hf[i][key].convert("RGB"))
+                for i, img in enumerate(hf[s:t][key]):
+                    out[s + i] = np.asarray(img.convert("RGB"))
             return
         from lerobot.datasets import video_utils as vu
 

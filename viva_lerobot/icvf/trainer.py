@@ -106,7 +106,8 @@ def open_index(cfg: TrainConfig) -> FrameIndex:
     repo_ids = [cfg.dataset.repo_id] if isinstance(cfg.dataset.repo_id, str) else cfg.dataset.repo_id
     if repo_ids is not None and len(repo_ids) != len(roots):
         raise VivaError(f"got {len(repo_ids)} dataset.repo_id for {len(roots)} dataset.root")
-    return EpisodeIndex(roots, repo_ids=repo_ids, cache_dir=cfg.dataset.cache_dir)
+    keys = [cfg.dataset.obs_key] if cfg.dataset.obs_key else None  # only what the value reads
+    return EpisodeIndex(roots, repo_ids=repo_ids, cache_dir=cfg.dataset.cache_dir, keys=keys)
 
 
 def dataset_roots(cfg: TrainConfig) -> list[Path]:
@@ -123,8 +124,18 @@ def dataset_roots(cfg: TrainConfig) -> list[Path]:
 
         ids = [d.repo_id] if isinstance(d.repo_id, str) else d.repo_id
         # A local dataset in lerobot's own location first (where viva-convert writes by default).
-        return [HF_LEROBOT_HOME / r if (HF_LEROBOT_HOME / r).is_dir()
-                else Path(snapshot_download(r, repo_type="dataset", local_dir=HF_LEROBOT_HOME / r)) for r in ids]
+        roots = []
+        for r in ids:
+            local = Path(HF_LEROBOT_HOME) / r
+            if (local / "meta" / "info.json").is_file():
+                roots.append(local)
+                continue
+            try:
+                roots.append(Path(snapshot_download(r, repo_type="dataset", local_dir=local)))
+            except Exception as e:  # offline, no such repo, no access
+                raise VivaError(f"dataset {r!r} is not in {local} and the hub download failed ({type(e).__name__}: "
+                                f"{str(e).splitlines()[0][:200] if str(e) else ''}); set --dataset.root to a local copy") from e
+        return roots
     raise VivaError("no dataset: set --dataset.root=<folder> (or a list) or --dataset.repo_id=<hub id>")
 
 
@@ -544,6 +555,10 @@ def train(cfg: TrainConfig, index: FrameIndex | None = None) -> dict:
         "final_dir": str(out / FINAL_DIR),
     }
     if main:
+        from viva_lerobot.icvf.card import training_info
+        from viva_lerobot.scripts.cli import command_line
+
+        unwrapped.card_info = training_info(cfg, index, metrics_out, command_line())  # the model card's record
         save_final(out, unwrapped)
         (out / METRICS_FILE).write_text(json.dumps(metrics_out, indent=2))
     accelerator.wait_for_everyone()
