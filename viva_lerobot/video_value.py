@@ -105,11 +105,12 @@ def video_frames(path: str | Path, prep: VideoPreprocessing) -> np.ndarray:
 
 def video_value_curve(model, path: str | Path, *, fps: float | None = None, resize_short: int | None = None,
                       crop: int | None = None, size: int | None = None, goal_index: int | None = None,
-                      batch_size: int = 256) -> dict:
+                      batch_size: int = 256, return_frames: bool = False) -> dict:
     """V(s_t, g) along a video for goals at its start, middle and end (`episode_curves`).
 
     `goal_index` (a sampled-frame index, negative from the end) cuts the video there, so the
     "end" curve and `spearman_time` are toward that frame; default: the last frame.
+    `return_frames`: also return the (T, H, W, 3) uint8 frames the value read, as "frames".
     """
     from viva_lerobot.diagnostics import episode_curves
 
@@ -128,4 +129,6 @@ def video_value_curve(model, path: str | Path, *, fps: float | None = None, resi
     curve = episode_curves(value_fn, obs)
     curve.update({"video": str(path), "preprocessing": asdict(prep), "num_sampled_frames": n,
                   "goal_frame": len(obs) - 1})
+    if return_frames:
+        curve["frames"] = obs
     return curve

@@ -12,6 +12,7 @@ of buffers inside the model, so a loaded value needs nothing else.
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 from pathlib import Path
 
@@ -172,6 +173,9 @@ class ICVFValue(
             )
         config = dataclasses.replace(config, hidden_dims=config.resolved_hidden_dims())
         self.config = config
+        # The model card's record (icvf/card.py): set by viva-train, read back with the weights.
+        self.card_info: dict | None = None
+        self._card_dir: Path | None = None  # the folder the card's figures are copied from
         self._hub_mixin_config = model_config_to_dict(config)  # what config.json holds
 
         self.is_image = config.encoder.is_image
@@ -246,6 +250,23 @@ class ICVFValue(
             if isinstance(module, (EnsembleLinear, EnsembleLayerNorm)):
                 module.reset_parameters()
 
+    # --- the model card (README.md): icvf/card.py -------------------------------------------------
+    def generate_model_card(self, *args, **kwargs):
+        """The value's card, written by save_pretrained and push_to_hub (huggingface_hub calls this)."""
+        from huggingface_hub import ModelCard
+
+        from viva_lerobot.icvf.card import model_card_text
+
+        return ModelCard(model_card_text(self.card_info or {}, self._hub_mixin_config, kwargs.get("repo_id")))
+
+    def _save_pretrained(self, save_directory: Path) -> None:
+        super()._save_pretrained(save_directory)  # model.safetensors
+        if self.card_info is not None:
+            from viva_lerobot.icvf.card import CARD_INFO_FILE, copy_figures
+
+            copy_figures(self.card_info, self._card_dir, Path(save_directory))
+            (Path(save_directory) / CARD_INFO_FILE).write_text(json.dumps(self.card_info, indent=2, default=str))
+
     @classmethod
     def from_pretrained(cls, pretrained_model_name_or_path, **kwargs) -> ICVFValue:
         """Load from a folder written by save_pretrained or a hub repo id (weights must match exactly)."""
@@ -274,10 +295,27 @@ class ICVFValue(
             hub_args = ("revision", "cache_dir", "force_download", "local_files_only", "token")
             model = cls(**{k: v for k, v in kwargs.items() if k not in hub_args})
             load_model(model, str(Path(model_id) / "model.safetensors"), strict=strict, device=map_location)
+            from viva_lerobot.icvf.card import read_card_info
+
+            model.card_info, model._card_dir = read_card_info(Path(model_id)), Path(model_id)
             return model
-        return super()._from_pretrained(model_id=model_id, map_location=map_location, strict=strict, **kwargs)
+        model = super()._from_pretrained(model_id=model_id, map_location=map_location, strict=strict, **kwargs)
+        try:  # the card's record, when the repo has one
+            from huggingface_hub import hf_hub_download
+
+            from viva_lerobot.icvf.card import CARD_INFO_FILE
+
+            card = hf_hub_download(model_id, CARD_INFO_FILE, revision=kwargs.get("revision"),
+                                   cache_dir=kwargs.get("cache_dir"), token=kwargs.get("token"))
+            model.card_info = json.loads(Path(card).read_text())
+        except Exception:  # an older repo without it: the weights are what matters
+            model.card_info = None
+        return model
 
     def push_to_hub(self, repo_id: str, **kwargs) -> str:
+        """The mixin's upload of a save_pretrained folder: weights, config.json, the model card
+        (README.md), value_card.json and the card's figures."""
+        kwargs.setdefault("model_card_kwargs", {"repo_id": repo_id})
         try:
             return super().push_to_hub(repo_id, **kwargs)
         except Exception as e:  # network, authentication or offline mode: say what to do instead

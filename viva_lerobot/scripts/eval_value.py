@@ -4,6 +4,11 @@
 
 Writes `value_metrics.json` (for mazes `spearman_all` and `spearman_removed`), `value_heatmap.png`
 (mazes) and `value_curves.png` (V along an episode for goals at its start, middle and end).
+Metrics it cannot compute are listed with the reason under `not_computed` (and printed): a
+dataset without usable `meta/viva.json` (e.g. merged by lerobot-edit-dataset), not a maze,
+merged parts from different mazes, an image value, no corruption. With `--video=FILE`:
+`value_curve.json`, `value_curve.png` and `value_video.mp4` (the frames beside the curve).
+Each run adds its metrics and figures to the value's model card (`<model_dir>/README.md`).
 """
 
 from __future__ import annotations
@@ -63,9 +68,33 @@ def value_fn_of(model, batch: int = 4096):
     return lambda s, g: model.value(s, g, batch_size=batch).float().cpu().numpy()
 
 
+def maze_metrics_problem(root: Path, meta: dict, obs_key: str) -> tuple[str | None, str | None]:
+    """Why the maze metrics cannot be computed on this dataset: (for spearman_all and the heatmap,
+    for spearman_removed); None where they can."""
+    from viva_lerobot.data.merge import meta_problem
+
+    problem = meta_problem(root, meta)
+    if problem is not None:
+        return problem, problem
+    extra = meta.get("extra", {})
+    conflicts = meta.get("extra_conflicts", {})
+    if "maze" not in extra:
+        why = (f"the merged parts do not share one maze (extra.maze: {conflicts['maze']})" if "maze" in conflicts
+               else f"{root} is not a maze dataset (its meta/viva.json has no maze section)")
+        return why, why
+    if obs_key != F.OBS_STATE:
+        why = f"the value reads {obs_key!r}; the maze metrics compare states ({F.OBS_STATE!r}) with the true distance"
+        return why, why
+    if "corruption" not in extra:
+        return None, (f"the parts were corrupted differently (extra.corruption: {conflicts['corruption']})"
+                      if "corruption" in conflicts else "the dataset was not corrupted: there is no removed region")
+    return None, None
+
+
 def evaluate(cfg: EvalValueConfig) -> dict:
     from viva_lerobot.data.index import EpisodeIndex
     from viva_lerobot import diagnostics as D
+    from viva_lerobot.icvf.card import update_card
 
     model = load_value(cfg.model_dir, cfg.device)
     out_dir = Path(cfg.output_dir)
@@ -73,34 +102,52 @@ def evaluate(cfg: EvalValueConfig) -> dict:
     value_fn = value_fn_of(model)
     metrics: dict = {"model_dir": str(cfg.model_dir)}
     if cfg.video is not None:
+        from viva_lerobot.provenance import file_sha256
+        from viva_lerobot.value_video import write_value_video
         from viva_lerobot.video_value import video_value_curve
 
         curve = video_value_curve(model, Path(cfg.video), fps=cfg.video_fps, resize_short=cfg.video_resize_short,
-                                  crop=cfg.video_crop, goal_index=cfg.video_goal_index)
+                                  crop=cfg.video_crop, goal_index=cfg.video_goal_index, return_frames=True)
+        frames = curve.pop("frames")
         D.plot_curves(out_dir / "value_curve.png", curve, title=f"{Path(cfg.video).name}")
-        metrics.update({"video": str(cfg.video), "spearman_time": curve["spearman_time"], "curve": curve})
+        video = write_value_video(out_dir / "value_video.mp4", frames, curve["curves"]["end"]["values"],
+                                  fps=curve["preprocessing"]["fps"], title=f"{Path(cfg.video).name}: V(s_t, last frame)",
+                                  goal_index=curve["goal_frame"])
+        metrics.update({"video": str(cfg.video), "spearman_time": curve["spearman_time"], "value_video": video,
+                        "curve": curve})
         (out_dir / "value_curve.json").write_text(json.dumps(metrics, indent=2))
-        print(f"value curve of {cfg.video}: spearman_time = {curve['spearman_time']:.3f} -> {out_dir}")
+        update_card(cfg.model_dir, f"video {Path(cfg.video).name}", {"spearman_time": curve["spearman_time"]},
+                    [out_dir / "value_curve.png"],
+                    evaluated_on={"video": str(cfg.video), "sha256": file_sha256(cfg.video)})
+        print(f"value curve of {cfg.video}: spearman_time = {curve['spearman_time']:.3f} -> {out_dir} "
+              f"(value_video.mp4: {video['frames']} frames)")
         return metrics
     if cfg.dataset.root is None:
         raise VivaError("--dataset.root (or --video) is required")
     obs_key = cfg.obs_key or getattr(model.config, "obs_key", None) or F.OBS_STATE
     index = EpisodeIndex([cfg.dataset.root], repo_ids=[cfg.dataset.repo_id] if cfg.dataset.repo_id else None,
                          keys=[obs_key])
-    extra = index.metas[0].get("extra", {})
-    frame = D.MazeFrame.from_meta(extra)
-    if frame is not None and obs_key == F.OBS_STATE:
+    meta = index.metas[0]
+    extra = meta.get("extra", {})
+    why_all, why_removed = maze_metrics_problem(Path(cfg.dataset.root), meta, obs_key)
+    not_computed = {}
+    if why_all is None:
+        frame = D.MazeFrame.from_meta(extra)
+        corr = extra.get("corruption")
         states = index.get(obs_key, np.arange(index.num_frames))
-        metrics.update(D.maze_value_metrics(value_fn, states, frame, extra.get("corruption"), cfg.num_pairs, cfg.seed))
+        metrics.update(D.maze_value_metrics(value_fn, states, frame, corr, cfg.num_pairs, cfg.seed))
         goal = np.asarray(cfg.goal, np.float64) if cfg.goal is not None else D.default_goal(extra, frame)
         V, dist, extent = D.heatmap_arrays(value_fn, states, frame, goal, seed=cfg.seed)
-        corr = extra.get("corruption")
         removed = (frame.to_gym(np.asarray(corr["goal"])), corr["radius"]) if corr else None
         D.plot_heatmap(out_dir / "value_heatmap.png", V, dist, extent, frame.to_gym(goal), removed,
                        title=f"{extra['maze']} maze, goal {np.round(goal, 2).tolist()}: "
                              f"spearman all {metrics['spearman_all']:.2f}"
                              + (f", removed {metrics['spearman_removed']:.2f}" if corr else ""))
         metrics["heatmap_goal"] = goal.tolist()
+    else:
+        not_computed.update({"spearman_all": why_all, "value_heatmap.png": why_all})
+    if why_removed is not None:
+        not_computed["spearman_removed"] = why_removed
     curves = {}
     for e in cfg.episodes:
         if not 0 <= e < index.num_episodes:
@@ -110,9 +157,17 @@ def evaluate(cfg: EvalValueConfig) -> dict:
         D.plot_curves(out_dir / f"value_curves_ep{e}.png", curves[e], title=f"episode {e}")
     metrics["episodes"] = {str(e): {"spearman": c["spearman"], "length": c["length"]} for e, c in curves.items()}
     metrics["spearman_time"] = float(np.mean([c["spearman_time"] for c in curves.values()]))
+    metrics["not_computed"] = not_computed
     (out_dir / "value_metrics.json").write_text(json.dumps(metrics, indent=2))
+    part = index.parts[0]
+    figures = [out_dir / "value_heatmap.png"] * (why_all is None) + [out_dir / f"value_curves_ep{e}.png" for e in curves]
+    update_card(cfg.model_dir, f"dataset {part.repo_id}", {k: v for k, v in metrics.items() if k.startswith("spearman")},
+                figures, not_computed,
+                evaluated_on={"repo_id": part.repo_id, "root": str(part.root), "fingerprint": part.fingerprint})
     summary = {k: round(v, 3) for k, v in metrics.items() if k.startswith("spearman")}
     print(f"value metrics -> {out_dir / 'value_metrics.json'}: {summary}")
+    for k, why in not_computed.items():
+        print(f"  not computed: {k}: {why}")
     return metrics
 
 
