@@ -91,6 +91,36 @@ def test_eval_value_video_writes_curve(tiny_value, tmp_path):
     assert curve2["goal_frame"] == 14 and curve2["length"] == 15
 
 
+def test_eval_value_video_writes_the_value_video(tiny_value, tmp_path):
+    """--video also writes value_video.mp4: decoded back, one frame per sampled frame, the size it
+    reports, the same images as rendered (up to H.264's loss), and the card gets the evaluation."""
+    import av
+
+    from viva_lerobot.icvf.model import ICVFValue
+    from viva_lerobot.scripts.eval_value import main
+    from viva_lerobot.value_video import render_frames
+    from viva_lerobot.video_value import video_value_curve
+
+    out = tmp_path / "eval"
+    main([f"--model_dir={tiny_value}", f"--video={demo('push_bottle')}", f"--output_dir={out}", "--video_fps=10"])
+    metrics = json.loads((out / "value_curve.json").read_text())
+    info = metrics["value_video"]
+    with av.open(str(out / "value_video.mp4")) as container:
+        stream = container.streams.video[0]
+        assert float(stream.average_rate) == 10
+        decoded = [f.to_ndarray(format="rgb24") for f in container.decode(video=0)]
+    assert len(decoded) == info["frames"] == metrics["curve"]["length"] == 20
+    assert decoded[0].shape == (info["height"], info["width"], 3) == (360, 800, 3)
+    assert all(np.abs(a.astype(int) - b).mean() > 0.1 for a, b in zip(decoded, decoded[1:]))  # the marker moves
+    curve = video_value_curve(ICVFValue.from_pretrained(tiny_value), demo("push_bottle"), fps=10, return_frames=True)
+    rendered = list(render_frames(curve["frames"], curve["curves"]["end"]["values"],
+                                  f"push_bottle.mp4: V(s_t, last frame)", curve["goal_frame"]))
+    assert np.mean([psnr(a, b) for a, b in zip(decoded, rendered)]) > 30
+    card = json.loads((tiny_value / "value_card.json").read_text())
+    assert card["evaluations"]["video push_bottle.mp4"]["metrics"]["spearman_time"] == metrics["spearman_time"]
+    assert "### video push_bottle.mp4" in (tiny_value / "README.md").read_text()
+
+
 def test_curve_frames_match_the_converted_dataset(tiny_video_dataset, tmp_path):
     """video_value decodes a file as the converter did: its observations vs the stored (AV1) frames."""
     from viva_lerobot.data.index import EpisodeIndex

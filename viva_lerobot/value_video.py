@@ -1,8 +1,8 @@
 """An mp4 of frames with the value curve drawn beside them (`viva-eval-value --video`).
 
 Each output frame shows the frame the value read at step t (left) and the curve V(s_t, g) over
-the whole clip with a marker at t (right). Drawn with matplotlib (the curve background is drawn
-once, then only the image and the marker change), encoded with PyAV (H.264 when the PyAV build
+the whole clip with a marker at t (right). Drawn with matplotlib (the figure is drawn once, then
+only the image, the marker and the label are redrawn: blitting), encoded with PyAV (H.264 when the PyAV build
 has it, else MPEG-4 Part 2), written to a temporary file and moved into place.
 """
 
@@ -50,22 +50,30 @@ def render_frames(frames: np.ndarray, values: np.ndarray, title: str = "", goal_
         if goal_index is not None:
             ax_v.axvline(goal_index, color="tab:green", lw=1, ls="--", label=f"goal (t={goal_index})")
             ax_v.legend(loc="lower right", fontsize=8)
-        (marker,) = ax_v.plot([0], [values[0]], "o", color="tab:red", ms=7)
-        cursor = ax_v.axvline(0, color="tab:red", lw=0.8)
+        (marker,) = ax_v.plot([0], [values[0]], "o", color="tab:red", ms=7, animated=True)
+        cursor = ax_v.axvline(0, color="tab:red", lw=0.8, animated=True)
+        image.set_animated(True)
         ax_v.set_xlabel("t (sampled frame)")
         ax_v.set_ylabel("V(s_t, g)")
         ax_v.set_xlim(-0.5, len(values) - 0.5)
-        label = ax_im.set_title("", fontsize=9)
+        label = ax_im.set_title(" ", fontsize=9)
+        label.set_animated(True)
         if title:
             fig.suptitle(title, fontsize=10)
         fig.tight_layout()
+        # Blitting: the static figure is drawn once; each frame redraws only the moving artists.
+        canvas = fig.canvas
+        canvas.draw()
+        background = canvas.copy_from_bbox(fig.bbox)
         for t in range(len(frames)):
+            canvas.restore_region(background)
             image.set_data(frames[t])
             marker.set_data([t], [values[t]])
             cursor.set_xdata([t, t])
             label.set_text(f"t = {t}   V = {values[t]:.2f}")
-            fig.canvas.draw()
-            yield np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
+            for artist, ax in ((image, ax_im), (label, ax_im), (cursor, ax_v), (marker, ax_v)):
+                ax.draw_artist(artist)
+            yield np.asarray(canvas.buffer_rgba())[..., :3].copy()
     finally:
         plt.close(fig)
 
@@ -91,6 +99,8 @@ def write_value_video(path: str | Path, frames: np.ndarray, values: np.ndarray, 
         with av.open(str(tmp), "w") as container:
             stream = container.add_stream(codec, rate=rate)
             stream.pix_fmt = "yuv420p"
+            if codec == "libx264":  # plots compress well; the default preset spends 3x the time for nothing visible
+                stream.options = {"preset": "veryfast", "crf": "20"}
             for rgb in render_frames(frames, values, title, goal_index):
                 if size is None:
                     size = (rgb.shape[1] - rgb.shape[1] % 2, rgb.shape[0] - rgb.shape[0] % 2)

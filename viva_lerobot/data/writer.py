@@ -59,6 +59,8 @@ class Provenance:
     dropped: dict[str, int] = field(default_factory=dict)  # reason -> count
     skipped: list[dict[str, str]] = field(default_factory=list)  # per-file reasons (video clips)
     extra: dict[str, Any] = field(default_factory=dict)  # source-specific metadata
+    config: dict[str, Any] = field(default_factory=dict)  # the command's fully resolved config
+    source_sha256: dict[str, str] = field(default_factory=dict)  # file -> sha256 (filled in by the writer)
 
 
 class NoEpisodes(VivaError):
@@ -209,6 +211,10 @@ def write_dataset(
 def _write_provenance(folder: Path, features: Mapping[str, dict], provenance: Provenance, *, repo_id: str,
                       fps: int, episodes: int, frames: int, tasks: dict[str, int], seconds: float) -> None:
     """meta/viva.json and the dataset card (README.md) of a finished dataset in `folder`."""
+    from viva_lerobot.provenance import recipe_of, source_hashes
+
+    if not provenance.source_sha256:
+        provenance.source_sha256 = source_hashes(provenance.source_files, progress=True)
     summary = {
         "viva_lerobot_version": __version__,
         "repo_id": repo_id,
@@ -218,6 +224,7 @@ def _write_provenance(folder: Path, features: Mapping[str, dict], provenance: Pr
         "fps": fps,
         "tasks": tasks,
         "seconds": round(seconds, 1),
+        "recipe": recipe_of(provenance.command) if provenance.command else None,
         **asdict(provenance),
     }
     (folder / VIVA_META_FILE).write_text(json.dumps(summary, indent=2, default=_json_default))
@@ -478,10 +485,14 @@ def dataset_card(summary: dict, features: Mapping[str, dict]) -> str:
         "",
         "## Provenance",
         f"- command: `{summary['command']}`",
-        "- source files:",
     ]
+    recipe = summary.get("recipe")
+    if recipe:
+        lines.append(f"- recipe: `{recipe['path']}` (sha256 `{recipe['sha256']}`)")
+    lines.append("- source files (sha256 of each file's bytes):")
     srcs = summary["source_files"]
-    lines += [f"  - `{s}`" for s in srcs[:50]]
+    hashes = summary.get("source_sha256") or {}
+    lines += [f"  - `{s}`" + (f" sha256 `{hashes[s]}`" if s in hashes else "") for s in srcs[:50]]
     if len(srcs) > 50:
         lines.append(f"  - ... and {len(srcs) - 50} more (see meta/viva.json)")
     dropped = summary["dropped"]
@@ -491,6 +502,9 @@ def dataset_card(summary: dict, features: Mapping[str, dict]) -> str:
         lines += [f"  - `{s['file']}`: {s['reason']}" for s in summary["skipped"][:50]]
     if summary["extra"]:
         lines += ["", "## Source metadata", "```json", json.dumps(summary["extra"], indent=2, default=_json_default), "```"]
+    if summary.get("config"):
+        lines += ["", "## Resolved config", "The command's config with every default filled in:", "```json",
+                  json.dumps(summary["config"], indent=2, default=_json_default), "```"]
     lines += ["", "Full metadata: `meta/viva.json`.", ""]
     return "\n".join(lines)
 
@@ -502,15 +516,38 @@ def read_viva_meta(root: str | Path) -> dict:
 
 
 def push_to_hub(root: str | Path, repo_id: str, private: bool = False) -> None:
-    """Upload with lerobot's own `push_to_hub`; offline, fail clearly and keep the local dataset."""
+    """Upload with lerobot's own `push_to_hub`; offline, fail clearly and keep the local dataset.
+
+    lerobot uploads the folder (README.md included) and then replaces README.md with a card it
+    generates from `meta/info.json`. Its card template has a `dataset_description` slot: the body
+    of this toolkit's card (the provenance) goes there, and its licence and tags into the card's
+    header, so the published card is lerobot's card with the provenance in it.
+    """
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
+    root = Path(root)
+    license_, tags, description = _card_parts(root)
     try:
         ds = LeRobotDataset(repo_id, root=root)
-        ds.push_to_hub(private=private)
+        ds.push_to_hub(private=private, license=license_, tags=tags, dataset_description=description)
     except Exception as e:  # the hub client raises many types (connection, auth, http)
         raise VivaError(
             f"push to the hub as {repo_id!r} failed ({type(e).__name__}: {str(e).splitlines()[0][:200]}); "
             f"the local dataset is kept at {root}"
         ) from e
 
+
+def _card_parts(root: Path) -> tuple[str, list[str], str | None]:
+    """(licence, extra tags, markdown body) of the dataset card in `root`, for lerobot's card."""
+    from huggingface_hub import DatasetCard
+
+    card_path = root / "README.md"
+    if not card_path.exists():
+        return "apache-2.0", ["viva-lerobot"], None
+    card = DatasetCard.load(card_path)
+    data = card.data.to_dict()
+    tags = [t for t in data.get("tags") or [] if t != "LeRobot"] or ["viva-lerobot"]
+    body = card.text.strip()
+    if body.startswith("# "):  # lerobot's template puts the description under its own headings
+        body = body.split("\n", 1)[1].lstrip() if "\n" in body else ""
+    return data.get("license") or "apache-2.0", tags, body

@@ -14,6 +14,7 @@ import converters  # noqa: F401  (registers every --source.type)
 from converters.base import SourceConfig
 from converters.pointmaze import PointMazeSource
 from viva_lerobot.data.writer import push_to_hub, read_viva_meta, write_dataset
+from viva_lerobot.provenance import resolved_config
 from viva_lerobot.scripts import cli
 
 
@@ -41,6 +42,7 @@ def dataset_root(repo_id: str, root: Path | None) -> Path:
 def convert(cfg: ConvertConfig) -> Path:
     root = dataset_root(cfg.repo_id, cfg.root)
     conv = cfg.source.read()
+    conv.provenance.config = resolved_config(cfg)  # recorded in meta/viva.json and the card
     write_dataset(
         conv.episodes,
         repo_id=cfg.repo_id,
