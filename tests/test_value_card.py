@@ -94,3 +94,17 @@ def test_eval_value_adds_its_metrics_to_the_card(value_dir, pointmaze_small, tmp
     # The figures travel with the value: a save elsewhere copies them.
     ICVFValue.from_pretrained(value_dir).save_pretrained(tmp_path / "copy")
     assert all((tmp_path / "copy" / rel).is_file() for rel in ev["figures"])
+
+
+def test_a_fine_tuned_value_card_names_the_value_it_started_from(pointmaze_value, pointmaze_small, tmp_path):
+    from conftest import TINY_STATE_VALUE
+
+    from viva_lerobot.scripts.train import main
+
+    out = tmp_path / "ft"
+    main([f"--config_path={RECIPE}", f"--dataset.root={pointmaze_small}", f"--init_from={pointmaze_value}",
+          f"--output_dir={out}", *TINY_STATE_VALUE, "--steps=2", "--save_every=2", "--log_every=1"])
+    info = json.loads((out / "final" / "value_card.json").read_text())
+    assert info["steps"] == 2 and info["init_from"]["path"] == str(pointmaze_value)
+    assert info["init_from"]["steps"] == 6 and info["init_from"]["datasets"][0]["repo_id"] == "test/pm_small"
+    assert f"fine-tuned from `{pointmaze_value}` (6 steps on `test/pm_small`)" in (out / "final" / "README.md").read_text()

@@ -34,9 +34,10 @@ def dataset_licence(root: Path) -> str | None:
         return None
 
 
-def training_info(cfg, index, metrics: dict, command: str) -> dict:
+def training_info(cfg, index, metrics: dict, command: str, init_card: dict | None = None) -> dict:
     """What the card says about a run: data (repo ids, roots, fingerprints, licences), recipe,
-    resolved config, steps and the final loss."""
+    resolved config, steps and the final loss; with `init_card` (the card record of the value it
+    was fine-tuned from, `--init_from`) that value's path, data and steps too."""
     from viva_lerobot.provenance import recipe_of, resolved_config
 
     datasets = []
@@ -62,6 +63,9 @@ def training_info(cfg, index, metrics: dict, command: str) -> dict:
         "final_loss": metrics.get("final_loss"),
         "obs_key": metrics.get("obs_key"),
         "model_type": metrics.get("model_type"),
+        "init_from": None if cfg.init_from is None else {
+            "path": str(cfg.init_from), "reset_heads": cfg.reset_heads,
+            "datasets": (init_card or {}).get("datasets"), "steps": (init_card or {}).get("steps")},
         "evaluations": {},
     }
 
@@ -123,6 +127,11 @@ def model_card_text(info: dict, model_config: dict, repo_id: str | None = None) 
         lines.append(f"- final loss (mean of the last logging window): {info['final_loss']:.4f}")
     if info.get("created"):
         lines.append(f"- trained: {info['created']}")
+    init = info.get("init_from")
+    if init:
+        before = ", ".join(f"`{d.get('repo_id') or d.get('root')}`" for d in init.get("datasets") or []) or "not recorded"
+        lines.append(f"- fine-tuned from `{init['path']}` ({init.get('steps') or '?'} steps on {before}"
+                     + ("; value heads re-initialised" if init.get("reset_heads") else "") + ")")
     evaluations = info.get("evaluations") or {}
     lines += ["", "## Value metrics", ""]
     if not evaluations:

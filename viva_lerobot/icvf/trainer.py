@@ -558,7 +558,8 @@ def train(cfg: TrainConfig, index: FrameIndex | None = None) -> dict:
         from viva_lerobot.icvf.card import training_info
         from viva_lerobot.scripts.cli import command_line
 
-        unwrapped.card_info = training_info(cfg, index, metrics_out, command_line())  # the model card's record
+        init_card = unwrapped.card_info if cfg.init_from is not None else None  # read by from_pretrained
+        unwrapped.card_info = training_info(cfg, index, metrics_out, command_line(), init_card)  # the model card's record
         save_final(out, unwrapped)
         (out / METRICS_FILE).write_text(json.dumps(metrics_out, indent=2))
     accelerator.wait_for_everyone()
