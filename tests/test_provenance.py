@@ -58,7 +58,7 @@ class HubRecorder:
     """Stands in for the hub: records every call lerobot's push makes and the files it would send."""
 
     def __init__(self, monkeypatch):
-        import huggingface_hub.repocard as repocard
+        from huggingface_hub import repocard
 
         self.calls: list[tuple[str, dict]] = []
         rec = self

@@ -199,7 +199,7 @@ m = make_reward_model(make_reward_model_config("viva_icvf", value_path={str(poin
                                                goal_state=[0.0, 0.0, 0.0, 0.0], device="cpu"))
 print("built", type(m).__name__)
 """
-    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=300,
+    res = subprocess.run([sys.executable, "-c", code], check=False, capture_output=True, text=True, cwd=ROOT, timeout=300,
                          env={**__import__("os").environ, "PYTHONPATH": str(ROOT)})
     assert res.returncode == 0, res.stderr[-2000:]
     assert res.stdout.split() == ["unknown", "before", "built", "VivaICVFRewardModel"]

@@ -29,7 +29,7 @@ def pick_codec() -> str:
             try:
                 av.codec.Codec(name, "w")
                 return name
-            except Exception:  # listed but without an encoder in this build
+            except Exception:  # noqa: BLE001, S112  (listed, but this build has no encoder for it)
                 continue
     raise VivaError(f"PyAV has none of the encoders {CODECS}")
 
@@ -81,8 +81,9 @@ def render_frames(frames: np.ndarray, values: np.ndarray, title: str = "", goal_
 def write_value_video(path: str | Path, frames: np.ndarray, values: np.ndarray, fps: float, title: str = "",
                       goal_index: int | None = None) -> dict:
     """Write the mp4; returns {"path", "frames", "width", "height", "fps", "codec"}."""
-    import av
     from fractions import Fraction
+
+    import av
 
     frames = np.asarray(frames)
     if frames.ndim != 4 or frames.shape[-1] != 3 or frames.dtype != np.uint8:
@@ -114,5 +115,5 @@ def write_value_video(path: str | Path, frames: np.ndarray, values: np.ndarray, 
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
-    return {"path": str(path), "frames": int(len(frames)), "width": size[0], "height": size[1], "fps": float(fps),
+    return {"path": str(path), "frames": len(frames), "width": size[0], "height": size[1], "fps": float(fps),
             "codec": codec}

@@ -20,8 +20,8 @@ from pathlib import Path
 import numpy as np
 
 from viva_lerobot import __version__
-from viva_lerobot.errors import VivaError
 from viva_lerobot.data.writer import VIVA_META_FILE, _json_default, dataset_card, read_viva_meta
+from viva_lerobot.errors import VivaError
 from viva_lerobot.scripts.cli import command_line
 
 REBUILD_HINT = "viva-merge-meta --root=<merged> --parts='[<part>, ...]' rebuilds it from the merged parts"
@@ -89,7 +89,7 @@ def merged_viva_meta(root: str | Path, parts: list[str | Path], repo_id: str | N
         "viva_lerobot_version": __version__,
         "repo_id": repo_id or info["repo_id"],
         "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-        "episodes": int(len(merged_lengths)),
+        "episodes": len(merged_lengths),
         "frames": int(merged_lengths.sum()),
         "fps": info["fps"],
         "tasks": tasks,

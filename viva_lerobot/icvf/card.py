@@ -30,7 +30,7 @@ def dataset_licence(root: Path) -> str | None:
         return None
     try:
         return DatasetCard.load(card).data.to_dict().get("license")
-    except Exception:  # a README that is not a hub card: no licence stated
+    except Exception:  # noqa: BLE001  (a README that is not a hub card: no licence stated)
         return None
 
 
@@ -90,10 +90,10 @@ def model_card_text(info: dict, model_config: dict, repo_id: str | None = None) 
     ).to_yaml()
     name = repo_id or "an ICVF value"
     lines = ["---", header, "---", f"# {name}", "",
-             f"An intent-conditioned value V(s, s+, z) (ICVF, `{model_config.get('type')}`) trained with "
-             f"viva-lerobot {info.get('viva_lerobot_version', __version__)} on "
-             f"`{info.get('obs_key') or model_config.get('obs_key')}` "
-             f"{model_config.get('obs_shape')}. V(s, g) = mean over its {model_config.get('num_heads')} heads of V(s, g, g).",
+             (f"An intent-conditioned value V(s, s+, z) (ICVF, `{model_config.get('type')}`) trained with "
+              f"viva-lerobot {info.get('viva_lerobot_version', __version__)} on "
+              f"`{info.get('obs_key') or model_config.get('obs_key')}` {model_config.get('obs_shape')}. "
+              f"V(s, g) = mean over its {model_config.get('num_heads')} heads of V(s, g, g)."),
              "", "## How to load it", "", "```python",
              "from viva_lerobot.icvf.model import ICVFValue",
              f"value = ICVFValue.from_pretrained({(repo_id or '<this folder or hub id>')!r})",

@@ -91,10 +91,19 @@ def maze_metrics_problem(root: Path, meta: dict, obs_key: str) -> tuple[str | No
     return None, None
 
 
-def evaluate(cfg: EvalValueConfig) -> dict:
-    from viva_lerobot.data.index import EpisodeIndex
-    from viva_lerobot import diagnostics as D
+def _update_card(model_dir: Path, *args, **kwargs) -> None:
+    """Add this evaluation to the value's model card; a folder we may not write keeps its card."""
     from viva_lerobot.icvf.card import update_card
+
+    try:
+        update_card(model_dir, *args, **kwargs)
+    except OSError as e:
+        log.warning("could not update the model card in %s (%s); the metrics are in --output_dir", model_dir, e)
+
+
+def evaluate(cfg: EvalValueConfig) -> dict:
+    from viva_lerobot import diagnostics as D
+    from viva_lerobot.data.index import EpisodeIndex
 
     model = load_value(cfg.model_dir, cfg.device)
     out_dir = Path(cfg.output_dir)
@@ -116,9 +125,9 @@ def evaluate(cfg: EvalValueConfig) -> dict:
         metrics.update({"video": str(cfg.video), "spearman_time": curve["spearman_time"], "value_video": video,
                         "curve": curve})
         (out_dir / "value_curve.json").write_text(json.dumps(metrics, indent=2))
-        update_card(cfg.model_dir, f"video {Path(cfg.video).name}", {"spearman_time": curve["spearman_time"]},
-                    [out_dir / "value_curve.png"],
-                    evaluated_on={"video": str(cfg.video), "sha256": file_sha256(cfg.video)})
+        _update_card(cfg.model_dir, f"video {Path(cfg.video).name}", {"spearman_time": curve["spearman_time"]},
+                     [out_dir / "value_curve.png"],
+                     evaluated_on={"video": str(cfg.video), "sha256": file_sha256(cfg.video)})
         print(f"value curve of {cfg.video}: spearman_time = {curve['spearman_time']:.3f} -> {out_dir} "
               f"(value_video.mp4: {video['frames']} frames)")
         return metrics
@@ -161,9 +170,9 @@ def evaluate(cfg: EvalValueConfig) -> dict:
     (out_dir / "value_metrics.json").write_text(json.dumps(metrics, indent=2))
     part = index.parts[0]
     figures = [out_dir / "value_heatmap.png"] * (why_all is None) + [out_dir / f"value_curves_ep{e}.png" for e in curves]
-    update_card(cfg.model_dir, f"dataset {part.repo_id}", {k: v for k, v in metrics.items() if k.startswith("spearman")},
-                figures, not_computed,
-                evaluated_on={"repo_id": part.repo_id, "root": str(part.root), "fingerprint": part.fingerprint})
+    _update_card(cfg.model_dir, f"dataset {part.repo_id}", {k: v for k, v in metrics.items() if k.startswith("spearman")},
+                 figures, not_computed,
+                 evaluated_on={"repo_id": part.repo_id, "root": str(part.root), "fingerprint": part.fingerprint})
     summary = {k: round(v, 3) for k, v in metrics.items() if k.startswith("spearman")}
     print(f"value metrics -> {out_dir / 'value_metrics.json'}: {summary}")
     for k, why in not_computed.items():
