@@ -41,7 +41,7 @@ def main() -> None:
     cfg = MazeEnvConfig(robot="point", maze=args.maze, episode_length=args.episode_length)
     grid, goal_xy = cfg.grid(), cfg.goal_xy()
     value = ICVFValue.from_pretrained(args.value_dir).eval()
-    prior, _ = load_prior(args.dataset_root, goal_xy)
+    prior, _ = load_prior(args.dataset_root, cfg)
     g = goal_state(prior.observations, goal_xy)
     cell, goal_cell = grid.xy_to_cell(eval_start_xy(grid)[None])[0], grid.xy_to_cell(goal_xy[None])[0]
     path = [cell]

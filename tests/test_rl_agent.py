@@ -335,7 +335,7 @@ def test_symmetric_batches_are_half_offline_in_every_slice():
 
 
 def test_online_mask_is_zero_on_terminals_only_not_on_time_limits():
-    buffer = ReplayBuffer(obs_dim=4, action_dim=1, capacity=1000)
+    buffer = ReplayBuffer(obs_shape=4, action_dim=1, capacity=1000)
     outcomes = []
     for limit, policy in ((4, lambda t: t % 2), (500, lambda t: 1)):  # balanced: truncated; always push: falls
         env = gym.make("CartPole-v1", max_episode_steps=limit)

@@ -44,16 +44,27 @@ def test_env_protocol_start_goal_truncation():
     assert np.linalg.norm(obs[:2] - goal) <= SUCCESS_RADIUS
 
 
+class _GoalAt(MazeEnvConfig):
+    """A maze task whose goal is an arbitrary xy (the tests' relabelling targets)."""
+
+    def __init__(self, xy, **kw):
+        super().__init__(**kw)
+        self._xy = np.asarray(xy, np.float32)
+
+    def goal_xy(self):
+        return self._xy
+
+
 def test_prior_relabelled_for_the_task(pointmaze_small):
     index = EpisodeIndex([pointmaze_small], keys=[F.OBS_STATE, F.ACTION])
     corr = index.metas[0]["extra"]["corruption"]
     # Against the removed goal there is no success in the prior data ...
-    data, _ = load_prior(pointmaze_small, np.array(corr["goal"]), index=index)
+    data, _ = load_prior(pointmaze_small, _GoalAt(corr["goal"]), index=index)
     assert data.rewards.sum() == 0 and (data.masks == 1).all()
     assert len(data) == index.num_frames - index.num_episodes  # the last frame of each episode has no successor
     # ... while a goal on a visited point gives terminals exactly where s' reaches it.
     visited = index.get(F.OBS_STATE, np.array([index.ep_start[0] + 30]))[0, :2]
-    data2, _ = load_prior(pointmaze_small, visited, index=index)
+    data2, _ = load_prior(pointmaze_small, _GoalAt(visited), index=index)
     hit = np.linalg.norm(data2.next_observations[:, :2] - visited, axis=1) <= SUCCESS_RADIUS
     np.testing.assert_array_equal(data2.rewards, hit.astype(np.float32))
     np.testing.assert_array_equal(data2.masks, 1 - hit)
@@ -73,7 +84,7 @@ def test_prior_in_d4rl_frame_is_refused(pointmaze_small, tmp_path):
     meta["extra"]["coordinates"] = "d4rl"
     meta_path.write_text(json.dumps(meta))
     with pytest.raises(VivaError, match="d4rl_frame.*D4RL's coordinate frame.*minari"):
-        load_prior(root, np.zeros(2, np.float32))
+        load_prior(root, MazeEnvConfig())
 
 
 def test_viva_reward_terms_match_hand_computation():

@@ -1,5 +1,9 @@
 """SAC-RLPD: soft actor-critic with the design choices that let it learn from prior data online.
 
+Observations are flat states, or uint8 images (H, W, 3): then the agent is DrQ-RLPD
+(`viva_lerobot.rl.pixels`): random shifts of observations and next observations, a conv trunk that
+the critic's loss trains, the actor on the trunk's features with the gradient stopped.
+
 One `update` call is one environment step's worth of learning (rlpd.md): the batch holds
 `batch_size * utd_ratio` transitions, the critic takes `utd_ratio` steps on consecutive slices
 of it (a fresh random subset of target heads for each step's min, a Polyak update after each),
@@ -13,7 +17,7 @@ from __future__ import annotations
 
 import copy
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass, field, fields
 
 import numpy as np
 import torch
@@ -23,6 +27,7 @@ from viva_lerobot.errors import VivaError
 from viva_lerobot.precision import normalize as normalize_precision
 from viva_lerobot.precision import resolve as resolve_precision
 from viva_lerobot.rl.networks import CriticEnsemble, TanhGaussianActor
+from viva_lerobot.rl.pixels import PixelConfig, PixelEncoders, random_shift
 from viva_lerobot.rl.replay import ACTION_CLIP, ACTIONS, MASKS, NEXT_OBSERVATIONS, OBSERVATIONS, REWARDS
 
 # A reward hook: (observations, next_observations, rewards) -> shaped rewards, all (B, ...) tensors.
@@ -47,6 +52,10 @@ class SACRLPDConfig:
     # | no (float32) | bf16. Weights stay float32 either way.
     precision: str = "auto"
     seed: int = 0
+    pixels: PixelConfig = field(default_factory=PixelConfig)  # the encoder, for image observations
+    # Linear layers' init: orthogonal (this toolkit's default, a measured departure: rl/networks.py) | xavier
+    # (the reference code's).
+    init: str = "orthogonal"
 
     def __post_init__(self):
         self.precision = normalize_precision(self.precision, "agent.precision")
@@ -57,6 +66,14 @@ class SACRLPDConfig:
     def antmaze(cls, **overrides) -> SACRLPDConfig:
         """rlpd.md's antmaze settings: UTD 20, three 256 layers, K = 1, no backup entropy."""
         settings = {"utd_ratio": 20, "hidden_dims": (256, 256, 256), "critic_subset": 1, "backup_entropy": False}
+        return cls(**{**settings, **overrides})
+
+    @classmethod
+    def pixels_cog(cls, **overrides) -> SACRLPDConfig:
+        """The method's table for COG RoboVerse and FrankaKitchen (rlpd.md): Q ensemble 2, UTD 1,
+        init temperature 0.1, backup entropy on, (256, 256), batch 256, the D4PG encoder, latent 50."""
+        settings = {"num_critics": 2, "critic_subset": 2, "utd_ratio": 1, "init_temperature": 0.1,
+                    "backup_entropy": True, "hidden_dims": (256, 256), "batch_size": 256}
         return cls(**{**settings, **overrides})
 
 
@@ -93,30 +110,74 @@ def temperature_loss(log_alpha: torch.Tensor, entropy: torch.Tensor, target_entr
 class SACRLPD:
     """The learner; `act` for env stepping, `update` for one env step's worth of learning."""
 
-    def __init__(self, obs_dim: int, action_dim: int, cfg: SACRLPDConfig | None = None,
+    def __init__(self, obs_dim: int | tuple[int, ...], action_dim: int, cfg: SACRLPDConfig | None = None,
                  device: str | torch.device = "cpu"):
+        """obs_dim: a state's size, or an image's shape (H, W, 3) for DrQ-RLPD on uint8 pixels."""
         self.cfg = cfg = cfg or SACRLPDConfig()
         if not 1 <= cfg.critic_subset <= cfg.num_critics:
             raise ValueError(f"critic_subset must be in [1, {cfg.num_critics}], got {cfg.critic_subset}")
-        self.obs_dim, self.action_dim = obs_dim, action_dim
+        shape = (obs_dim,) if isinstance(obs_dim, int) else tuple(int(d) for d in obs_dim)
+        self.image_shape = shape if len(shape) == 3 else None
+        if self.image_shape is None and len(shape) != 1:
+            raise ValueError(f"observations must be flat states (D,) or images (H, W, 3), got shape {shape}")
+        self.obs_dim = shape[0] if self.image_shape is None else shape
+        self.action_dim = action_dim
         self.device = torch.device(device)
         self.precision = resolve_precision(cfg.precision, self.device, "agent.precision")
-        self.generator = torch.Generator(self.device).manual_seed(cfg.seed)  # action noise and subsets
+        self.generator = torch.Generator(self.device).manual_seed(cfg.seed)  # action noise, subsets, shifts
         with torch.random.fork_rng(devices=[]):  # seeded initial weights, global RNG left alone
             torch.manual_seed(cfg.seed)
-            self.actor = TanhGaussianActor(obs_dim, action_dim, cfg.hidden_dims).to(self.device)
+            self.encoders = PixelEncoders(self.image_shape, cfg.pixels).to(self.device) if self.image_shape else None
+            feat_dim = cfg.pixels.latent_dim if self.image_shape else shape[0]
+            self.actor = TanhGaussianActor(feat_dim, action_dim, cfg.hidden_dims, cfg.init).to(self.device)
             hidden_dtype = torch.bfloat16 if self.precision.is_bf16 else torch.float32
-            self.critic = CriticEnsemble(obs_dim, action_dim, cfg.hidden_dims, cfg.num_critics,
-                                         hidden_dtype).to(self.device)
+            self.critic = CriticEnsemble(feat_dim, action_dim, cfg.hidden_dims, cfg.num_critics,
+                                         hidden_dtype, cfg.init).to(self.device)
         self.target_critic = copy.deepcopy(self.critic).requires_grad_(False)
+        # The target critic's own Polyak-averaged trunk and head (rlpd.md); the actor's head is not in it.
+        self.target_encoders = (nn.ModuleDict({"trunk": copy.deepcopy(self.encoders.trunk),
+                                               "critic_head": copy.deepcopy(self.encoders.critic_head)})
+                                .requires_grad_(False) if self.encoders is not None else None)
         self.log_alpha = nn.Parameter(torch.tensor(float(np.log(cfg.init_temperature)), device=self.device))
         self.target_entropy = cfg.target_entropy if cfg.target_entropy is not None else -action_dim / 2
 
-        self.actor_opt = _adam(self.actor.parameters(), cfg.lr)
-        self.critic_opt = _adam(self.critic.parameters(), cfg.lr)
+        actor_params = list(self.actor.parameters())
+        critic_params = list(self.critic.parameters())
+        target_params = list(self.target_critic.parameters())
+        if self.encoders is not None:
+            actor_params += list(self.encoders.actor_head.parameters())
+            critic_params += list(self.encoders.trunk.parameters()) + list(self.encoders.critic_head.parameters())
+            target_params += (list(self.target_encoders["trunk"].parameters())
+                              + list(self.target_encoders["critic_head"].parameters()))
+        self.actor_opt = _adam(actor_params, cfg.lr)
+        self.critic_opt = _adam(critic_params, cfg.lr)
         self.temperature_opt = _adam([self.log_alpha], cfg.lr)
-        self._critic_params = list(self.critic.parameters())
-        self._target_params = list(self.target_critic.parameters())
+        self._critic_params = critic_params  # Polyak pairs: target_params[i] tracks critic_params[i]
+        self._target_params = target_params
+
+    # ----------------------------------------------------------------------- features of observations
+    @property
+    def is_pixel(self) -> bool:
+        return self.image_shape is not None
+
+    def critic_features(self, obs: torch.Tensor) -> torch.Tensor:
+        """What the critic reads: the state, or critic_head(trunk(image)) (both trained by the critic loss)."""
+        return obs if self.encoders is None else self.encoders.critic_head(self.encoders.trunk(obs))
+
+    def target_features(self, obs: torch.Tensor) -> torch.Tensor:
+        """What the target critic reads: the state, or its own averaged trunk and head."""
+        if self.encoders is None:
+            return obs
+        return self.target_encoders["critic_head"](self.target_encoders["trunk"](obs))
+
+    def actor_features(self, obs: torch.Tensor, trunk_features: torch.Tensor | None = None) -> torch.Tensor:
+        """What the actor reads: the state, or actor_head(trunk(image)) with the trunk's gradient stopped."""
+        if self.encoders is None:
+            return obs
+        if trunk_features is None:
+            with torch.no_grad():
+                trunk_features = self.encoders.trunk(obs)
+        return self.encoders.actor_head(trunk_features.detach())
 
     # ----------------------------------------------------------------------- acting
     @property
@@ -125,11 +186,16 @@ class SACRLPD:
 
     @torch.no_grad()
     def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
-        """Action(s) for one observation (obs_dim,) or a batch (N, obs_dim), as float32 numpy."""
-        x = torch.as_tensor(np.asarray(obs), dtype=torch.float32, device=self.device)
-        single = x.dim() == 1
+        """Action(s) for one observation (a state or a uint8 image) or a batch of them, as float32 numpy."""
+        if self.is_pixel:
+            x = torch.as_tensor(np.asarray(obs, dtype=np.uint8), device=self.device)
+            single = x.dim() == 3
+        else:
+            x = torch.as_tensor(np.asarray(obs), dtype=torch.float32, device=self.device)
+            single = x.dim() == 1
         x = x[None] if single else x
-        actions = self.actor.deterministic(x) if deterministic else self.actor.sample(x, self.generator)[0]
+        feats = self.actor_features(x)
+        actions = self.actor.deterministic(feats) if deterministic else self.actor.sample(feats, self.generator)[0]
         actions = actions.float().cpu().numpy()
         return actions[0] if single else actions
 
@@ -144,14 +210,14 @@ class SACRLPD:
     @torch.no_grad()
     def compute_critic_target(self, rewards, masks, next_obs, next_actions, next_log_probs,
                               members: torch.Tensor | None) -> torch.Tensor:
-        next_q = self.target_critic(next_obs, next_actions, members)
+        next_q = self.target_critic(self.target_features(next_obs), next_actions, members)
         return critic_target(next_q, rewards, masks, next_log_probs, self.cfg.gamma, self.alpha,
                              self.cfg.backup_entropy)
 
     def critic_step(self, obs, actions, rewards, masks, next_obs, next_actions, next_log_probs) -> torch.Tensor:
         members = self.draw_subset()
         target = self.compute_critic_target(rewards, masks, next_obs, next_actions, next_log_probs, members)
-        loss = critic_loss(self.critic(obs, actions), target)
+        loss = critic_loss(self.critic(self.critic_features(obs), actions), target)
         self.critic_opt.zero_grad(set_to_none=True)
         loss.backward()
         self.critic_opt.step()
@@ -161,8 +227,15 @@ class SACRLPD:
 
     def compute_actor_loss(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """The actor loss and the policy's entropy estimate -mean(log pi) (detached)."""
-        actions, log_probs = self.actor.sample(obs, self.generator)
-        q = self.critic(obs, actions, param_grads=False)  # the actor step trains only the actor
+        if self.is_pixel:  # one trunk pass for both: the actor's head trains, the critic's features do not
+            with torch.no_grad():
+                trunk = self.encoders.trunk(obs)
+                critic_feats = self.encoders.critic_head(trunk)
+            actions, log_probs = self.actor.sample(self.actor_features(obs, trunk), self.generator)
+        else:
+            critic_feats = obs
+            actions, log_probs = self.actor.sample(obs, self.generator)
+        q = self.critic(critic_feats, actions, param_grads=False)  # the actor step trains only the actor
         return actor_loss(log_probs, q, self.alpha), -log_probs.detach().mean()
 
     def actor_step(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -201,10 +274,13 @@ class SACRLPD:
         if reward_fn is not None:
             with torch.no_grad():
                 rewards = reward_fn(obs, next_obs, rewards).float().reshape(-1)
+        if self.is_pixel and cfg.pixels.shift_pad > 0:  # DrQ: independent shifts for obs and next obs
+            obs = random_shift(obs, cfg.pixels.shift_pad, self.generator)
+            next_obs = random_shift(next_obs, cfg.pixels.shift_pad, self.generator)
 
         # a' ~ pi(s') for all G slices in one pass: the actor does not change during the critic steps.
         with torch.no_grad():
-            next_actions, next_log_probs = self.actor.sample(next_obs, self.generator)
+            next_actions, next_log_probs = self.actor.sample(self.actor_features(next_obs), self.generator)
 
         critic_losses = []
         for i in range(cfg.utd_ratio):  # UTD: G critic steps on G consecutive slices
@@ -231,7 +307,7 @@ class SACRLPD:
         """Tensors and plain types only: loadable with torch.load(weights_only=True)."""
         return {
             "config": asdict(self.cfg),
-            "obs_dim": self.obs_dim,
+            "obs_dim": self.obs_dim if not self.is_pixel else list(self.image_shape),
             "action_dim": self.action_dim,
             "actor": self.actor.state_dict(),
             "critic": self.critic.state_dict(),
@@ -241,12 +317,19 @@ class SACRLPD:
             "critic_opt": self.critic_opt.state_dict(),
             "temperature_opt": self.temperature_opt.state_dict(),
             "generator": self.generator.get_state(),
+            **({"encoders": self.encoders.state_dict(), "target_encoders": self.target_encoders.state_dict()}
+               if self.is_pixel else {}),
         }
 
     def load_state_dict(self, state: dict) -> None:
-        if (state["obs_dim"], state["action_dim"]) != (self.obs_dim, self.action_dim):
-            raise ValueError(f"checkpoint is for dims {(state['obs_dim'], state['action_dim'])}, "
-                             f"agent has {(self.obs_dim, self.action_dim)}")
+        mine = self.obs_dim if not self.is_pixel else list(self.image_shape)
+        theirs = state["obs_dim"] if isinstance(state["obs_dim"], int) else list(state["obs_dim"])
+        if (theirs, state["action_dim"]) != (mine, self.action_dim):
+            raise ValueError(f"checkpoint is for dims {(theirs, state['action_dim'])}, "
+                             f"agent has {(mine, self.action_dim)}")
+        if self.is_pixel:
+            self.encoders.load_state_dict(state["encoders"])
+            self.target_encoders.load_state_dict(state["target_encoders"])
         self.actor.load_state_dict(state["actor"])
         self.critic.load_state_dict(state["critic"])
         self.target_critic.load_state_dict(state["target_critic"])
@@ -262,7 +345,10 @@ class SACRLPD:
         known = {f.name for f in fields(SACRLPDConfig)}
         config = {k: v for k, v in state["config"].items() if k in known}
         config["hidden_dims"] = tuple(config["hidden_dims"])
-        agent = cls(state["obs_dim"], state["action_dim"], SACRLPDConfig(**config), device)
+        if isinstance(config.get("pixels"), dict):
+            config["pixels"] = PixelConfig(**config["pixels"])
+        obs_dim = state["obs_dim"] if isinstance(state["obs_dim"], int) else tuple(state["obs_dim"])
+        agent = cls(obs_dim, state["action_dim"], SACRLPDConfig(**config), device)
         agent.load_state_dict(state)
         return agent
 

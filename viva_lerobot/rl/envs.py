@@ -1,25 +1,89 @@
-"""The online environments: gymnasium-robotics mazes with the paper's fixed evaluation task.
+"""The online tasks of `viva-rl`, chosen by config (`--env.type=maze|gym|roboverse|franka_kitchen`).
 
-Start and goal are the paper's (D4RL's reset and goal cells, `mazes.D4RL_RESET_CELL`;
+Every task is a registered `EnvConfig` with one small job each (style.md: a registered config, not a
+branch in the runner):
+- `make()`: a gymnasium env whose observations are dicts with `state` (float32 vector) and/or
+  `image` (uint8 H x W x 3), and whose `info["success"]` says whether the task is solved;
+- `policy_obs`: what the agent reads (`state` or `image`; the value reads what it was trained on);
+- `metric`: what the tables report (`success` for goal-reaching tasks that end at the goal,
+  `return` for tasks scored by the summed reward over a fixed horizon, as COG and Franka are);
+- `prior_transitions(...)`: the reward and terminal of each prior-data transition for this task.
+
+Mazes: start and goal are the paper's (D4RL's reset and goal cells, `mazes.D4RL_RESET_CELL`;
 configurable), sparse reward (1 within 0.45 of the goal), the episode ends at success (a true
 terminal) or at the time limit (a truncation, which must not zero the bootstrap mask).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import abc
+from dataclasses import dataclass, field
 
+import draccus
 import gymnasium as gym
 import numpy as np
 
-from viva_lerobot.mazes import MazeGrid, env_id, maze_state
+from viva_lerobot import features as F
+from viva_lerobot.errors import VivaError
+from viva_lerobot.mazes import SUCCESS_RADIUS, MazeGrid, env_id, maze_state
+
+OBS_KINDS = ("state", "image")
+DATASET_KEY = {"state": F.OBS_STATE, "image": F.OBS_IMAGE}  # env observation key -> dataset feature
+METRICS = ("success", "return")
+
+
+def obs_kind_of(dataset_key: str) -> str:
+    """'state' or 'image' for a dataset feature key a value reads."""
+    return "state" if dataset_key == F.OBS_STATE else "image"
 
 
 @dataclass
-class MazeEnvConfig:
+class EnvConfig(draccus.ChoiceRegistry, abc.ABC):
+    episode_length: int = 300
+    policy_obs: str = "state"  # what the agent reads: state | image
+
+    @classmethod
+    def default_choice_name(cls) -> str:
+        return "maze"  # recipes written before other tasks existed name no type
+
+    @property
+    def type(self) -> str:
+        return self.get_choice_name(self.__class__)
+
+    @property
+    def metric(self) -> str:
+        return "success"
+
+    def check(self) -> None:
+        if self.policy_obs not in OBS_KINDS:
+            raise VivaError(f"--env.policy_obs must be one of {OBS_KINDS}, got {self.policy_obs!r}")
+        if self.episode_length < 1:
+            raise VivaError(f"--env.episode_length must be positive, got {self.episode_length}")
+
+    @abc.abstractmethod
+    def make(self) -> gym.Env:
+        """A gymnasium env with dict observations (`state` / `image`) and `info["success"]`."""
+
+    def prior_transitions(self, next_states: np.ndarray | None, dataset_rewards: np.ndarray | None,
+                          dataset_success: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        """(rewards, terminals) of prior transitions for this task; default: the dataset's own reward
+        and success flag (zeros where the dataset has none)."""
+        n = len(next(x for x in (next_states, dataset_rewards, dataset_success) if x is not None))
+        rewards = np.zeros(n, np.float32) if dataset_rewards is None else dataset_rewards.reshape(-1).astype(np.float32)
+        terminals = np.zeros(n, bool) if dataset_success is None else dataset_success.reshape(-1).astype(bool)
+        return rewards, terminals & self.terminates_at_success
+
+    @property
+    def terminates_at_success(self) -> bool:
+        return True
+
+
+# ----------------------------------------------------------------------------- mazes
+@EnvConfig.register_subclass("maze")
+@dataclass
+class MazeEnvConfig(EnvConfig):
     robot: str = "point"  # "point" (PointMaze) or "ant" (AntMaze)
     maze: str = "large"
-    episode_length: int = 300
     start_cell: list[int] | None = None  # (row, col); default: the paper's (D4RL's reset cell (1, 1))
     goal_cell: list[int] | None = None  # default: the paper's (mazes.D4RL_GOAL_CELL)
 
@@ -34,6 +98,20 @@ class MazeEnvConfig:
 
     def goal_xy(self) -> np.ndarray:
         return self.grid().cell_to_xy(self.cells()[1])
+
+    def check(self) -> None:
+        super().check()
+        if self.policy_obs != "state":
+            raise VivaError("maze tasks have state observations only (--env.policy_obs=state)")
+
+    def make(self) -> gym.Env:
+        return DictObs(FlatMazeEnv(self))
+
+    def prior_transitions(self, next_states, dataset_rewards, dataset_success):
+        """Relabelled for the online task: 1 and terminal where s' is within the success radius of
+        the task's goal, so the offline and online halves of a batch speak about the same goal."""
+        success = np.linalg.norm(next_states[:, :2] - np.asarray(self.goal_xy(), np.float32), axis=1) <= SUCCESS_RADIUS
+        return success.astype(np.float32), success
 
 
 class FlatMazeEnv(gym.Wrapper):
@@ -58,4 +136,111 @@ class FlatMazeEnv(gym.Wrapper):
 
     def step(self, action):
         obs, reward, terminated, truncated, info = self.env.step(action)
+        info = dict(info, success=bool(info.get("success", terminated)))
         return maze_state(obs, self.cfg.robot), float(reward), bool(terminated), bool(truncated), info
+
+
+class DictObs(gym.ObservationWrapper):
+    """Flat observations as {"state": ...}: the form every task gives the runner."""
+
+    def __init__(self, env: gym.Env):
+        super().__init__(env)
+        self.observation_space = gym.spaces.Dict({"state": env.observation_space})
+
+    def observation(self, observation):
+        return {"state": np.asarray(observation, np.float32)}
+
+
+# ----------------------------------------------------------------------------- any gymnasium task
+@EnvConfig.register_subclass("gym")
+@dataclass
+class GymEnvConfig(EnvConfig):
+    """Any registered gymnasium env whose observations are dicts with `state` and/or `image`."""
+
+    id: str = "viva/PixelReach-v0"
+    kwargs: dict = field(default_factory=dict)
+    success_key: str = "success"  # the info flag of a solved task
+    score: str = "success"  # what the tables report: success | return
+    import_module: str | None = None  # a module to import first (it registers the env id)
+
+    @property
+    def metric(self) -> str:
+        return self.score
+
+    def check(self) -> None:
+        super().check()
+        if self.score not in METRICS:
+            raise VivaError(f"--env.score must be one of {METRICS}, got {self.score!r}")
+
+    def make(self) -> gym.Env:
+        import importlib
+
+        import viva_lerobot.envs  # noqa: F401  (registers the toolkit's own env ids)
+
+        if self.import_module:
+            importlib.import_module(self.import_module)
+        try:
+            env = gym.make(self.id, max_episode_steps=self.episode_length, **self.kwargs)
+        except gym.error.Error as e:
+            raise VivaError(f"--env.id={self.id}: {e}") from e
+        env = SuccessFlag(env, self.success_key)
+        space = env.observation_space
+        if not isinstance(space, gym.spaces.Dict) or self.policy_obs not in space.spaces:
+            raise VivaError(f"--env.id={self.id}: observations must be a dict with {self.policy_obs!r} "
+                            f"(--env.policy_obs), got {space}")
+        return env
+
+
+class SuccessFlag(gym.Wrapper):
+    """info["success"] from the env's own flag (`success_key`)."""
+
+    def __init__(self, env: gym.Env, key: str):
+        super().__init__(env)
+        self.key = key
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        return obs, reward, terminated, truncated, dict(info, success=bool(info.get(self.key, False)))
+
+
+@EnvConfig.register_subclass("roboverse")
+@dataclass
+class RoboverseEnvConfig(GymEnvConfig):
+    """COG pick-and-place (and the drawer tasks) in the toolkit's RoboVerse port (`viva_lerobot.envs.roboverse`).
+
+    Scored by return over a fixed 40-step horizon (rlpd.md); the episode does not end at success.
+    The prior data carry no task reward (the paper: none of the prior datasets has it), so prior
+    transitions get reward 0 and no terminal."""
+
+    id: str = "viva/Widow250PickTray-v0"
+    episode_length: int = 40
+    success_key: str = "place_success"
+    score: str = "return"
+    import_module: str | None = "viva_lerobot.envs.roboverse"
+    prior_reward: str = "zero"  # zero (the paper) | dataset (the dataset's own next.reward)
+
+    @property
+    def terminates_at_success(self) -> bool:
+        return False
+
+    def prior_transitions(self, next_states, dataset_rewards, dataset_success):
+        if self.prior_reward == "zero":
+            n = len(next(x for x in (next_states, dataset_rewards, dataset_success) if x is not None))
+            return np.zeros(n, np.float32), np.zeros(n, bool)
+        return super().prior_transitions(next_states, dataset_rewards, dataset_success)
+
+
+@EnvConfig.register_subclass("franka_kitchen")
+@dataclass
+class FrankaKitchenEnvConfig(GymEnvConfig):
+    """Franka Kitchen hinge / slide cabinet (the kitchen package, `viva_lerobot.envs.kitchen`): 50 steps,
+    scored by return, images rendered without shadows or reflections."""
+
+    id: str = "viva/FrankaKitchenHinge-v0"
+    episode_length: int = 50
+    score: str = "return"
+    import_module: str | None = "viva_lerobot.envs.kitchen"
+
+    @property
+    def terminates_at_success(self) -> bool:
+        return False

@@ -1,9 +1,15 @@
-"""JSRL's guide: a behaviour-cloned policy from the prior data that acts for the first h steps.
+"""JSRL (Uchendu et al. 2023): a guide policy acts for the first h steps of each training episode,
+then the learner acts to the end; every transition goes to the learner's replay buffer.
 
-The horizon h follows a curriculum: it starts at the episode length and drops by one stage each
-time the learner's evaluation success holds up (at least `tolerance` times the best seen at
-the stage before), down to 0; or it is drawn at random per episode (`random`).
-Evaluation always uses h = 0 (the learner alone).
+- The guide: behaviour cloning on the prior data (states, or images through a small conv trunk).
+- The guide's horizon H: how long the guide's episodes run, measured by rolling the guide out
+  (the median episode length of `horizon_episodes` rollouts: the time limit where it never
+  succeeds), or given (`--jsrl.horizon`).
+- The curriculum: n stages h = H, H - H/n, ..., 0. After each evaluation of the COMBINED policy
+  (guide for h steps, then the learner), if its score is at least `tolerance` times the best
+  combined score so far, h moves one stage shorter. The random-switching variant (`random`) draws h
+  uniformly in [0, H] for each episode instead.
+- What the tables report is the learner alone (h = 0), as the paper does.
 """
 
 from __future__ import annotations
@@ -20,54 +26,103 @@ class JSRLConfig:
     bc_steps: int = 3000
     bc_hidden: tuple[int, ...] = (256, 256)
     bc_lr: float = 1e-3
-    stages: int = 10  # the curriculum's number of horizons between the episode length and 0
-    tolerance: float = 0.9
+    stages: int = 10  # n: the curriculum's number of steps from H down to 0
+    tolerance: float = 0.9  # move on when the combined score is >= tolerance * the best so far
     random: bool = False  # draw h uniformly per episode instead of the curriculum
+    horizon: int | None = None  # H; None: measured by rolling the guide out
+    horizon_episodes: int = 5  # guide rollouts that measure H
 
 
 class BCPolicy(nn.Module):
-    def __init__(self, obs_dim: int, action_dim: int, hidden: tuple[int, ...]):
+    """A deterministic policy a = tanh(MLP(x)); x is the normalised state, or a conv trunk's features."""
+
+    def __init__(self, obs_shape: tuple[int, ...], action_dim: int, hidden: tuple[int, ...]):
         super().__init__()
-        layers, d = [], obs_dim
+        self.image = len(obs_shape) == 3
+        if self.image:
+            from viva_lerobot.rl.pixels import ConvTrunk, LatentHead, PixelConfig
+
+            pc = PixelConfig()
+            trunk = ConvTrunk(tuple(obs_shape), pc)
+            self.encoder = nn.Sequential(trunk, LatentHead(trunk.out_dim, pc.latent_dim))
+            d = pc.latent_dim
+        else:
+            self.encoder = None
+            d = obs_shape[0]
+        layers = []
         for h in hidden:
             layers += [nn.Linear(d, h), nn.ReLU()]
             d = h
         self.net = nn.Sequential(*layers, nn.Linear(d, action_dim), nn.Tanh())
-        self.register_buffer("mean", torch.zeros(obs_dim))
-        self.register_buffer("std", torch.ones(obs_dim))
+        dim = 1 if self.image else obs_shape[0]
+        self.register_buffer("mean", torch.zeros(dim))
+        self.register_buffer("std", torch.ones(dim))
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        if self.image:
+            return self.net(self.encoder(obs))
         return self.net((obs - self.mean) / self.std)
 
     @torch.no_grad()
     def act(self, obs: np.ndarray) -> np.ndarray:
-        return self(torch.as_tensor(obs, dtype=torch.float32)[None])[0].numpy()
+        x = torch.as_tensor(np.asarray(obs)) if self.image else torch.as_tensor(obs, dtype=torch.float32)
+        return self(x[None])[0].numpy()
 
 
-def train_bc(observations: np.ndarray, actions: np.ndarray, cfg: JSRLConfig, seed: int = 0) -> BCPolicy:
-    """Deterministic behaviour cloning (MSE on tanh outputs) on the prior data."""
+def train_bc(observations: np.ndarray | None, actions: np.ndarray, cfg: JSRLConfig, seed: int = 0,
+             frames: tuple | None = None) -> BCPolicy:
+    """Deterministic behaviour cloning (MSE on tanh outputs) on the prior data: states (`observations`)
+    or images (`frames` = (frame array, frame index of each transition))."""
     gen = torch.Generator().manual_seed(seed)
     torch.manual_seed(seed)
-    obs = torch.as_tensor(observations, dtype=torch.float32)
     act = torch.as_tensor(np.clip(actions, -0.999, 0.999), dtype=torch.float32)
-    pi = BCPolicy(obs.shape[1], act.shape[1], cfg.bc_hidden)
-    pi.mean.copy_(obs.mean(0))
-    pi.std.copy_(obs.std(0).clamp_min(1e-3))
+    if frames is not None:
+        frame_array, rows = frames
+        pi = BCPolicy(tuple(frame_array.shape[1:]), act.shape[1], cfg.bc_hidden)
+
+        def batch(i):
+            idx = rows[i.numpy()]
+            return torch.from_numpy(np.ascontiguousarray(frame_array[np.sort(idx)][np.argsort(np.argsort(idx))]))
+    else:
+        obs = torch.as_tensor(observations, dtype=torch.float32)
+        pi = BCPolicy((obs.shape[1],), act.shape[1], cfg.bc_hidden)
+        pi.mean.copy_(obs.mean(0))
+        pi.std.copy_(obs.std(0).clamp_min(1e-3))
+
+        def batch(i):
+            return obs[i]
     opt = torch.optim.Adam(pi.parameters(), lr=cfg.bc_lr)
     for _ in range(cfg.bc_steps):
-        i = torch.randint(0, len(obs), (256,), generator=gen)
-        loss = ((pi(obs[i]) - act[i]) ** 2).mean()
+        i = torch.randint(0, len(act), (256,), generator=gen)
+        loss = ((pi(batch(i)) - act[i]) ** 2).mean()
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
     return pi.eval()
 
 
+def guide_horizon(env, guide_fn, episode_length: int, episodes: int, seed: int = 0) -> int:
+    """H: the median length of the guide's own episodes (the time limit where it never finishes)."""
+    lengths = []
+    for e in range(max(1, episodes)):
+        obs, _ = env.reset(seed=seed + e)
+        t = 0
+        while True:
+            obs, _, term, trunc, _ = env.step(guide_fn(obs))
+            t += 1
+            if term or trunc:
+                break
+        lengths.append(t)
+    return int(min(episode_length, np.median(lengths)))
+
+
 class Curriculum:
+    """h over training: H, H - H/n, ..., 0, one stage shorter each time the combined policy holds up."""
+
     def __init__(self, cfg: JSRLConfig, horizon: int, rng: np.random.Generator):
-        self.cfg, self.horizon, self.rng = cfg, horizon, rng
+        self.cfg, self.horizon, self.rng = cfg, int(horizon), rng
         self.stage = 0
-        self.best = 0.0
+        self.best: float | None = None  # the best combined score so far
 
     @property
     def h(self) -> int:
@@ -76,16 +131,19 @@ class Curriculum:
     def episode_h(self) -> int:
         return int(self.rng.integers(0, self.horizon + 1)) if self.cfg.random else self.h
 
-    def on_eval(self, success: float) -> None:
-        """Move to a shorter guide horizon when the learner's success holds up."""
+    def on_eval(self, combined_score: float) -> None:
+        """After an evaluation of the combined policy (guide for h steps, then the learner)."""
         if self.cfg.random or self.stage >= self.cfg.stages:
             return
-        if success > 0 and success >= self.cfg.tolerance * self.best:
+        best = combined_score if self.best is None else self.best
+        if combined_score >= self.cfg.tolerance * best:
             self.stage += 1
-        self.best = max(self.best, success)
+        self.best = max(best, combined_score)
 
     def state(self) -> dict:
-        return {"stage": self.stage, "best": self.best}
+        return {"stage": self.stage, "best": self.best, "horizon": self.horizon}
 
     def load(self, state: dict) -> None:
-        self.stage, self.best = int(state["stage"]), float(state["best"])
+        self.stage = int(state["stage"])
+        self.best = None if state["best"] is None else float(state["best"])
+        self.horizon = int(state.get("horizon", self.horizon))

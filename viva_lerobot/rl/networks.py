@@ -24,8 +24,33 @@ LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0  # rlpd.md: the actor's log-std is clipped
 LAYER_NORM_EPS = 1e-6  # flax's LayerNorm default, as in the reference code
 
 
+# Weight initialisation of every Linear layer (biases start at zero):
+# - "orthogonal" (gain sqrt 2): this toolkit's default, a DEPARTURE from the reference;
+# - "xavier" (Glorot uniform): the reference code's `default_init` (rlpd/networks/mlp.py:
+#   `nn.initializers.xavier_uniform`), `--agent.init=xavier`.
+# Why the departure, measured (`tests/test_rl_runner.py::_easy`, SAC on the one-cell UMaze task, 2500 env
+# steps, evaluation success at 500 / 1000 / ... / 2500 steps): orthogonal seeds 1, 2, 3: [1.0, 0.8, 0.5,
+# 0.9, 1.0], [0.9, 0.3, 0.6, 0.5, 0.9], [1.0, 0.5, 0.3, 0.9, 0.8]; xavier seeds 0-3: 0.0 at every
+# evaluation. With xavier the actor's initial mean is near 0 (|tanh(mean)| ~ 0.05), and in this budget the
+# deterministic policy never leaves the start. Larger budgets may close the gap; not measured.
+INITS = ("orthogonal", "xavier")
+
+
+def init_matrices_(weight: torch.Tensor, init: str = "orthogonal") -> torch.Tensor:
+    """Initialise each (in, out) matrix of a (stack of) weight(s) in place."""
+    if init not in INITS:
+        raise ValueError(f"init must be one of {INITS}, got {init!r}")
+    with torch.no_grad():
+        for matrix in weight.view(-1, *weight.shape[-2:]):
+            if init == "orthogonal":
+                nn.init.orthogonal_(matrix, gain=math.sqrt(2.0))
+            else:
+                nn.init.xavier_uniform_(matrix)
+    return weight
+
+
 def orthogonal_(weight: torch.Tensor, gain: float = math.sqrt(2.0)) -> torch.Tensor:
-    """Orthogonal init (gain sqrt 2, the reference code's default) for each (in, out) matrix."""
+    """Orthogonal init (gain sqrt 2) for each (in, out) matrix."""
     with torch.no_grad():
         for matrix in weight.view(-1, *weight.shape[-2:]):
             nn.init.orthogonal_(matrix, gain=gain)
@@ -35,9 +60,9 @@ def orthogonal_(weight: torch.Tensor, gain: float = math.sqrt(2.0)) -> torch.Ten
 class EnsembleLinear(nn.Module):
     """E independent Linear layers with weights stacked as (E, in, out)."""
 
-    def __init__(self, num_members: int, in_features: int, out_features: int):
+    def __init__(self, num_members: int, in_features: int, out_features: int, init: str = "orthogonal"):
         super().__init__()
-        self.weight = nn.Parameter(orthogonal_(torch.empty(num_members, in_features, out_features)))
+        self.weight = nn.Parameter(init_matrices_(torch.empty(num_members, in_features, out_features), init))
         self.bias = nn.Parameter(torch.zeros(num_members, 1, out_features))
 
 
@@ -145,14 +170,14 @@ class EnsembleMLP(nn.Module):
     """
 
     def __init__(self, num_members: int, in_dim: int, hidden_dims: tuple[int, ...], out_dim: int = 1,
-                 hidden_dtype: torch.dtype = torch.float32):
+                 hidden_dtype: torch.dtype = torch.float32, init: str = "orthogonal"):
         super().__init__()
         self.num_members = num_members
         self.hidden_dtype = hidden_dtype
         dims = (in_dim, *hidden_dims)
-        self.linears = nn.ModuleList(EnsembleLinear(num_members, i, o) for i, o in pairwise(dims))
+        self.linears = nn.ModuleList(EnsembleLinear(num_members, i, o, init) for i, o in pairwise(dims))
         self.norms = nn.ModuleList(EnsembleLayerNorm(num_members, o) for o in hidden_dims)
-        self.head = EnsembleLinear(num_members, dims[-1], out_dim)
+        self.head = EnsembleLinear(num_members, dims[-1], out_dim, init)
 
     def stacked_params(self) -> list[torch.Tensor]:
         params = []
@@ -179,10 +204,10 @@ class CriticEnsemble(nn.Module):
     """E Q-networks on concat[s, a]; returns (E, B), or (len(members), B) for a subset."""
 
     def __init__(self, obs_dim: int, action_dim: int, hidden_dims: tuple[int, ...], num_members: int = 10,
-                 hidden_dtype: torch.dtype = torch.float32):
+                 hidden_dtype: torch.dtype = torch.float32, init: str = "orthogonal"):
         super().__init__()
         self.num_members = num_members
-        self.mlp = EnsembleMLP(num_members, obs_dim + action_dim, hidden_dims, 1, hidden_dtype)
+        self.mlp = EnsembleMLP(num_members, obs_dim + action_dim, hidden_dims, 1, hidden_dtype, init)
 
     def forward(self, obs: torch.Tensor, actions: torch.Tensor, members: torch.Tensor | None = None,
                 param_grads: bool = True) -> torch.Tensor:
@@ -200,7 +225,7 @@ def squash_log_prob(pre_tanh: torch.Tensor, noise: torch.Tensor, log_std: torch.
 class TanhGaussianActor(nn.Module):
     """pi(a|s) = tanh(N(mean(s), std(s))); hidden layers Linear -> ReLU, no LayerNorm."""
 
-    def __init__(self, obs_dim: int, action_dim: int, hidden_dims: tuple[int, ...]):
+    def __init__(self, obs_dim: int, action_dim: int, hidden_dims: tuple[int, ...], init: str = "orthogonal"):
         super().__init__()
         layers: list[nn.Module] = []
         for i, o in zip((obs_dim, *hidden_dims[:-1]), hidden_dims):
@@ -210,7 +235,7 @@ class TanhGaussianActor(nn.Module):
         self.log_std = nn.Linear(hidden_dims[-1], action_dim)
         for module in self.modules():
             if isinstance(module, nn.Linear):
-                nn.init.orthogonal_(module.weight, gain=math.sqrt(2.0))
+                init_matrices_(module.weight, init)
                 nn.init.zeros_(module.bias)
 
     def distribution_params(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:

@@ -1,13 +1,16 @@
-"""Prior data for RL from a LeRobot dataset, relabelled for the online task.
+"""Prior data for RL from a LeRobot dataset, relabelled for the online task, and the value's goal.
 
 Transitions (s_t, a_t, s_{t+1}) come from consecutive frames of one episode (the last frame of
-each episode has no successor and is left out). Reward and terminal are those of the online
-task: 1 and terminal where s_{t+1} is within the success radius of the task's goal, so the
-offline and online halves of a batch speak about the same goal.
+each episode has no successor and is left out). Reward and terminal are the online task's
+(`EnvConfig.prior_transitions`): for mazes 1 and terminal where s_{t+1} is within the success
+radius of the task's goal, so the offline and online halves of a batch speak about the same goal;
+for COG none (the prior data carry no task reward). The agent's observations are states (float
+rows) or images (uint8 frames of the dataset's frame cache, referred to by index, not copied).
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -15,28 +18,52 @@ import numpy as np
 from viva_lerobot import features as F
 from viva_lerobot.data.index import EpisodeIndex
 from viva_lerobot.errors import VivaError
-from viva_lerobot.mazes import SUCCESS_RADIUS
-from viva_lerobot.rl.replay import OfflineData
+from viva_lerobot.rl.envs import DATASET_KEY, EnvConfig, MazeEnvConfig
+from viva_lerobot.rl.replay import ACTION_CLIP, OfflineData
 
 
-def load_prior(root: Path | str, goal_xy: np.ndarray, action_clip: float = 1 - 1e-5, seed: int = 0,
-               index: EpisodeIndex | None = None) -> tuple[OfflineData, EpisodeIndex]:
-    index = index or EpisodeIndex([root], keys=[F.OBS_STATE, F.ACTION], progress=False)
+def open_prior(root: Path | str, env: EnvConfig) -> EpisodeIndex:
+    index = EpisodeIndex([root], progress=False)
     if F.ACTION not in index.keys:
-        raise VivaError(f"{root}: prior data for RL needs actions ({F.ACTION})")
-    for meta in index.metas:
-        if meta.get("extra", {}).get("coordinates") == "d4rl":
-            # The online env runs in gymnasium-robotics' frame (y flipped against D4RL's), and an
-            # ant's body state has no exact mirror image, so the two halves of a batch would disagree.
-            raise VivaError(f"{root}: prior data in D4RL's coordinate frame (converted from a D4RL hdf5 file); "
-                            "online RL runs in gymnasium-robotics' frame: convert the Minari version of the "
-                            "dataset instead (viva-convert --source.type=minari)")
-    idx = np.flatnonzero(~index.dones)  # every frame with a successor in its episode
-    obs = index.get(F.OBS_STATE, idx)
-    nxt = index.get(F.OBS_STATE, idx + 1)
-    success = np.linalg.norm(nxt[:, :2] - np.asarray(goal_xy, np.float32), axis=1) <= SUCCESS_RADIUS
-    data = OfflineData(obs, index.get(F.ACTION, idx), success.astype(np.float32), nxt, success,
-                       action_clip=action_clip, seed=seed)
+        raise VivaError(f"{root}: prior data for RL needs actions ({F.ACTION}); it has {sorted(index.keys)}")
+    if isinstance(env, MazeEnvConfig):
+        for meta in index.metas:
+            if meta.get("extra", {}).get("coordinates") == "d4rl":
+                # The online env runs in gymnasium-robotics' frame (y flipped against D4RL's), and an
+                # ant's body state has no exact mirror image, so the two halves of a batch would disagree.
+                raise VivaError(f"{root}: prior data in D4RL's coordinate frame (converted from a D4RL hdf5 file); "
+                                "online RL runs in gymnasium-robotics' frame: convert the Minari version of the "
+                                "dataset instead (viva-convert --source.type=minari)")
+    return index
+
+
+def transition_rows(index: EpisodeIndex) -> np.ndarray:
+    """Every frame that has a successor in its episode: transition i goes from frame i to i + 1."""
+    return np.flatnonzero(~index.dones)
+
+
+def load_prior(root: Path | str, env: EnvConfig, policy_key: str | None = None, action_clip: float = ACTION_CLIP,
+               seed: int = 0, index: EpisodeIndex | None = None) -> tuple[OfflineData, EpisodeIndex]:
+    """The prior transitions for `env`; the agent reads `policy_key` (default: the env's policy_obs)."""
+    index = index or open_prior(root, env)
+    policy_key = policy_key or DATASET_KEY[env.policy_obs]
+    if policy_key not in index.keys:
+        raise VivaError(f"{root}: the agent reads {policy_key!r} (--env.policy_obs={env.policy_obs}) but the "
+                        f"dataset has {sorted(index.keys)}")
+    idx = transition_rows(index)
+    nxt = idx + 1
+    next_states = index.get(F.OBS_STATE, nxt) if F.OBS_STATE in index.keys else None
+    # next.reward and next.success at frame i belong to the step from frame i to i + 1.
+    rewards = index.get(F.REWARD, idx) if F.REWARD in index.keys else None
+    success = index.get(F.SUCCESS, idx) if F.SUCCESS in index.keys else None
+    rewards, terminals = env.prior_transitions(next_states, rewards, success)
+    actions = index.get(F.ACTION, idx)
+    if F.is_image_key(policy_key):
+        data = OfflineData.from_frames(index.frames(policy_key), idx, nxt, actions, rewards, terminals,
+                                       action_clip=action_clip, seed=seed)
+    else:
+        data = OfflineData(index.get(policy_key, idx), actions, rewards, index.get(policy_key, nxt), terminals,
+                           action_clip=action_clip, seed=seed)
     return data, index
 
 
@@ -49,4 +76,86 @@ def goal_state(states: np.ndarray, goal_xy: np.ndarray, seed: int = 0) -> np.nda
     d = np.linalg.norm(states[:, :2] - np.asarray(goal_xy, np.float32), axis=1)
     g = np.array(states[int(np.argmin(d))], dtype=np.float32, copy=True)
     g[:2] = goal_xy
+    return g
+
+
+# ----------------------------------------------------------------------------- the goal of V(s, g)
+@dataclass
+class GoalConfig:
+    """The goal observation g of V(s, g) (`--goal.*`). Mazes default to the task's goal cell (a dataset
+    state with the goal's xy); image tasks need one of: a frame of a LeRobot dataset that neither the
+    value nor the agent trains on (`dataset`, `episode`, `frame`), or an image file (`file`: png, jpg,
+    or a .npy array)."""
+
+    dataset: Path | None = None
+    episode: int = 0
+    frame: int = -1  # negative: from the end of the episode
+    file: Path | None = None
+    state: list[float] | None = None  # a goal state given as numbers
+
+    def describe(self) -> str:
+        if self.file is not None:
+            return f"file {self.file}"
+        if self.dataset is not None:
+            return f"dataset {self.dataset}, episode {self.episode}, frame {self.frame}"
+        if self.state is not None:
+            return f"state {self.state}"
+        return "default"
+
+
+def goal_observation(goal: GoalConfig, value_key: str, shape: tuple[int, ...], *, trained_on: list[Path]) -> np.ndarray:
+    """The goal observation for a value reading `value_key` of `shape`, from `goal` (see GoalConfig).
+
+    `trained_on`: the datasets the value or the agent trains on; a goal frame from one of them is refused."""
+    if goal.state is not None:
+        g = np.asarray(goal.state, np.float32)
+        if g.shape != tuple(shape):
+            raise VivaError(f"--goal.state has shape {g.shape}, the value reads {tuple(shape)}")
+        return g
+    if goal.file is not None:
+        return _goal_from_file(Path(goal.file), shape)
+    if goal.dataset is not None:
+        root = Path(goal.dataset).expanduser().resolve()
+        used = {Path(p).expanduser().resolve() for p in trained_on}
+        if root in used:
+            raise VivaError(f"--goal.dataset={goal.dataset}: that dataset is training data of the value or the agent; "
+                            "take the goal frame from data kept out of training")
+        index = EpisodeIndex([root], keys=[value_key], progress=False)
+        if not 0 <= goal.episode < index.num_episodes:
+            raise VivaError(f"--goal.episode={goal.episode}: {root} has {index.num_episodes} episodes")
+        start, end = int(index.ep_start[goal.episode]), int(index.ep_end[goal.episode])
+        frame = goal.frame if goal.frame >= 0 else end - start + goal.frame
+        if not 0 <= frame < end - start:
+            raise VivaError(f"--goal.frame={goal.frame}: episode {goal.episode} of {root} has {end - start} frames")
+        g = np.asarray(index.get(value_key, np.array([start + frame]))[0])
+        if g.shape != tuple(shape):
+            raise VivaError(f"goal frame from {root} has shape {g.shape}, the value reads {tuple(shape)}")
+        return g
+    raise VivaError("this task needs a goal observation for the value: --goal.dataset=<LeRobot dataset kept out of "
+                    "training> --goal.episode=E --goal.frame=F, or --goal.file=<image>")
+
+
+def _goal_from_file(path: Path, shape: tuple[int, ...]) -> np.ndarray:
+    if not path.is_file():
+        raise VivaError(f"{path}: goal file not found")
+    if path.suffix.lower() == ".npy":
+        try:
+            g = np.load(path, allow_pickle=False)  # never unpickle a file we were handed
+        except (ValueError, OSError) as e:
+            raise VivaError(f"{path}: not a readable .npy array ({e})") from e
+    else:
+        import cv2
+
+        bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
+        if bgr is None:
+            raise VivaError(f"{path}: not a readable image")
+        g = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+    if len(shape) == 3:
+        g = np.asarray(g)
+        if g.dtype != np.uint8:
+            raise VivaError(f"{path}: a goal image must be uint8, got {g.dtype}")
+    else:
+        g = np.asarray(g, np.float32)
+    if g.shape != tuple(shape):
+        raise VivaError(f"{path}: goal has shape {g.shape}, the value reads {tuple(shape)} (no resizing is done)")
     return g

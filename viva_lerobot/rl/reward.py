@@ -11,20 +11,31 @@ import torch
 from viva_lerobot.errors import VivaError
 
 REWARD_FORMS = ("value", "potential")
+VALUE_OF = ("state", "next_state")
 
 
 def viva_reward(rewards: torch.Tensor, shift: float, beta: float = 0.0, form: str = "value",
-                gamma: float = 0.99, v: torch.Tensor | None = None, v_next: torch.Tensor | None = None) -> torch.Tensor:
-    """The one formula of the shaped reward: r + shift, plus beta * V(s, g) ("value") or
-    beta * (gamma * V(s', g) - V(s, g)) ("potential") when values are given."""
-    r = rewards + shift
+                gamma: float = 0.99, v: torch.Tensor | None = None, v_next: torch.Tensor | None = None,
+                scale: float = 1.0, value_of: str = "state") -> torch.Tensor:
+    """The one formula of the shaped reward: scale * (r + bonus) + shift, with
+
+    - bonus = beta * V(s, g) ("value"; with value_of="next_state", beta * V(s', g)), the paper's form;
+    - bonus = beta * (gamma * V(s', g) - V(s, g)) ("potential"), its appendix ablation;
+    - no bonus when no values are given (RLPD, SAC).
+
+    The method's own AntMaze code is value form, value_of=next_state, beta 0.001, scale 10, shift -1:
+    (r + 0.001 * V(s', g)) * 10 - 1 (rlpd.md). With scale 1 this is r + shift + bonus."""
     if v is None:
-        return r
-    if form == "value":
-        return r + beta * v.to(r)
-    return r + beta * (gamma * v_next.to(r) - v.to(r))
+        bonus = 0.0
+    elif form == "value":
+        bonus = beta * (v_next if value_of == "next_state" else v).to(rewards.dtype)
+    else:
+        bonus = beta * (gamma * v_next.to(rewards.dtype) - v.to(rewards.dtype))
+    return (rewards + bonus) * scale + shift
 
 
-def check_reward_form(form: str) -> None:
+def check_reward_form(form: str, value_of: str = "state") -> None:
     if form not in REWARD_FORMS:
         raise VivaError(f"--reward_form must be 'value' or 'potential', got {form!r}")
+    if value_of not in VALUE_OF:
+        raise VivaError(f"--value_of must be 'state' or 'next_state', got {value_of!r}")

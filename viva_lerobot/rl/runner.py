@@ -1,11 +1,19 @@
-"""`viva-rl`: online RL on a maze with SAC-RLPD, the ViVa reward and the paper's baselines.
+"""`viva-rl`: online RL with SAC-RLPD on any task (`--env.type`), the ViVa reward and the paper's baselines.
 
 Methods (one code path, `--method`):
 - `viva`: prior data in every batch (50/50) and the frozen value's term in the reward;
 - `rlpd`: the same agent and batches, extrinsic reward only;
 - `sac`:  no prior data at all;
-- `jsrl`: a behaviour-cloned guide from the prior data acts for the first h steps of each
-  training episode (h on a curriculum), the learner is RLPD; evaluation with h = 0.
+- `jsrl`: a behaviour-cloned guide from the prior data acts for the first h steps of each training
+  episode, then the learner (Uchendu et al. 2023, `rl/jsrl.py`); the curriculum moves h one stage
+  shorter when the combined policy's evaluation holds up; the reported evaluation is the learner alone;
+- `vptr`: V-PTR, the agent reads the frozen value's image encoder e(o) instead of learning its own
+  (features computed once per frame), with prior data and the extrinsic reward only.
+
+The agent reads the task's `policy_obs` (a state, or an image: then it is DrQ-RLPD), the value reads
+what it was trained on (`observation.state` or `observation.image`); the goal of V(s, g) comes from
+`--goal.*` (`rl/prior.py`). The frozen value of every transition is computed once and stored with it
+(at load time for the prior data, per frame; at the env step online).
 
 Checkpoints (agent, replay buffer, RNG and loop state) are written atomically every
 `checkpoint_every` env steps; `--resume=true` continues from the last one (the interrupted
@@ -26,27 +34,33 @@ import numpy as np
 import torch
 
 from viva_lerobot.errors import VivaError
-from viva_lerobot.sysutil import release_free_memory
 from viva_lerobot.rl.agent import SACRLPD, SACRLPDConfig
-from viva_lerobot.rl.envs import FlatMazeEnv, MazeEnvConfig
-from viva_lerobot.rl.jsrl import Curriculum, JSRLConfig, train_bc
+from viva_lerobot.rl.envs import DATASET_KEY, EnvConfig, MazeEnvConfig, obs_kind_of
+from viva_lerobot.rl.jsrl import Curriculum, JSRLConfig, guide_horizon, train_bc
+from viva_lerobot.rl.prior import GoalConfig
 from viva_lerobot.rl.replay import NEXT_VALUES, REWARDS, VALUES, ReplayBuffer, sample_symmetric
 from viva_lerobot.rl.reward import REWARD_FORMS, check_reward_form, viva_reward  # noqa: F401  (re-exported)
+from viva_lerobot.sysutil import release_free_memory
 
 log = logging.getLogger(__name__)
-METHODS = ("viva", "rlpd", "sac", "jsrl")
+METHODS = ("viva", "rlpd", "sac", "jsrl", "vptr")
+PRIOR_METHODS = ("viva", "rlpd", "jsrl", "vptr")
 TRIM_EVERY = 20  # env steps between heap trims (sysutil.release_free_memory: glibc fragments otherwise)
 
 
 @dataclass
 class RLConfig:
     method: str = "viva"
-    env: MazeEnvConfig = field(default_factory=MazeEnvConfig)
+    env: EnvConfig = field(default_factory=MazeEnvConfig)
     agent: SACRLPDConfig = field(default_factory=SACRLPDConfig)
     dataset_root: Path | None = None  # prior data (a LeRobot dataset); unused by `sac`
-    value_dir: Path | None = None  # a frozen value saved by viva-train (`<output_dir>/final`)
+    value_dir: Path | None = None  # a frozen value saved by viva-train (`<output_dir>/final`); viva and vptr
+    goal: GoalConfig = field(default_factory=GoalConfig)  # the goal observation of V(s, g)
     beta: float = 0.01  # weight of the value term
-    reward_form: str = "value"  # "value": r + beta V(s, g); "potential": r + beta (gamma V(s', g) - V(s, g))
+    # "value": r + beta V(x, g), x = s or s' (--value_of); "potential": r + beta (gamma V(s', g) - V(s, g))
+    reward_form: str = "value"
+    value_of: str = "state"  # state | next_state: which V the value form adds (the method's code: next_state)
+    reward_scale: float = 1.0  # the shaped reward is reward_scale * (r + bonus) + reward_shift
     reward_shift: float = -1.0  # added to every reward of the batch at update time (rlpd.md, antmaze)
     steps: int = 20000  # env steps
     start_training: int = 1000  # env steps of random actions before the first update
@@ -63,60 +77,114 @@ class RLConfig:
     progress: bool = True
 
 
-# ----------------------------------------------------------------------------- reward
-def make_reward_fn(value, goal: np.ndarray | None, beta: float, form: str, gamma: float, shift: float):
-    """The update-time reward, computing the frozen value on the batch (`viva_reward`)."""
-    check_reward_form(form)
-    g = None if goal is None else torch.as_tensor(goal, dtype=torch.float32)[None]
+# ----------------------------------------------------------------------------- the frozen value
+class FrozenValue:
+    """A value saved by viva-train, frozen: V(o, g) of batches of observations, and its encoder e(o) (V-PTR)."""
 
-    def reward_fn(obs: torch.Tensor, next_obs: torch.Tensor, rewards: torch.Tensor) -> torch.Tensor:
-        if value is None:
-            return viva_reward(rewards, shift)
-        v = value.value(obs, g)
-        v_next = value.value(next_obs, g) if form == "potential" else None
-        return viva_reward(rewards, shift, beta, form, gamma, v, v_next)
+    def __init__(self, path: Path, device: str = "cpu"):
+        from viva_lerobot.icvf.model import ICVFValue
 
-    return reward_fn
+        if not (Path(path) / "config.json").exists():
+            raise VivaError(f"{path}: not a saved value (no config.json)")
+        self.model = ICVFValue.from_pretrained(path).to(device).eval()
+        self.model.requires_grad_(False)
+        self.key = self.model.config.obs_key
+        self.kind = obs_kind_of(self.key)
+        self.shape = tuple(self.model.config.obs_shape)
+        self.path = Path(path)
+
+    def values(self, obs: np.ndarray, goal: np.ndarray, batch_size: int = 4096) -> np.ndarray:
+        """V(o, g) of a batch (N, *shape), float32 (N,)."""
+        g = torch.as_tensor(np.asarray(goal))[None]
+        out = [self.model.value(torch.from_numpy(np.ascontiguousarray(obs[i:i + batch_size])), g).float().cpu().numpy()
+               for i in range(0, len(obs), batch_size)]
+        return np.concatenate(out).reshape(-1) if out else np.zeros(0, np.float32)
+
+    @torch.no_grad()
+    def features(self, obs: np.ndarray, batch_size: int = 1024) -> np.ndarray:
+        """The frozen encoder's e(o) of a batch (N, *shape), float32 (N, D)."""
+        out = [self.model.embed(self.model._as_obs(np.ascontiguousarray(obs[i:i + batch_size]))).float().cpu().numpy()
+               for i in range(0, len(obs), batch_size)]
+        return np.concatenate(out)
+
+    def training_roots(self) -> list[Path]:
+        """The datasets the value was trained on, as its model card records them (empty if unknown)."""
+        info = getattr(self.model, "card_info", None) or {}
+        roots = []
+        for d in info.get("datasets", []) or []:
+            root = d.get("root") if isinstance(d, dict) else None
+            if root:
+                roots.append(Path(root))
+        return roots
+
+
+def per_frame(fn, index, key: str, chunk: int = 4096) -> np.ndarray:
+    """fn applied to every frame of `key` in the index, in chunks (images are not all loaded at once)."""
+    parts = [fn(index.get(key, np.arange(i, min(i + chunk, index.num_frames)))) for i in range(0, index.num_frames, chunk)]
+    return np.concatenate(parts)
 
 
 def state_values(value, goal: np.ndarray, states: np.ndarray, batch_size: int = 8192) -> np.ndarray:
-    """V(s, g) of many states (float32), in batches under no_grad."""
+    """V(s, g) of many states (float32), in batches under no_grad (an ICVFValue or a FrozenValue)."""
+    model = value.model if isinstance(value, FrozenValue) else value
     g = torch.as_tensor(goal, dtype=torch.float32)[None]
-    out = [value.value(torch.from_numpy(np.ascontiguousarray(states[i:i + batch_size])), g).float().cpu().numpy()
+    out = [model.value(torch.from_numpy(np.ascontiguousarray(states[i:i + batch_size])), g).float().cpu().numpy()
            for i in range(0, len(states), batch_size)]
     return np.concatenate(out).reshape(-1) if out else np.zeros(0, np.float32)
 
 
+def make_reward_fn(value, goal: np.ndarray | None, beta: float, form: str, gamma: float, shift: float,
+                   scale: float = 1.0, value_of: str = "state"):
+    """The update-time reward, computing the frozen value on the batch (`viva_reward`); the runner
+    stores the values instead, which gives the same rewards (tested)."""
+    check_reward_form(form, value_of)
+    g = None if goal is None else torch.as_tensor(goal, dtype=torch.float32)[None]
+
+    def reward_fn(obs: torch.Tensor, next_obs: torch.Tensor, rewards: torch.Tensor) -> torch.Tensor:
+        if value is None:
+            return viva_reward(rewards, shift, scale=scale)
+        v, v_next = value.value(obs, g), value.value(next_obs, g)
+        return viva_reward(rewards, shift, beta, form, gamma, v, v_next, scale, value_of)
+
+    return reward_fn
+
+
 # ----------------------------------------------------------------------------- evaluation
-def evaluate(agent: SACRLPD, env: FlatMazeEnv, episodes: int, seed: int) -> dict:
-    successes, returns, lengths = [], [], []
-    for e in range(episodes):
-        obs, _ = env.reset(seed=seed + e)
-        ret, t, success = 0.0, 0, False
-        while True:
-            obs, r, term, trunc, info = env.step(agent.act(obs, deterministic=True))
-            ret += r
-            t += 1
-            if term or trunc:
-                success = bool(info.get("success", term))
-                break
-        successes.append(success)
-        returns.append(ret)
-        lengths.append(t)
-    return {"success": float(np.mean(successes)), "return": float(np.mean(returns)), "length": float(np.mean(lengths))}
+def run_episode(env, policy, seed: int, guide=None, guide_steps: int = 0) -> dict:
+    """One episode; `guide` acts for the first `guide_steps` steps (JSRL's combined policy).
+    success: the task's flag at the episode's last step."""
+    obs, _ = env.reset(seed=seed)
+    ret, t, info = 0.0, 0, {}
+    while True:
+        actor = guide if guide is not None and t < guide_steps else policy
+        obs, r, term, trunc, info = env.step(actor(obs))
+        ret += float(r)
+        t += 1
+        if term or trunc:
+            break
+    return {"success": bool(info.get("success", term)), "return": ret, "length": t}
 
 
-def steps_to(history: list[dict], threshold: float = 0.8) -> int | None:
+def evaluate(policy, env, episodes: int, seed: int, guide=None, guide_steps: int = 0) -> dict:
+    runs = [run_episode(env, policy, seed + e, guide, guide_steps) for e in range(episodes)]
+    return {k: float(np.mean([r[k] for r in runs])) for k in ("success", "return", "length")}
+
+
+def steps_to(history: list[dict], threshold: float = 0.8, key: str = "success") -> int | None:
     for h in history:
-        if h["success"] >= threshold:
+        if h[key] >= threshold:
             return int(h["step"])
     return None
 
 
-def halfway_success(history: list[dict], steps: int) -> float | None:
-    """The evaluation success at half the budget (the last evaluation at or before it)."""
+def halfway(history: list[dict], steps: int, key: str = "success") -> float | None:
+    """The evaluation figure at half the budget (the last evaluation at or before it)."""
     before = [h for h in history if h["step"] <= steps // 2]
-    return before[-1]["success"] if before else None
+    return before[-1][key] if before else None
+
+
+def halfway_success(history: list[dict], steps: int) -> float | None:
+    return halfway(history, steps, "success")
 
 
 # ----------------------------------------------------------------------------- checkpoints
@@ -125,8 +193,7 @@ def _save_checkpoint(out: Path, agent: SACRLPD, replay: ReplayBuffer, state: dic
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir(parents=True)
     torch.save({"agent": agent.state_dict(), "torch_rng": torch.get_rng_state()}, tmp / "agent.pt")
-    np.savez(tmp / "replay.npz", size=replay.size, next=replay._next,
-             **{k: getattr(replay, k)[:replay.size] for k in replay.arrays})
+    np.savez(tmp / "replay.npz", **replay.state_arrays())
     (tmp / "state.json").write_text(json.dumps(state))
     final = out / "checkpoint"
     old = out / f".checkpoint.old-{os.getpid()}"
@@ -138,14 +205,127 @@ def _save_checkpoint(out: Path, agent: SACRLPD, replay: ReplayBuffer, state: dic
 
 def _load_checkpoint(out: Path, replay: ReplayBuffer, device: str):
     ck = out / "checkpoint"
-    blob = torch.load(ck / "agent.pt", weights_only=True, map_location=device)
-    agent = SACRLPD.from_state_dict(blob["agent"], device=device)
+    try:
+        blob = torch.load(ck / "agent.pt", weights_only=True, map_location=device)
+        agent = SACRLPD.from_state_dict(blob["agent"], device=device)
+        with np.load(ck / "replay.npz", allow_pickle=False) as z:
+            replay.load_state_arrays(z)
+        state = json.loads((ck / "state.json").read_text())
+    except Exception as e:  # a damaged checkpoint: say which, do not start over silently
+        raise VivaError(f"{ck}: cannot resume from this checkpoint ({type(e).__name__}: "
+                        f"{' '.join(str(e).split())[:200]}); delete it to start the run over") from e
     torch.set_rng_state(blob["torch_rng"])
-    with np.load(ck / "replay.npz") as z:
-        replay.size, replay._next = int(z["size"]), int(z["next"])
-        for k in replay.arrays:
-            getattr(replay, k)[:replay.size] = z[k]
-    return agent, json.loads((ck / "state.json").read_text())
+    return agent, state
+
+
+# ----------------------------------------------------------------------------- setting up a run
+class Setup:
+    """What a run needs besides the agent: env, prior data, value, goal, observation mapping."""
+
+    def __init__(self, cfg: RLConfig):
+        if cfg.method not in METHODS:
+            raise VivaError(f"--method must be one of {', '.join(METHODS)}, got {cfg.method!r}")
+        check_reward_form(cfg.reward_form, cfg.value_of)
+        cfg.env.check()
+        self.cfg = cfg
+        self.env, self.eval_env = cfg.env.make(), cfg.env.make()
+        self.act_dim = int(np.prod(self.env.action_space.shape))
+        self.index = None
+        self.value: FrozenValue | None = None
+        if cfg.method in ("viva", "vptr"):
+            if cfg.value_dir is None:
+                raise VivaError(f"--method={cfg.method} needs a frozen value: --value_dir=<viva-train output>/final")
+            self.value = FrozenValue(Path(cfg.value_dir), cfg.device)
+            if cfg.method == "vptr" and self.value.kind != "image":
+                raise VivaError(f"--method=vptr reads a frozen image encoder, but {cfg.value_dir} reads {self.value.key}")
+        space = self.env.observation_space
+        for kind in {cfg.env.policy_obs} | ({self.value.kind} if self.value else set()):
+            if kind not in space.spaces:
+                raise VivaError(f"the {cfg.env.type} task gives {sorted(space.spaces)} observations; "
+                                f"{kind!r} is needed (--env.policy_obs or the value's {self.value.key if self.value else ''})")
+        if self.value is not None:
+            env_shape = tuple(space.spaces[self.value.kind].shape)
+            if env_shape != self.value.shape:
+                raise VivaError(f"{cfg.value_dir}: the value reads {self.value.key} of shape {self.value.shape}, "
+                                f"the env gives {env_shape}")
+        self.offline = None
+        if cfg.method in PRIOR_METHODS:
+            self._load_prior()
+        self.goal, self.goal_source = None, None
+        if cfg.method == "viva":
+            self._set_goal()
+            if self.offline is not None:  # V(s, g) and V(s', g) of every prior transition, once, per frame
+                from viva_lerobot.rl.prior import transition_rows
+
+                fv = per_frame(lambda x: self.value.values(x, self.goal), self.index, self.value.key)
+                rows = transition_rows(self.index)
+                self.offline.set_values(fv[rows], fv[rows + 1])
+
+    def _load_prior(self) -> None:
+        from viva_lerobot.rl.prior import load_prior, open_prior, transition_rows
+        from viva_lerobot.rl.replay import OfflineData
+
+        cfg = self.cfg
+        if cfg.dataset_root is None:
+            raise VivaError(f"--method={cfg.method} needs prior data: --dataset_root=<LeRobot dataset>")
+        self.index = open_prior(cfg.dataset_root, cfg.env)
+        if cfg.method == "vptr":  # the agent reads e(o): features of every frame, once
+            from viva_lerobot import features as F
+
+            if self.value.key not in self.index.keys:
+                raise VivaError(f"{cfg.dataset_root}: V-PTR's encoder reads {self.value.key}; the dataset has "
+                                f"{sorted(self.index.keys)}")
+            feats = per_frame(self.value.features, self.index, self.value.key)
+            base, _ = load_prior(cfg.dataset_root, cfg.env, F.OBS_STATE if F.OBS_STATE in self.index.keys
+                                 else self.value.key, cfg.agent.action_clip, cfg.seed, index=self.index)
+            rows = transition_rows(self.index)
+            self.offline = OfflineData(feats[rows], base.actions, base.rewards, feats[rows + 1], 1 - base.masks,
+                                       action_clip=None, seed=cfg.seed)
+        else:
+            self.offline, _ = load_prior(cfg.dataset_root, cfg.env, None, cfg.agent.action_clip, cfg.seed,
+                                         index=self.index)
+        env_shape = tuple(self.env.observation_space.spaces[cfg.env.policy_obs].shape)
+        if cfg.method != "vptr" and not self.offline.is_image and self.offline.observations.shape[1:] != env_shape:
+            raise VivaError(f"{cfg.dataset_root}: prior {DATASET_KEY[cfg.env.policy_obs]} has shape "
+                            f"{self.offline.observations.shape[1:]} but the {cfg.env.type} env gives {env_shape}")
+
+    def _set_goal(self) -> None:
+        from viva_lerobot.rl.prior import goal_observation, goal_state
+
+        cfg, value = self.cfg, self.value
+        given = any(x is not None for x in (cfg.goal.dataset, cfg.goal.file, cfg.goal.state))
+        if isinstance(cfg.env, MazeEnvConfig) and not given:
+            from viva_lerobot import features as F
+
+            states = self.index.get(F.OBS_STATE, np.arange(self.index.num_frames)) if self.index else None
+            if states is None:
+                raise VivaError("the maze goal is a dataset state with the goal's xy: --dataset_root is needed")
+            self.goal = goal_state(states, cfg.env.goal_xy())
+            self.goal_source = f"the maze's goal cell {list(cfg.env.cells()[1])}: the prior state nearest it, with its xy"
+        else:
+            trained = [Path(cfg.dataset_root)] if cfg.dataset_root else []
+            self.goal = goal_observation(cfg.goal, value.key, value.shape, trained_on=trained + value.training_roots())
+            self.goal_source = cfg.goal.describe()
+        log.info("goal of V(s, g): %s", self.goal_source)
+
+    # --- observations ---
+    def policy_obs(self, obs: dict) -> np.ndarray:
+        """What the agent reads of an env observation."""
+        if self.cfg.method == "vptr":
+            return self.value.features(np.asarray(obs[self.value.kind])[None])[0]
+        return obs[self.cfg.env.policy_obs]
+
+    def value_of(self, obs: dict) -> float | None:
+        if self.cfg.method != "viva":
+            return None
+        return float(self.value.values(np.asarray(obs[self.value.kind])[None], self.goal)[0])
+
+    def policy_shape(self) -> tuple[int, ...]:
+        obs, _ = self.eval_env.reset(seed=0)
+        return tuple(np.asarray(self.policy_obs(obs)).shape)
+
+    def score(self, ev: dict) -> float:
+        return ev[self.cfg.env.metric]
 
 
 # ----------------------------------------------------------------------------- the loop
@@ -157,61 +337,34 @@ def run(cfg: RLConfig) -> dict:
     if cfg.torch_threads:
         torch.set_num_threads(cfg.torch_threads)
     out = Path(cfg.output_dir)
-    out.mkdir(parents=True, exist_ok=True)
     if (out / "metrics.json").exists() and not cfg.resume:
         raise VivaError(f"{out}: a finished run is already there (choose another --output_dir)")
+    torch.manual_seed(cfg.seed)
+    rng = np.random.default_rng(cfg.seed)
+    su = Setup(cfg)
+    out.mkdir(parents=True, exist_ok=True)
     import draccus
 
     (out / "config.yaml").write_text(draccus.dump(cfg))
-    torch.manual_seed(cfg.seed)
-    rng = np.random.default_rng(cfg.seed)
-    env = FlatMazeEnv(cfg.env)
-    eval_env = FlatMazeEnv(cfg.env)
-    obs_dim = env.observation_space.shape[0]
-    act_dim = env.action_space.shape[0]
-    goal_xy = cfg.env.goal_xy()
-    uses_prior = cfg.method in ("viva", "rlpd", "jsrl")
-
-    offline = None
-    prior_states = None
-    if uses_prior:
-        if cfg.dataset_root is None:
-            raise VivaError(f"--method={cfg.method} needs prior data: --dataset_root=<LeRobot dataset>")
-        from viva_lerobot.rl.prior import load_prior
-
-        offline, index = load_prior(cfg.dataset_root, goal_xy, cfg.agent.action_clip, cfg.seed)
-        prior_states = offline.observations
-        if prior_states.shape[1] != obs_dim:
-            raise VivaError(f"{cfg.dataset_root}: prior states have {prior_states.shape[1]} dims but the "
-                            f"{cfg.env.robot} maze env has {obs_dim}")
-    value, goal = None, None
-    if cfg.method == "viva":
-        if cfg.value_dir is None:
-            raise VivaError("--method=viva needs a frozen value: --value_dir=<viva-train output>/final")
-        from viva_lerobot.icvf.model import ICVFValue
-        from viva_lerobot.rl.prior import goal_state
-
-        if not (Path(cfg.value_dir) / "config.json").exists():
-            raise VivaError(f"{cfg.value_dir}: not a saved value (no config.json)")
-        value = ICVFValue.from_pretrained(cfg.value_dir).to(cfg.device).eval()
-        for p in value.parameters():
-            p.requires_grad_(False)
-        goal = goal_state(prior_states, goal_xy)
-        if tuple(value.config.obs_shape) != (obs_dim,):
-            raise VivaError(f"{cfg.value_dir}: the value takes observations of shape {tuple(value.config.obs_shape)}, "
-                            f"the env gives ({obs_dim},)")
-    check_reward_form(cfg.reward_form)
-    if value is not None:  # the frozen value of every prior transition, once (see replay.VALUES)
-        offline.set_values(state_values(value, goal, offline.observations),
-                           state_values(value, goal, offline.next_observations))
-
-    replay = ReplayBuffer(obs_dim, act_dim, min(cfg.replay_capacity, cfg.steps), seed=cfg.seed,
-                          with_values=value is not None)
-    value_of = (lambda o: float(state_values(value, goal, np.asarray(o, np.float32)[None])[0])) if value is not None else None
+    if (out / "metrics.json").exists():  # --resume of a finished run
+        log.info("%s already finished; nothing to do", out)
+        return json.loads((out / "metrics.json").read_text())
+    env, eval_env, offline = su.env, su.eval_env, su.offline
+    shape = su.policy_shape()
+    agent_dim = shape if len(shape) == 3 else shape[0]
+    replay = ReplayBuffer(agent_dim, su.act_dim, min(cfg.replay_capacity, cfg.steps), seed=cfg.seed,
+                          with_values=cfg.method == "viva")
     guide, curriculum = None, None
     if cfg.method == "jsrl":
-        guide = train_bc(offline.observations, offline.actions, cfg.jsrl, cfg.seed)
-        curriculum = Curriculum(cfg.jsrl, cfg.env.episode_length, rng)
+        obs_rows = offline.observations if not offline.is_image else None
+        guide = train_bc(obs_rows, offline.actions, cfg.jsrl, cfg.seed,
+                         frames=(offline.frames, offline.obs_index) if offline.is_image else None)
+        guide_fn = lambda o: guide.act(su.policy_obs(o))  # noqa: E731
+        horizon = cfg.jsrl.horizon or guide_horizon(eval_env, guide_fn, cfg.env.episode_length, cfg.jsrl.horizon_episodes,
+                                                    seed=20_000)
+        curriculum = Curriculum(cfg.jsrl, horizon, rng)
+        log.info("jsrl: guide horizon H = %d steps (%s)", horizon,
+                 "--jsrl.horizon" if cfg.jsrl.horizon else f"median of {cfg.jsrl.horizon_episodes} guide rollouts")
 
     step, history, episodes, train_successes = 0, [], 0, 0  # training episodes that reached the goal
     if cfg.resume and (out / "checkpoint").exists():
@@ -226,14 +379,18 @@ def run(cfg: RLConfig) -> dict:
             curriculum.load(st["curriculum"])
         log.info("resumed %s at env step %d", out, step)
     else:
-        agent = SACRLPD(obs_dim, act_dim, cfg.agent, device=cfg.device)
-    log.info("viva-rl agent %s", agent.precision.describe())
+        agent = SACRLPD(agent_dim, su.act_dim, cfg.agent, device=cfg.device)
+    log.info("viva-rl agent %s; %s observations %s%s", agent.precision.describe(), cfg.env.policy_obs, shape,
+             " (DrQ-RLPD)" if agent.is_pixel else "")
     with (out / "log.jsonl").open("a") as f:
-        f.write(json.dumps({"event": "start", "step": step, "method": cfg.method}) + "\n")
+        f.write(json.dumps({"event": "start", "step": step, "method": cfg.method, "goal": su.goal_source}) + "\n")
 
-    obs, _ = env.reset(seed=int(rng.integers(2**31)))
-    obs_v = value_of(obs) if value_of else None
-    ep_t, ep_ret, h = 0, 0.0, (curriculum.episode_h() if curriculum else 0)
+    def learner(o):
+        return agent.act(su.policy_obs(o), deterministic=True)
+
+    raw, _ = env.reset(seed=int(rng.integers(2**31)))
+    obs, obs_v = su.policy_obs(raw), su.value_of(raw)
+    ep_t, h = 0, (curriculum.episode_h() if curriculum else 0)
     start_time, start_step = time.time(), step
     bar = tqdm(total=cfg.steps, initial=step, desc=f"{cfg.method} seed {cfg.seed}", unit="step", disable=not cfg.progress)
     metrics = {}
@@ -241,20 +398,20 @@ def run(cfg: RLConfig) -> dict:
         if guide is not None and ep_t < h:  # JSRL: the guide acts for the first h steps
             action = guide.act(obs)
         elif step < cfg.start_training:
-            action = rng.uniform(-1, 1, act_dim).astype(np.float32)
+            action = rng.uniform(-1, 1, su.act_dim).astype(np.float32)
         else:
             action = agent.act(obs)
-        next_obs, r, term, trunc, info = env.step(action)
-        next_v = value_of(next_obs) if value_of else None
+        raw_next, r, term, trunc, info = env.step(action)
+        next_obs, next_v = su.policy_obs(raw_next), su.value_of(raw_next)
         replay.insert(obs, action, r, next_obs, term, obs_v, next_v)  # mask zero on true terminals only
-        obs, obs_v, ep_t, ep_ret = next_obs, next_v, ep_t + 1, ep_ret + r
+        obs, obs_v, ep_t = next_obs, next_v, ep_t + 1
         step += 1
         if term or trunc:
             episodes += 1
-            train_successes += int(term)
-            obs, _ = env.reset(seed=int(rng.integers(2**31)))
-            obs_v = value_of(obs) if value_of else None
-            ep_t, ep_ret = 0, 0.0
+            train_successes += int(bool(info.get("success", term)))
+            raw, _ = env.reset(seed=int(rng.integers(2**31)))
+            obs, obs_v = su.policy_obs(raw), su.value_of(raw)
+            ep_t = 0
             h = curriculum.episode_h() if curriculum else 0
         if step >= cfg.start_training:
             n = cfg.agent.batch_size
@@ -263,18 +420,22 @@ def run(cfg: RLConfig) -> dict:
             else:
                 batch = replay.sample(n * cfg.agent.utd_ratio)
             batch[REWARDS] = viva_reward(batch[REWARDS], cfg.reward_shift, cfg.beta, cfg.reward_form, cfg.agent.gamma,
-                                         batch.get(VALUES), batch.get(NEXT_VALUES))
+                                         batch.get(VALUES), batch.get(NEXT_VALUES), cfg.reward_scale, cfg.value_of)
             metrics = agent.update(batch, return_metrics=step % 1000 == 0) or metrics
             if step % TRIM_EVERY == 0:
                 release_free_memory()
         if step % cfg.eval_every == 0 or step == cfg.steps:
-            ev = evaluate(agent, eval_env, cfg.eval_episodes, seed=10_000 + step)
+            ev = evaluate(learner, eval_env, cfg.eval_episodes, seed=10_000 + step)
             ev.update(step=step, episodes=episodes, train_successes=train_successes,
                       wall_s=round(time.time() - start_time, 1),
                       steps_per_s=round((step - start_step) / max(time.time() - start_time, 1e-9), 2), **metrics)
-            if curriculum is not None:
-                curriculum.on_eval(ev["success"])
+            if curriculum is not None:  # the curriculum follows the COMBINED policy; the table, the learner alone
+                combined = evaluate(learner, eval_env, cfg.eval_episodes, seed=30_000 + step,
+                                    guide=lambda o: guide.act(su.policy_obs(o)), guide_steps=curriculum.h)
                 ev["jsrl_h"] = curriculum.h
+                ev["jsrl_combined_success"], ev["jsrl_combined_return"] = combined["success"], combined["return"]
+                curriculum.on_eval(su.score(combined))
+                ev["jsrl_next_h"] = curriculum.h
             history.append(ev)
             with (out / "log.jsonl").open("a") as f:
                 f.write(json.dumps(ev) + "\n")
@@ -288,13 +449,15 @@ def run(cfg: RLConfig) -> dict:
             _save_checkpoint(out, agent, replay, st)
         bar.update(1)
     bar.close()
+    metric = cfg.env.metric
     result = {
-        "method": cfg.method, "seed": cfg.seed, "steps": cfg.steps,
+        "method": cfg.method, "seed": cfg.seed, "steps": cfg.steps, "metric": metric, "env": cfg.env.type,
         "final_success": history[-1]["success"], "final_return": history[-1]["return"],
-        "halfway_success": halfway_success(history, cfg.steps),
+        "halfway_success": halfway(history, cfg.steps, "success"),
+        "halfway_return": halfway(history, cfg.steps, "return"),
         "steps_to_0.8": steps_to(history, 0.8),
         "history": history, "wall_s": round(time.time() - start_time, 1),
-        "precision": agent.precision.label,
+        "precision": agent.precision.label, "goal": su.goal_source,
     }
     tmp = out / "metrics.json.tmp"
     tmp.write_text(json.dumps(result, indent=2))
@@ -303,6 +466,7 @@ def run(cfg: RLConfig) -> dict:
     shutil.rmtree(out / "checkpoint", ignore_errors=True)
     env.close()
     eval_env.close()
-    print(f"{cfg.method} seed {cfg.seed}: final success {result['final_success']:.2f} "
-          f"(halfway {result['halfway_success']}), steps to 0.8: {result['steps_to_0.8']} -> {out / 'metrics.json'}")
+    print(f"{cfg.method} seed {cfg.seed}: final {metric} {result[f'final_{metric}']:.2f} "
+          f"(halfway {result[f'halfway_{metric}']}), steps to success 0.8: {result['steps_to_0.8']} -> "
+          f"{out / 'metrics.json'}")
     return result

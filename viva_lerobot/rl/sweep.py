@@ -1,9 +1,14 @@
 """`viva-sweep`: several methods x seeds of one RL recipe, in parallel processes, then the table.
 
-Writes `results/<recipe>/table.md` and `table.csv` (one row per method: success halfway and at
-the end, mean and std over seeds, and the env steps until success first reaches 0.8, the
-mean over seeds that reached it, empty when none did), and `curves.png` (mean success with a
-band of one std over seeds). Runs already finished (their metrics.json exists) are reused.
+Writes `results/<recipe>/table.md` and `table.csv` (one row per method: the task's metric halfway
+and at the end, mean and sample standard deviation (ddof=1) over seeds, and the env steps until
+success first reaches 0.8, the mean over seeds that reached it, empty when none did), `runs.json`
+(every seed's figures) and `curves.png` (the mean with a band of one std over seeds). The metric is
+the task's (`EnvConfig.metric`): success rate for mazes, return for COG and Franka Kitchen. Runs
+already finished (their metrics.json exists) are reused.
+
+A method name is a `viva-rl --method`, or a variant defined in `variants` with its own arguments,
+e.g. `viva_novideo: [--method=viva, --value_dir=outputs/icvf/cog_scratch/final]`.
 """
 
 from __future__ import annotations
@@ -37,6 +42,8 @@ class SweepConfig:
     overrides: list[str] = field(default_factory=list)  # extra viva-rl arguments, e.g. ["--steps=2000"]
     threads_per_run: int = 1
     status_every_s: float = 60.0  # seconds between progress lines of the running runs
+    # Named variants: name -> viva-rl arguments (must include --method unless the name is a method).
+    variants: dict[str, list[str]] = field(default_factory=dict)
 
 
 def recipe_name(recipe: Path) -> str:
@@ -47,14 +54,22 @@ def run_dir(cfg: SweepConfig, method: str, seed: int) -> Path:
     return Path(cfg.runs_dir) / recipe_name(cfg.recipe) / f"{method}_seed{seed}"
 
 
+def run_command(cfg: SweepConfig, method: str, seed: int) -> list[str]:
+    """The viva-rl command of one run: the recipe, the method (or the variant's arguments), the seed."""
+    method_args = list(cfg.variants.get(method, [f"--method={method}"]))
+    if not any(a.startswith("--method=") for a in method_args):
+        raise VivaError(f"variant {method!r} has no --method= among its arguments {method_args}")
+    return [sys.executable, "-m", "viva_lerobot.scripts.rl", f"--config_path={cfg.recipe}", *method_args,
+            f"--seed={seed}", f"--output_dir={run_dir(cfg, method, seed)}", "--progress=false",
+            f"--torch_threads={cfg.threads_per_run}", "--resume=true", *cfg.overrides]
+
+
 def _launch(cfg: SweepConfig, method: str, seed: int) -> dict:
     out = run_dir(cfg, method, seed)
     if (out / "metrics.json").exists():
         return json.loads((out / "metrics.json").read_text())
     out.mkdir(parents=True, exist_ok=True)
-    cmd = [sys.executable, "-m", "viva_lerobot.scripts.rl", f"--config_path={cfg.recipe}", f"--method={method}",
-           f"--seed={seed}", f"--output_dir={out}", "--progress=false", f"--torch_threads={cfg.threads_per_run}",
-           "--resume=true", *cfg.overrides]
+    cmd = run_command(cfg, method, seed)
     env = dict(os.environ, OMP_NUM_THREADS=str(cfg.threads_per_run))
     t0 = time.time()
     with (out / "stdout.log").open("w") as f:
@@ -79,16 +94,28 @@ def _status(cfg: SweepConfig, method: str, seed: int) -> str:
     return f"{method} seed {seed}: step {last['step']}, success {last['success']:.2f}"
 
 
+def metric_of(runs: list[dict]) -> str:
+    """The figure a run's table reports: its task's metric (runs before tasks had one: success)."""
+    return runs[0].get("metric", "success")
+
+
+def sample_std(x: np.ndarray) -> float:
+    """The sample standard deviation (ddof=1) over seeds; 0 for a single seed."""
+    x = x[~np.isnan(x)]
+    return float(np.std(x, ddof=1)) if len(x) > 1 else 0.0
+
+
 def summarize(results: dict[str, list[dict]]) -> list[dict]:
     rows = []
     for method, runs in results.items():
-        half = np.array([r["halfway_success"] if r["halfway_success"] is not None else np.nan for r in runs])
-        final = np.array([r["final_success"] for r in runs])
+        metric = metric_of(runs)
+        half = np.array([r[f"halfway_{metric}"] if r.get(f"halfway_{metric}") is not None else np.nan for r in runs])
+        final = np.array([r[f"final_{metric}"] for r in runs], dtype=np.float64)
         reached = [r["steps_to_0.8"] for r in runs if r["steps_to_0.8"] is not None]
         rows.append({
-            "method": method,
-            "halfway_mean": float(np.nanmean(half)), "halfway_std": float(np.nanstd(half)),
-            "final_mean": float(final.mean()), "final_std": float(final.std()),
+            "method": method, "metric": metric,
+            "halfway_mean": float(np.nanmean(half)), "halfway_std": sample_std(half),
+            "final_mean": float(final.mean()), "final_std": sample_std(final),
             "steps_to_0.8": float(np.mean(reached)) if reached else None,
             "seeds_reaching_0.8": f"{len(reached)}/{len(runs)}",
             "seeds": len(runs),
@@ -105,9 +132,11 @@ def write_table(rows: list[dict], out_dir: Path, title: str, command: str) -> No
         for r in rows:
             w.writerow([r["method"]] + [f"{r[c]:.3f}" for c in cols[1:5]]
                        + ["" if r["steps_to_0.8"] is None else f"{r['steps_to_0.8']:.0f}"])
+    metric = rows[0].get("metric", "success") if rows else "success"
+    what = ("Success rate" if metric == "success" else "Return (the summed reward of an episode)")
     lines = [f"# {title}", "", f"Made by: `{command}`", "",
-             "Success rate over 10 deterministic evaluation episodes, mean +- std over seeds.", "",
-             "| method | halfway | final | env steps to 0.8 (seeds reaching it) |", "|---|---|---|---|"]
+             f"{what} over the deterministic evaluation episodes, mean +- sample std (ddof=1) over seeds.", "",
+             "| method | halfway | final | env steps to success 0.8 (seeds reaching it) |", "|---|---|---|---|"]
     for r in rows:
         steps = "never" if r["steps_to_0.8"] is None else f"{r['steps_to_0.8']:.0f}"
         lines.append(f"| {r['method']} | {r['halfway_mean']:.2f} +- {r['halfway_std']:.2f} | "
@@ -122,15 +151,20 @@ def plot_curves(results: dict[str, list[dict]], path: Path, title: str) -> None:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(6.5, 4))
+    metric = "success"
     for method, runs in results.items():
+        metric = metric_of(runs)
         steps = np.array([h["step"] for h in runs[0]["history"]])
-        curves = np.array([[h["success"] for h in r["history"]][:len(steps)] for r in runs])
-        m, s = curves.mean(0), curves.std(0)
+        curves = np.array([[h[metric] for h in r["history"]][:len(steps)] for r in runs])
+        m = curves.mean(0)
+        s = curves.std(0, ddof=1) if len(runs) > 1 else np.zeros_like(m)
         ax.plot(steps, m, label=method)
-        ax.fill_between(steps, np.clip(m - s, 0, 1), np.clip(m + s, 0, 1), alpha=0.2)
+        lo, hi = (np.clip(m - s, 0, 1), np.clip(m + s, 0, 1)) if metric == "success" else (m - s, m + s)
+        ax.fill_between(steps, lo, hi, alpha=0.2)
     ax.set_xlabel("env steps")
-    ax.set_ylabel("evaluation success rate")
-    ax.set_ylim(-0.02, 1.02)
+    ax.set_ylabel("evaluation success rate" if metric == "success" else "evaluation return")
+    if metric == "success":
+        ax.set_ylim(-0.02, 1.02)
     ax.set_title(title)
     ax.legend()
     fig.tight_layout()
@@ -166,7 +200,8 @@ def sweep(cfg: SweepConfig) -> list[dict]:
     write_table(rows, out_dir, title, command_line())
     plot_curves(results, out_dir / "curves.png", title)
     (out_dir / "runs.json").write_text(json.dumps(
-        {m: [{k: r[k] for k in ("seed", "final_success", "halfway_success", "steps_to_0.8", "wall_s")} for r in runs]
+        {m: [{k: r.get(k) for k in ("seed", "final_success", "halfway_success", "steps_to_0.8", "wall_s")
+              + (("final_return", "halfway_return") if metric_of(runs) == "return" else ())} for r in runs]
          for m, runs in results.items()}, indent=2))
     print((out_dir / "table.md").read_text())
     return rows

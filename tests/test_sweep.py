@@ -1,0 +1,50 @@
+"""viva-sweep's tables: the sample standard deviation, the task's metric, named variants."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from viva_lerobot.errors import VivaError
+from viva_lerobot.rl.sweep import SweepConfig, run_command, summarize, write_table
+
+
+def _run(seed, final, half, metric="success", reached=None):
+    hist = [{"step": 500, "success": half, "return": 10 * half}, {"step": 1000, "success": final, "return": 10 * final}]
+    return {"seed": seed, "metric": metric, "final_success": final, "halfway_success": half,
+            "final_return": 10 * final, "halfway_return": 10 * half, "steps_to_0.8": reached, "history": hist,
+            "wall_s": 1.0}
+
+
+def test_summary_uses_the_sample_std_and_the_tasks_metric(tmp_path):
+    results = {"viva": [_run(0, 1.0, 0.2, reached=500), _run(1, 0.5, 0.0), _run(2, 0.0, 0.1)]}
+    (row,) = summarize(results)
+    assert row["final_mean"] == pytest.approx(0.5)
+    assert row["final_std"] == pytest.approx(np.sqrt(((0.5) ** 2 + 0 + 0.5 ** 2) / 2))  # ddof=1: 0.5
+    assert row["halfway_std"] == pytest.approx(np.std([0.2, 0.0, 0.1], ddof=1))
+    assert row["steps_to_0.8"] == 500 and row["seeds_reaching_0.8"] == "1/3"
+    (one,) = summarize({"sac": [_run(0, 1.0, 1.0)]})
+    assert one["final_std"] == 0.0  # one seed: no spread, not nan
+    cog = summarize({"viva": [_run(0, 1.0, 0.2, "return"), _run(1, 0.6, 0.4, "return")]})
+    assert cog[0]["metric"] == "return" and cog[0]["final_mean"] == pytest.approx(8.0)
+    write_table(cog, tmp_path, "cog", "viva-sweep ...")
+    with (tmp_path / "table.csv").open() as f:
+        header = next(csv.reader(f))
+    assert header == ["method", "halfway_mean", "halfway_std", "final_mean", "final_std", "steps_to_0.8"]
+    assert "Return" in (tmp_path / "table.md").read_text() and "8.00 +- 2.83" in (tmp_path / "table.md").read_text()
+
+
+def test_variants_run_with_their_own_arguments():
+    cfg = SweepConfig(recipe=Path("recipes/rl_pointmaze_corrupt.yaml"),
+                      variants={"viva_novideo": ["--method=viva", "--value_dir=elsewhere/final"]})
+    cmd = run_command(cfg, "viva_novideo", 3)
+    assert "--method=viva" in cmd and "--value_dir=elsewhere/final" in cmd and "--seed=3" in cmd
+    assert any(a.endswith("viva_novideo_seed3") for a in cmd)
+    assert "--method=rlpd" in run_command(cfg, "rlpd", 0)
+    bad = SweepConfig(variants={"x": ["--value_dir=v"]})
+    with pytest.raises(VivaError, match="no --method="):
+        run_command(bad, "x", 0)
