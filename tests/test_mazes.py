@@ -82,3 +82,14 @@ def test_near_goal_radius():
     g = eval_goal_xy(MazeGrid.from_name("medium"))
     pts = np.array([g, g + [0.99, 0], g + [0, 1.01]])
     assert near_goal(pts, g, 1.0).tolist() == [True, True, False]
+
+
+def test_spread_start_cells_are_far_from_the_goal_and_spread():
+    grid = MazeGrid.from_name("large")
+    goal = grid.eval_goal_cell
+    cells = grid.spread_start_cells(goal, 8, min_steps=6)
+    assert cells.shape == (8, 2) and len({tuple(c) for c in cells}) == 8
+    ids = grid._cell_id
+    d = [grid.cell_distances[ids[r, c], ids[goal[0], goal[1]]] for r, c in cells]
+    assert min(d) >= 6 and max(d) == grid.cell_distances[:, ids[goal[0], goal[1]]].max()  # the farthest included
+    assert not grid.walls[cells[:, 0], cells[:, 1]].any()

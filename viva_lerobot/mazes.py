@@ -157,6 +157,18 @@ class MazeGrid:
         d[d < 0] = np.inf
         return d * self.cell_size
 
+    def spread_start_cells(self, goal_cell: np.ndarray, n: int, min_steps: int = 6) -> np.ndarray:
+        """(n, 2) free cells at least `min_steps` BFS moves from `goal_cell`, spread over that range
+        (every k-th of them sorted by distance, then row, col): start cells for a multi-start evaluation."""
+        g = self._cell_id[goal_cell[0], goal_cell[1]]
+        d = self.cell_distances[:, g]
+        far = [(int(d[i]), tuple(c)) for i, c in enumerate(self.free_cells) if d[i] >= min_steps]
+        far.sort()
+        if n >= len(far):
+            return np.array([c for _, c in far])
+        picks = np.linspace(0, len(far) - 1, n).round().astype(int)
+        return np.array([far[i][1] for i in picks])
+
     def next_cell(self, cell: np.ndarray, goal_cell: np.ndarray) -> np.ndarray:
         """The neighbour of `cell` one BFS step closer to `goal_cell` (the cell itself at the goal)."""
         ids = self._cell_id

@@ -32,6 +32,12 @@ DATASET_KEY = {"state": F.OBS_STATE, "image": F.OBS_IMAGE}  # env observation ke
 METRICS = ("success", "return")
 
 
+def dataset_key(env_key: str) -> str:
+    """The dataset feature that holds an env observation key: state and image as above, any other
+    key `k` as `observation.k` (e.g. `object_position` -> `observation.object_position`)."""
+    return DATASET_KEY.get(env_key, f"observation.{env_key}")
+
+
 def obs_kind_of(dataset_key: str) -> str:
     """'state' or 'image' for a dataset feature key a value reads."""
     return "state" if dataset_key == F.OBS_STATE else "image"
@@ -41,6 +47,8 @@ def obs_kind_of(dataset_key: str) -> str:
 class EnvConfig(draccus.ChoiceRegistry, abc.ABC):
     episode_length: int = 300
     policy_obs: str = "state"  # what the agent reads: state | image
+    # With policy_obs=state: the env observation keys whose concatenation the agent reads (None: [state]).
+    state_keys: list[str] | None = None
 
     @classmethod
     def default_choice_name(cls) -> str:
@@ -53,6 +61,12 @@ class EnvConfig(draccus.ChoiceRegistry, abc.ABC):
     @property
     def metric(self) -> str:
         return "success"
+
+    def policy_keys(self) -> list[str]:
+        """The env observation keys the agent reads (concatenated when several)."""
+        if self.policy_obs == "image":
+            return ["image"]
+        return list(self.state_keys or ["state"])
 
     def check(self) -> None:
         if self.policy_obs not in OBS_KINDS:
@@ -214,6 +228,8 @@ class RoboverseEnvConfig(GymEnvConfig):
 
     id: str = "viva/Widow250PickTray-v0"
     episode_length: int = 40
+    # A state policy needs to know where the object is: the arm's state and the object's position.
+    state_keys: list[str] | None = field(default_factory=lambda: ["state", "object_position"])
     success_key: str = "place_success"
     score: str = "return"
     import_module: str | None = "viva_lerobot.envs.roboverse"

@@ -18,7 +18,7 @@ import numpy as np
 from viva_lerobot import features as F
 from viva_lerobot.data.index import EpisodeIndex
 from viva_lerobot.errors import VivaError
-from viva_lerobot.rl.envs import DATASET_KEY, EnvConfig, MazeEnvConfig
+from viva_lerobot.rl.envs import EnvConfig, MazeEnvConfig, dataset_key
 from viva_lerobot.rl.replay import ACTION_CLIP, OfflineData
 
 
@@ -42,14 +42,17 @@ def transition_rows(index: EpisodeIndex) -> np.ndarray:
     return np.flatnonzero(~index.dones)
 
 
-def load_prior(root: Path | str, env: EnvConfig, policy_key: str | None = None, action_clip: float = ACTION_CLIP,
-               seed: int = 0, index: EpisodeIndex | None = None) -> tuple[OfflineData, EpisodeIndex]:
-    """The prior transitions for `env`; the agent reads `policy_key` (default: the env's policy_obs)."""
+def load_prior(root: Path | str, env: EnvConfig, policy_key: str | list[str] | None = None,
+               action_clip: float = ACTION_CLIP, seed: int = 0,
+               index: EpisodeIndex | None = None) -> tuple[OfflineData, EpisodeIndex]:
+    """The prior transitions for `env`; the agent reads `policy_key` (default: the dataset features of
+    the env's policy keys; several state features are concatenated in order)."""
     index = index or open_prior(root, env)
-    policy_key = policy_key or DATASET_KEY[env.policy_obs]
-    if policy_key not in index.keys:
-        raise VivaError(f"{root}: the agent reads {policy_key!r} (--env.policy_obs={env.policy_obs}) but the "
-                        f"dataset has {sorted(index.keys)}")
+    keys = [policy_key] if isinstance(policy_key, str) else (policy_key or [dataset_key(k) for k in env.policy_keys()])
+    missing = [k for k in keys if k not in index.keys]
+    if missing:
+        raise VivaError(f"{root}: the agent reads {keys} (--env.policy_obs={env.policy_obs}) but the dataset has "
+                        f"no {missing}; it has {sorted(index.keys)}")
     idx = transition_rows(index)
     nxt = idx + 1
     next_states = index.get(F.OBS_STATE, nxt) if F.OBS_STATE in index.keys else None
@@ -58,12 +61,14 @@ def load_prior(root: Path | str, env: EnvConfig, policy_key: str | None = None, 
     success = index.get(F.SUCCESS, idx) if F.SUCCESS in index.keys else None
     rewards, terminals = env.prior_transitions(next_states, rewards, success)
     actions = index.get(F.ACTION, idx)
-    if F.is_image_key(policy_key):
-        data = OfflineData.from_frames(index.frames(policy_key), idx, nxt, actions, rewards, terminals,
+    if len(keys) == 1 and F.is_image_key(keys[0]):
+        data = OfflineData.from_frames(index.frames(keys[0]), idx, nxt, actions, rewards, terminals,
                                        action_clip=action_clip, seed=seed)
     else:
-        data = OfflineData(index.get(policy_key, idx), actions, rewards, index.get(policy_key, nxt), terminals,
-                           action_clip=action_clip, seed=seed)
+        def states(rows):
+            return np.concatenate([index.get(k, rows).reshape(len(rows), -1) for k in keys], axis=1)
+
+        data = OfflineData(states(idx), actions, rewards, states(nxt), terminals, action_clip=action_clip, seed=seed)
     return data, index
 
 

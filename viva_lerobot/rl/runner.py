@@ -35,7 +35,7 @@ import torch
 
 from viva_lerobot.errors import VivaError
 from viva_lerobot.rl.agent import SACRLPD, SACRLPDConfig
-from viva_lerobot.rl.envs import DATASET_KEY, EnvConfig, MazeEnvConfig, obs_kind_of
+from viva_lerobot.rl.envs import EnvConfig, MazeEnvConfig, obs_kind_of
 from viva_lerobot.rl.jsrl import Curriculum, JSRLConfig, guide_horizon, train_bc
 from viva_lerobot.rl.prior import GoalConfig
 from viva_lerobot.rl.replay import NEXT_VALUES, REWARDS, VALUES, ReplayBuffer, sample_symmetric
@@ -66,6 +66,9 @@ class RLConfig:
     start_training: int = 1000  # env steps of random actions before the first update
     eval_every: int = 2000
     eval_episodes: int = 10
+    # Mazes: the final agent is also evaluated from this many start cells spread over the maze (at least
+    # 6 moves from the goal), 2 episodes each, beside the paper's single start (0: off).
+    final_eval_starts: int = 0
     checkpoint_every: int = 5000
     replay_capacity: int = 1_000_000
     jsrl: JSRLConfig = field(default_factory=JSRLConfig)
@@ -187,6 +190,20 @@ def halfway_success(history: list[dict], steps: int) -> float | None:
     return halfway(history, steps, "success")
 
 
+def multistart_eval(cfg: RLConfig, policy, episodes_per_cell: int = 2) -> dict:
+    """Success of `policy` from start cells spread over the maze (MazeGrid.spread_start_cells)."""
+    import dataclasses
+
+    grid, goal = cfg.env.grid(), cfg.env.cells()[1]
+    cells = []
+    for k, cell in enumerate(grid.spread_start_cells(goal, cfg.final_eval_starts)):
+        env = dataclasses.replace(cfg.env, start_cell=[int(c) for c in cell]).make()
+        ev = evaluate(policy, env, episodes_per_cell, seed=40_000 + 100 * k)
+        env.close()
+        cells.append({"cell": [int(c) for c in cell], "success": ev["success"]})
+    return {"success": float(np.mean([c["success"] for c in cells])), "cells": cells}
+
+
 # ----------------------------------------------------------------------------- checkpoints
 def _save_checkpoint(out: Path, agent: SACRLPD, replay: ReplayBuffer, state: dict) -> None:
     tmp = out / f".checkpoint.tmp-{os.getpid()}"
@@ -239,7 +256,7 @@ class Setup:
             if cfg.method == "vptr" and self.value.kind != "image":
                 raise VivaError(f"--method=vptr reads a frozen image encoder, but {cfg.value_dir} reads {self.value.key}")
         space = self.env.observation_space
-        for kind in {cfg.env.policy_obs} | ({self.value.kind} if self.value else set()):
+        for kind in set(cfg.env.policy_keys()) | ({self.value.kind} if self.value else set()):
             if kind not in space.spaces:
                 raise VivaError(f"the {cfg.env.type} task gives {sorted(space.spaces)} observations; "
                                 f"{kind!r} is needed (--env.policy_obs or the value's {self.value.key if self.value else ''})")
@@ -276,17 +293,18 @@ class Setup:
                 raise VivaError(f"{cfg.dataset_root}: V-PTR's encoder reads {self.value.key}; the dataset has "
                                 f"{sorted(self.index.keys)}")
             feats = per_frame(self.value.features, self.index, self.value.key)
-            base, _ = load_prior(cfg.dataset_root, cfg.env, F.OBS_STATE if F.OBS_STATE in self.index.keys
-                                 else self.value.key, cfg.agent.action_clip, cfg.seed, index=self.index)
+            base, _ = load_prior(cfg.dataset_root, cfg.env, [F.OBS_STATE] if F.OBS_STATE in self.index.keys
+                                 else [self.value.key], cfg.agent.action_clip, cfg.seed, index=self.index)
             rows = transition_rows(self.index)
             self.offline = OfflineData(feats[rows], base.actions, base.rewards, feats[rows + 1], 1 - base.masks,
                                        action_clip=None, seed=cfg.seed)
         else:
             self.offline, _ = load_prior(cfg.dataset_root, cfg.env, None, cfg.agent.action_clip, cfg.seed,
                                          index=self.index)
-        env_shape = tuple(self.env.observation_space.spaces[cfg.env.policy_obs].shape)
+        obs, _ = self.eval_env.reset(seed=0)
+        env_shape = tuple(np.asarray(self.policy_obs(obs)).shape)
         if cfg.method != "vptr" and not self.offline.is_image and self.offline.observations.shape[1:] != env_shape:
-            raise VivaError(f"{cfg.dataset_root}: prior {DATASET_KEY[cfg.env.policy_obs]} has shape "
+            raise VivaError(f"{cfg.dataset_root}: prior observations {cfg.env.policy_keys()} have shape "
                             f"{self.offline.observations.shape[1:]} but the {cfg.env.type} env gives {env_shape}")
 
     def _set_goal(self) -> None:
@@ -313,7 +331,11 @@ class Setup:
         """What the agent reads of an env observation."""
         if self.cfg.method == "vptr":
             return self.value.features(np.asarray(obs[self.value.kind])[None])[0]
-        return obs[self.cfg.env.policy_obs]
+        keys = self.cfg.env.policy_keys()
+        if len(keys) == 1:
+            x = obs[keys[0]]
+            return x if self.cfg.env.policy_obs == "image" else np.asarray(x, np.float32)
+        return np.concatenate([np.asarray(obs[k], np.float32).reshape(-1) for k in keys])
 
     def value_of(self, obs: dict) -> float | None:
         if self.cfg.method != "viva":
@@ -449,6 +471,7 @@ def run(cfg: RLConfig) -> dict:
             _save_checkpoint(out, agent, replay, st)
         bar.update(1)
     bar.close()
+    multi = multistart_eval(cfg, learner) if cfg.final_eval_starts and isinstance(cfg.env, MazeEnvConfig) else None
     metric = cfg.env.metric
     result = {
         "method": cfg.method, "seed": cfg.seed, "steps": cfg.steps, "metric": metric, "env": cfg.env.type,
@@ -458,6 +481,7 @@ def run(cfg: RLConfig) -> dict:
         "steps_to_0.8": steps_to(history, 0.8),
         "history": history, "wall_s": round(time.time() - start_time, 1),
         "precision": agent.precision.label, "goal": su.goal_source,
+        **({"final_multistart_success": multi["success"], "multistart": multi["cells"]} if multi else {}),
     }
     tmp = out / "metrics.json.tmp"
     tmp.write_text(json.dumps(result, indent=2))
