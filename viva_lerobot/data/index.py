@@ -48,9 +48,15 @@ def dataset_fingerprint(root: Path) -> str:
 class _Part:
     root: Path
     repo_id: str
-    offset: int  # global index of this dataset's first frame
-    num_frames: int
+    offset: int  # global index of this dataset's first frame (in this index's space)
+    num_frames: int  # frames of this dataset in the index (its share's, with `share`)
     fingerprint: str
+    episodes: np.ndarray | None = None  # with a share: the dataset's episodes in it (None: all)
+    share: tuple[int, int] | None = None  # (rank, world)
+
+    @property
+    def cache_suffix(self) -> str:
+        return "" if self.share is None else f".share{self.share[0]}of{self.share[1]}"
 
 
 def _numeric_column(hf, key: str) -> np.ndarray:
@@ -127,10 +133,14 @@ class EpisodeIndex:
     Attributes: `dones` (N,) bool, True at every episode's last frame; `episode_index` (N,)
     global episode id; `ep_start` / `ep_end` (E,) global start and end (exclusive);
     `dataset_of_frame` (N,); `keys`, `image_keys`; `metas` (meta/viva.json of each dataset).
+
+    `share=(rank, world)` keeps only every world-th episode (episodes numbered across the datasets in
+    order, those with number % world == rank): one training process of `world` then holds, caches and
+    samples only its part of the data, and the frame cache decodes only those episodes.
     """
 
     def __init__(self, roots, repo_ids: list[str] | None = None, cache_dir: str | Path | None = None,
-                 keys: list[str] | None = None, progress: bool = True):
+                 keys: list[str] | None = None, progress: bool = True, share: tuple[int, int] | None = None):
         from viva_lerobot.data.local import open_local_dataset
 
         roots = [Path(r).expanduser().resolve() for r in ([roots] if isinstance(roots, (str, Path)) else roots)]
@@ -153,6 +163,13 @@ class EpisodeIndex:
             feats = {k: v for k, v in ds.meta.features.items() if k not in LEROBOT_INDEX_KEYS}
             opened.append((root, viva, repo_id, ds, feats))
         self.features = _shared_features(opened, keys)
+        if share is not None:
+            rank, world = int(share[0]), int(share[1])
+            if not 0 <= rank < world:
+                raise VivaError(f"episode share {share}: the rank must be in [0, world)")
+            share = (rank, world)
+        self.share = share
+        first_episode = 0  # episodes are numbered across the datasets, in order, for the share
         for d, (root, viva, repo_id, ds, feats) in enumerate(opened):
             eps = ds.meta.episodes
             s = np.asarray(eps["dataset_from_index"], dtype=np.int64)
@@ -162,10 +179,21 @@ class EpisodeIndex:
             s, e = s[order], e[order]
             if len(s) == 0 or s[0] != 0 or e[-1] != n or np.any(s[1:] != e[:-1]) or np.any(e <= s):
                 raise VivaError(f"{root}: episode boundaries in meta/episodes do not tile the {n} frames")
+            kept_eps, rows = None, None
+            if share is not None:
+                kept_eps = np.flatnonzero((np.arange(len(s)) + first_episode) % share[1] == share[0])
+                first_episode += len(s)
+                s_local, e_local = s[kept_eps], e[kept_eps]
+                rows = np.concatenate([np.arange(a, b) for a, b in zip(s_local, e_local)]) if len(kept_eps) \
+                    else np.zeros(0, np.int64)
+                lengths = e_local - s_local
+                s = np.cumsum(lengths) - lengths
+                e = s + lengths
+                n = int(lengths.sum())
             starts.append(s + offset)
             ends.append(e + offset)
             ds_of_ep.append(np.full(len(s), d))
-            part = _Part(root, repo_id, offset, n, dataset_fingerprint(root))
+            part = _Part(root, repo_id, offset, n, dataset_fingerprint(root), kept_eps, share)
             self.parts.append(part)
             self.metas.append(viva)
             for k in self.features:
@@ -175,9 +203,12 @@ class EpisodeIndex:
                     col = _numeric_column(ds.hf_dataset, k)
                     if col.ndim == 1:
                         col = col[:, None]
-                    self._numeric.setdefault(k, []).append(col)
+                    self._numeric.setdefault(k, []).append(col if rows is None else col[rows])
             offset += n
         self.num_frames = offset
+        if share is not None and offset == 0:
+            raise VivaError(f"episode share {share}: no episode of {', '.join(str(r) for r in roots)} falls in it "
+                            f"(fewer episodes than processes)")
         self.ep_start = np.concatenate(starts)
         self.ep_end = np.concatenate(ends)
         self.ep_dataset = np.concatenate(ds_of_ep)
@@ -224,9 +255,10 @@ class EpisodeIndex:
     def _part_cache(self, key: str, ds, part: _Part) -> np.ndarray:
         h, w, c = self.features[key]["shape"]
         folder = self.cache_dir / "frames" / part.fingerprint
-        path = folder / f"{key}.u8"
+        path = folder / f"{key}{part.cache_suffix}.u8"
+        done = folder / f"{key}{part.cache_suffix}.json"
         shape = (part.num_frames, h, w, c)
-        if (folder / f"{key}.json").exists() and path.exists():
+        if done.exists() and path.exists():
             return np.memmap(path, dtype=np.uint8, mode="r", shape=shape)
         folder.mkdir(parents=True, exist_ok=True)
         tmp = folder / f"{key}.u8.tmp-{os.getpid()}"
@@ -236,7 +268,7 @@ class EpisodeIndex:
             out.flush()
             del out
             os.replace(tmp, path)
-            (folder / f"{key}.json").write_text(json.dumps({"root": str(part.root), "shape": shape}))
+            done.write_text(json.dumps({"root": str(part.root), "shape": shape, "share": part.share}))
         except BaseException:
             tmp.unlink(missing_ok=True)
             raise
@@ -247,8 +279,9 @@ class EpisodeIndex:
 
         meta = ds.meta
         dtype = meta.features[key]["dtype"]  # per dataset: a camera may be video in one, images in another
-        bar = tqdm(range(meta.total_episodes), desc=f"caching frames of {part.root.name}", unit="ep",
-                   disable=not self.progress)
+        episodes = range(meta.total_episodes) if part.episodes is None else part.episodes.tolist()
+        bar = tqdm(episodes, desc=f"caching frames of {part.root.name}", unit="ep", disable=not self.progress)
+        pos = 0  # where the next episode's frames go in `out` (the share's frames are contiguous)
         if dtype == "image":
             # Without lerobot's transform (which gives float CHW tensors): the stored PNGs as PIL images.
             hf = ds.hf_dataset.with_format(None).select_columns([key])
@@ -256,7 +289,8 @@ class EpisodeIndex:
                 ep = meta.episodes[e]
                 s, t = ep["dataset_from_index"], ep["dataset_to_index"]
                 for i, img in enumerate(hf[s:t][key]):
-                    out[s + i] = np.asarray(img.convert("RGB"))
+                    out[pos + i] = np.asarray(img.convert("RGB"))
+                pos += t - s
             return
         from lerobot.datasets import video_utils as vu
 
@@ -264,7 +298,7 @@ class EpisodeIndex:
         # A decoder cache of our own: lerobot's process-wide one is keyed by path and would hand
         # back a stale decoder for a video file rewritten in place (a re-converted dataset).
         decoders = vu.VideoDecoderCache(max_size=1) if backend == "torchcodec" else None
-        ts = np.asarray(ds.hf_dataset.with_format("numpy")["timestamp"], dtype=np.float64)
+        ts = _numeric_column(ds.hf_dataset, "timestamp").astype(np.float64).reshape(-1)
         for e in bar:
             ep = meta.episodes[e]
             s, t = ep["dataset_from_index"], ep["dataset_to_index"]
@@ -275,7 +309,8 @@ class EpisodeIndex:
                                                            return_uint8=True)
             else:
                 frames = vu.decode_video_frames_pyav(video, query, ds.tolerance_s, return_uint8=True)
-            out[s:t] = frames.permute(0, 2, 3, 1).numpy()
+            out[pos:pos + t - s] = frames.permute(0, 2, 3, 1).numpy()
+            pos += t - s
         if decoders is not None:
             decoders.clear()
 

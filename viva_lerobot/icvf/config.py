@@ -207,6 +207,9 @@ class DatasetConfig:
     # The observation the value reads; None: observation.state if present, else the only image key.
     obs_key: str | None = None
     cache_dir: str | None = None  # frame cache of the episode index (None: its default)
+    # Several processes: each holds, caches and samples only its share of the episodes (every
+    # world-th one). Random goals then come from the process's share; trajectory goals are unchanged.
+    shard_by_rank: bool = False
 
 
 @dataclass

@@ -115,8 +115,9 @@ class ArrayIndex:
         return self.frames[key][idx]
 
 
-def open_index(cfg: TrainConfig) -> FrameIndex:
-    """The episode index and frame cache of the configured dataset(s)."""
+def open_index(cfg: TrainConfig, share: tuple[int, int] | None = None) -> FrameIndex:
+    """The episode index and frame cache of the configured dataset(s); with `share` (rank, world)
+    only that process's share of the episodes."""
     from viva_lerobot.data.index import EpisodeIndex  # the dataset layer (foundation issue)
 
     roots = dataset_roots(cfg)
@@ -124,7 +125,7 @@ def open_index(cfg: TrainConfig) -> FrameIndex:
     if repo_ids is not None and len(repo_ids) != len(roots):
         raise VivaError(f"got {len(repo_ids)} dataset.repo_id for {len(roots)} dataset.root")
     keys = [cfg.dataset.obs_key] if cfg.dataset.obs_key else None  # only what the value reads
-    return EpisodeIndex(roots, repo_ids=repo_ids, cache_dir=cfg.dataset.cache_dir, keys=keys)
+    return EpisodeIndex(roots, repo_ids=repo_ids, cache_dir=cfg.dataset.cache_dir, keys=keys, share=share)
 
 
 def dataset_roots(cfg: TrainConfig) -> list[Path]:
@@ -178,15 +179,22 @@ def resolve_obs_key(index: FrameIndex, requested: str | None) -> str:
     )
 
 
-def state_stats(index: FrameIndex, key: str, chunk: int = 1 << 16) -> tuple[np.ndarray, np.ndarray]:
-    """Per-dimension mean and std of a state feature over every frame (float64 sums)."""
+def state_stats(index: FrameIndex, key: str, accelerator=None, chunk: int = 1 << 16) -> tuple[np.ndarray, np.ndarray]:
+    """Per-dimension mean and std of a state feature over every frame (float64 sums); with an
+    `accelerator` whose processes hold shares of the data, over all the shares together."""
     total = total_sq = None
     for start in range(0, index.num_frames, chunk):
         x = index.get(key, np.arange(start, min(start + chunk, index.num_frames))).astype(np.float64)
         total = x.sum(0) if total is None else total + x.sum(0)
         total_sq = (x * x).sum(0) if total_sq is None else total_sq + (x * x).sum(0)
-    mean = total / index.num_frames
-    std = np.sqrt(np.maximum(total_sq / index.num_frames - mean * mean, 0.0))
+    count = float(index.num_frames)
+    if accelerator is not None and accelerator.num_processes > 1:
+        packed = torch.tensor(np.concatenate([total, total_sq, [count]]), dtype=torch.float64, device=accelerator.device)
+        packed = accelerator.reduce(packed, "sum")
+        total, total_sq, count = (packed[:len(total)].cpu().numpy(), packed[len(total):-1].cpu().numpy(),
+                                  float(packed[-1]))
+    mean = total / count
+    std = np.sqrt(np.maximum(total_sq / count - mean * mean, 0.0))
     if not (np.all(np.isfinite(mean)) and np.all(np.isfinite(std))):
         raise VivaError(f"dataset {_where(index)}: feature {key!r} contains NaN or inf: cannot normalise it")
     return mean.astype(np.float32), std.astype(np.float32)
@@ -589,8 +597,10 @@ def train(cfg: TrainConfig, index: FrameIndex | None = None) -> dict:
             accelerator.end_training()
             return json.loads((out / METRICS_FILE).read_text())
 
-    # Data: the index, the observation, the sampler.
-    index = index if index is not None else open_index(cfg)
+    # Data: the index (with --dataset.shard_by_rank, this process's share of the episodes), the observation,
+    # the sampler.
+    share = (accelerator.process_index, accelerator.num_processes) if cfg.dataset.shard_by_rank else None
+    index = index if index is not None else open_index(cfg, share if share and share[1] > 1 else None)
     obs_key = resolve_obs_key(index, cfg.dataset.obs_key)
     sampler = ICVFSampler(index.dones, cfg.icvf, segments=index.dataset_of_frame, weights=cfg.dataset.weights)
     obs_shape = list(index.get(obs_key, np.array([0])).shape[1:])
@@ -617,7 +627,7 @@ def train(cfg: TrainConfig, index: FrameIndex | None = None) -> dict:
         else:
             model = ICVFValue(dataclasses.replace(cfg.model, obs_key=obs_key, obs_shape=obs_shape))
             if not model.is_image:
-                model.set_normalization(*state_stats(index, obs_key))
+                model.set_normalization(*state_stats(index, obs_key, accelerator if share else None))
         target = copy.deepcopy(model)
     target.requires_grad_(False)
 
