@@ -82,3 +82,37 @@ def test_two_gloo_processes_on_their_shares_learn_like_one_process(tmp_path, poi
     assert len(two) == len(single) == 8
     assert two[-1] < 0.5 * two[0] and single[-1] < 0.5 * single[0]
     assert abs(two[-1] - single[-1]) < 0.35 * single[-1], (two, single)
+
+
+def test_datatrove_conversion_with_two_tasks_equals_the_in_process_one(tmp_path):
+    """viva-convert --engine=datatrove (LocalPipelineExecutor, 2 tasks) writes the same dataset as the
+    in-process converter: the same episodes, frames and data, in the same order."""
+    import shutil
+
+    from conftest import shared_videos
+
+    from viva_lerobot.data.writer import read_viva_meta
+    from viva_lerobot.scripts.convert import main
+
+    pytest.importorskip("datatrove", reason="the distributed extra is not installed")
+    videos = shared_videos()
+    folder = tmp_path / "videos"
+    for task, files in {"robot": ["close_drawer", "fold_towel", "push_bottle"], "street": []}.items():
+        (folder / task).mkdir(parents=True)
+        for f in files:
+            shutil.copy(videos / "real_robot" / f"{f}.mp4", folder / task / f"{f}.mp4")
+    shutil.copy(videos / "generic" / "carphone_pristine.mp4", folder / "street" / "carphone.mp4")
+    common = ["--source.type=video_folder", f"--source.root={folder}", "--source.fps=5", "--source.size=64",
+              "--source.shard_frames=10", "--repo_id=test/dt", "--progress=false"]
+    main([*common, f"--root={tmp_path / 'inproc'}", "--source.num_workers=1"])
+    main([*common, f"--root={tmp_path / 'dt'}", "--engine=datatrove", "--datatrove.tasks=2",
+          "--datatrove.workers=2"])
+    a = EpisodeIndex([tmp_path / "inproc"], cache_dir=tmp_path / "c1", progress=False)
+    b = EpisodeIndex([tmp_path / "dt"], cache_dir=tmp_path / "c2", progress=False)
+    assert a.num_episodes == b.num_episodes >= 4 and a.num_frames == b.num_frames
+    np.testing.assert_array_equal(a.ep_end, b.ep_end)
+    np.testing.assert_array_equal(np.asarray(a.frames(F.OBS_IMAGE)), np.asarray(b.frames(F.OBS_IMAGE)))
+    ma, mb = read_viva_meta(tmp_path / "inproc"), read_viva_meta(tmp_path / "dt")
+    assert ma["extra"]["shards"]["count"] == mb["extra"]["shards"]["count"] >= 2
+    assert ma["tasks"] == mb["tasks"] and ma["episodes"] == mb["episodes"]
+    assert not (tmp_path / ".dt.shards").exists()  # the work folder (datatrove's logs included) is gone

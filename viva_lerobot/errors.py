@@ -12,3 +12,6 @@ class SourceError(VivaError):
         self.path = str(path)
         self.problem = problem
         super().__init__(f"{self.path}: {problem}")
+
+    def __reduce__(self):  # picklable: it crosses process boundaries (worker pools, datatrove tasks)
+        return (type(self), (self.path, self.problem))

@@ -323,7 +323,6 @@ def shard_work_dir(root: Path) -> Path:
 
 def _write_sharded(sharded: ShardedEpisodes, *, repo_id: str, root: Path, fps: int, features: dict[str, dict],
                    provenance: Provenance, robot_type: str | None, overwrite: bool, progress: bool) -> Path:
-    from lerobot.datasets.aggregate import aggregate_datasets
     from tqdm.auto import tqdm
 
     if sharded.max_shards_per_run is not None and sharded.max_shards_per_run < 1:
@@ -350,36 +349,53 @@ def _write_sharded(sharded: ShardedEpisodes, *, repo_id: str, root: Path, fps: i
             raise VivaError(f"stopped after {len(todo)} new shard(s) as asked (max_shards_per_run); "
                             f"{len(names) - len(pending) + len(todo)} of {len(names)} shards are done in {work}; "
                             "rerun the same command to go on")
-        results = [_shard_result(work, n) for n in names]
-        written = [n for n, r in zip(names, results) if r["episodes"] > 0]
-        prov = _merge_shard_provenance(provenance, results)
-        prov.extra["shards"] = {"count": len(names), "reused_from_earlier_run": len(done),
-                                "without_episodes": len(names) - len(written),
-                                "seconds_writing": round(sum(r.get("seconds", 0.0) for r in results), 1)}
-        if not written:
-            raise NoEpisodes(f"{provenance.converter}: no episodes to write: {len(prov.skipped)} file(s) skipped"
-                             + (f", the first: {prov.skipped[0]['file']}: {prov.skipped[0]['reason']}" if prov.skipped else ""))
-        tmp = _tmp_path(root)
-        shutil.rmtree(tmp, ignore_errors=True)
-        try:
-            log.info("aggregating %d shards into %s", len(written), root)
-            # One video and one data file per shard: appending to a growing file would rewrite it
-            # once per shard (quadratic in the number of shards).
-            aggregate_datasets([repo_id] * len(written), repo_id, roots=[work / n for n in written], aggr_root=tmp,
-                               concatenate_videos=False, concatenate_data=False)
-            tasks: dict[str, int] = {}
-            for r in results:
-                for t, n in r.get("tasks", {}).items():
-                    tasks[t] = tasks.get(t, 0) + n
-            _write_provenance(tmp, features, prov, repo_id=repo_id, fps=fps, episodes=sum(r["episodes"] for r in results),
-                              frames=sum(r["frames"] for r in results), tasks=tasks, seconds=time.time() - start)
-            _move_into_place(tmp, root, overwrite)
-        except BaseException:
-            shutil.rmtree(tmp, ignore_errors=True)
-            raise
+        prov = aggregate_shards(work, names, repo_id=repo_id, root=root, fps=fps, features=features,
+                                provenance=provenance, overwrite=overwrite, start=start, reused=len(done))
     shutil.rmtree(work, ignore_errors=True)
     log.info("wrote %s from %d shards; %d file(s) skipped (listed in its card)", root, len(names), len(prov.skipped))
     return root
+
+
+def aggregate_shards(work: Path, names: list[str], *, repo_id: str, root: Path, fps: int, features: dict[str, dict],
+                     provenance: Provenance, overwrite: bool, start: float, reused: int) -> Provenance:
+    """Join the finished shards `names` of `work` (in this order) into `root` with lerobot's own
+    aggregation, write the provenance, move it into place atomically. Returns the merged provenance.
+    Used by the in-process writer and by the datatrove engine's final step."""
+    from lerobot.datasets.aggregate import aggregate_datasets
+
+    results = [_shard_result(work, n) for n in names]
+    written = [n for n, r in zip(names, results) if r["episodes"] > 0]
+    prov = _merge_shard_provenance(provenance, results)
+    prov.extra["shards"] = {"count": len(names), "reused_from_earlier_run": reused,
+                            "without_episodes": len(names) - len(written),
+                            "seconds_writing": round(sum(r.get("seconds", 0.0) for r in results), 1)}
+    if not written:
+        raise NoEpisodes(f"{provenance.converter}: no episodes to write: {len(prov.skipped)} file(s) skipped"
+                         + (f", the first: {prov.skipped[0]['file']}: {prov.skipped[0]['reason']}" if prov.skipped else ""))
+    tmp = _tmp_path(root)
+    shutil.rmtree(tmp, ignore_errors=True)
+    try:
+        log.info("aggregating %d shards into %s", len(written), root)
+        # One video and one data file per shard: appending to a growing file would rewrite it
+        # once per shard (quadratic in the number of shards).
+        aggregate_datasets([repo_id] * len(written), repo_id, roots=[work / n for n in written], aggr_root=tmp,
+                           concatenate_videos=False, concatenate_data=False)
+        tasks: dict[str, int] = {}
+        for r in results:
+            for t, n in r.get("tasks", {}).items():
+                tasks[t] = tasks.get(t, 0) + n
+        _write_provenance(tmp, features, prov, repo_id=repo_id, fps=fps, episodes=sum(r["episodes"] for r in results),
+                          frames=sum(r["frames"] for r in results), tasks=tasks, seconds=time.time() - start)
+        _move_into_place(tmp, root, overwrite)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return prov
+
+
+def shard_finished(work: Path, name: str) -> bool:
+    """Whether a shard of that name is finished in `work` (a dataset, or a record that it had no episodes)."""
+    return (work / name / VIVA_META_FILE).exists() or (work / f"{name}.empty.json").exists()
 
 
 class _WorkDir:

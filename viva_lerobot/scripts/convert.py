@@ -13,9 +13,13 @@ from pathlib import Path
 import converters  # noqa: F401  (registers every --source.type)
 from converters.base import SourceConfig
 from converters.pointmaze import PointMazeSource
-from viva_lerobot.data.writer import push_to_hub, read_viva_meta, write_dataset
+from viva_lerobot.data.datatrove_engine import DatatroveConfig
+from viva_lerobot.data.writer import ShardedEpisodes, push_to_hub, read_viva_meta, write_dataset
+from viva_lerobot.errors import VivaError
 from viva_lerobot.provenance import resolved_config
 from viva_lerobot.scripts import cli
+
+ENGINES = ("inprocess", "datatrove")
 
 
 @dataclass
@@ -29,6 +33,10 @@ class ConvertConfig:
     push_to_hub: bool = False
     private: bool = False
     progress: bool = True
+    # inprocess (worker processes of this machine) | datatrove (datatrove executors: local tasks or Slurm;
+    # the sharded sources, e.g. ego4d and video_folder; viva_lerobot/data/datatrove_engine.py)
+    engine: str = "inprocess"
+    datatrove: DatatroveConfig = field(default_factory=DatatroveConfig)
 
 
 def dataset_root(repo_id: str, root: Path | None) -> Path:
@@ -41,8 +49,28 @@ def dataset_root(repo_id: str, root: Path | None) -> Path:
 
 def convert(cfg: ConvertConfig) -> Path:
     root = dataset_root(cfg.repo_id, cfg.root)
+    if cfg.engine not in ENGINES:
+        raise VivaError(f"--engine must be one of {ENGINES}, got {cfg.engine!r}")
+    if cfg.engine == "datatrove":
+        cfg.datatrove.check()
+        if hasattr(cfg.source, "num_workers"):  # the plan's decode threads: the cores shared by the tasks at once
+            cfg.source.num_workers = cfg.datatrove.concurrent_tasks()
     conv = cfg.source.read()
     conv.provenance.config = resolved_config(cfg)  # recorded in meta/viva.json and the card
+    if cfg.engine == "datatrove":
+        from viva_lerobot.data.datatrove_engine import write_with_datatrove
+
+        if not isinstance(conv.episodes, ShardedEpisodes):
+            raise VivaError(f"--engine=datatrove runs the sharded sources (ego4d, video_folder); "
+                            f"--source.type={cfg.source.type} converts in one process")
+        write_with_datatrove(conv.episodes, repo_id=cfg.repo_id, root=root, fps=conv.fps, features=conv.features,
+                             provenance=conv.provenance, robot_type=conv.robot_type, overwrite=cfg.overwrite,
+                             cfg=cfg.datatrove)
+        if cfg.datatrove.executor == "slurm":
+            print(f"submitted to Slurm; {root} appears when the aggregation job has run")
+            return root
+        print(describe(root))
+        return root
     write_dataset(
         conv.episodes,
         repo_id=cfg.repo_id,
