@@ -70,7 +70,8 @@ class Shard:
     """One part of a large conversion, written by one worker process as a dataset of its own.
 
     `read(provenance)` yields the shard's episodes and records what it skips in `provenance`
-    (`skipped`, `dropped`, and numbers under `extra["counts"]`, which are summed over shards).
+    (`skipped`, `dropped`, and numbers under `extra["counts"]`, which are summed over shards);
+    lists under `extra["per_episode"]` (one entry per written episode) are joined in shard order.
     It must be picklable: a dataclass instance with `__call__`, or a module-level function.
     `name` must change whenever the shard's contents would: a rerun reuses a finished shard
     of the same name.
@@ -430,14 +431,19 @@ def _merge_shard_provenance(base: Provenance, results: list[dict]) -> Provenance
     """The conversion's provenance plus what the shards recorded: skipped files, drops, summed counts."""
     prov = Provenance(**{k: v for k, v in asdict(base).items()})
     counts: dict[str, float] = dict(prov.extra.get("counts", {}))
+    per_episode: dict[str, list] = {}
     for r in results:
         prov.skipped.extend(r.get("skipped", []))
         for why, n in r.get("dropped", {}).items():
             prov.dropped[why] = prov.dropped.get(why, 0) + n
         for k, v in r.get("extra", {}).get("counts", {}).items():
             counts[k] = counts.get(k, 0) + v
+        for k, v in r.get("extra", {}).get("per_episode", {}).items():
+            per_episode.setdefault(k, []).extend(v)
     if counts:
         prov.extra["counts"] = counts
+    if per_episode:
+        prov.extra["per_episode"] = per_episode
     return prov
 
 
@@ -489,8 +495,13 @@ def dataset_card(summary: dict, features: Mapping[str, dict]) -> str:
     if summary["skipped"]:
         lines.append(f"- skipped files: {len(summary['skipped'])}")
         lines += [f"  - `{s['file']}`: {s['reason']}" for s in summary["skipped"][:50]]
-    if summary["extra"]:
-        lines += ["", "## Source metadata", "```json", json.dumps(summary["extra"], indent=2, default=_json_default), "```"]
+    # Per-episode records (one entry per episode) stay in meta/viva.json: the card would be pages long.
+    extra = {k: v for k, v in summary["extra"].items() if k != "per_episode"}
+    if extra:
+        lines += ["", "## Source metadata", "```json", json.dumps(extra, indent=2, default=_json_default), "```"]
+    if "per_episode" in summary["extra"]:
+        lines += ["", "Per-episode records (" + ", ".join(f"`{k}`" for k in summary["extra"]["per_episode"])
+                  + ") are in `meta/viva.json` under `extra.per_episode`."]
     lines += ["", "Full metadata: `meta/viva.json`.", ""]
     return "\n".join(lines)
 

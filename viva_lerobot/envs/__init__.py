@@ -1,0 +1,1 @@
+"""Simulated environments the toolkit packages itself (one subpackage per simulator)."""
