@@ -101,7 +101,7 @@ class KitchenShard:
         _limit_threads(self.threads)
         from viva_lerobot.envs.kitchen.env import KitchenCabinetEnv
         from viva_lerobot.envs.kitchen.expert import CabinetExpert
-        from viva_lerobot.envs.kitchen.rollout import rollout
+        from viva_lerobot.envs.kitchen.rollout import replay, rollout
 
         env = KitchenCabinetEnv(self.task, image_size=self.image_size, horizon=self.horizon,
                                 terminate_on_success=True)
@@ -119,11 +119,14 @@ class KitchenShard:
                         "raise --source.noise or --source.max_attempts")
                 ss = np.random.SeedSequence([self.seed, self.index, attempts])
                 reset_seed = int(ss.generate_state(1)[0])
-                r = rollout(env, expert, self.noise, np.random.default_rng(ss), reset_seed)
+                # Without images first: only the failures kept are rendered, by an exact replay.
+                r = rollout(env, expert, self.noise, np.random.default_rng(ss), reset_seed, images=False)
                 attempts += 1
                 if r.success:
                     successes += 1
                     continue
+                if self.image_size:
+                    r.images = replay(env, reset_seed, r.actions, expected_states=r.states).images
                 kept += 1
                 for key, v in (("shard", self.index), ("attempt", attempts - 1), ("reset_seed", reset_seed),
                                ("final_error", round(float(r.errors[-1]), 4)),

@@ -257,3 +257,44 @@ def test_meta_is_json():
     extra = FrankaKitchenSource(task="slide").describe(10, 0.8, 1)
     json.dumps(extra)
     assert extra["paper_failures"] == 630 and extra["failures_requested"] == 10
+
+
+# --- the value figures (benchmarks/kitchen_value.py) at toy size -------------------------------
+
+@pytest.mark.slow
+def test_kitchen_value_benchmark_end_to_end(tmp_path):
+    """The whole value pipeline at toy size: data, video pre-training, fine-tuning and scratch runs,
+    held-out expert successes, curves. Checks the figures' structure and that the runs trained, not
+    their quality (that is the README's figure)."""
+    import importlib.util
+    import sys
+
+    from conftest import ROOT, shared_videos
+
+    videos = shared_videos()
+    data = {}
+    for task in ("hinge", "slide"):
+        data[task] = tmp_path / task
+        convert("--source.type=franka_kitchen", f"--source.task={task}", "--source.failures=2",
+                "--source.horizon=12", "--source.image_size=32", "--source.noise=0.3", "--source.num_workers=1",
+                f"--repo_id=test/{task}", f"--root={data[task]}")
+    spec = importlib.util.spec_from_file_location("kitchen_value", ROOT / "benchmarks" / "kitchen_value.py")
+    bench = importlib.util.module_from_spec(spec)
+    sys.modules["kitchen_value"] = bench  # its dataclasses look their module up
+    spec.loader.exec_module(bench)
+    out = tmp_path / "kv"
+    cfg = bench.BenchConfig(hinge_data=data["hinge"], slide_data=data["slide"], videos=videos, output_dir=out,
+                            pretrain_steps=20, finetune_steps=20, heldout=2, untrained_seeds=1)
+    result = bench.run(cfg)
+    for task in ("hinge", "slide"):
+        r = result["tasks"][task]
+        for key in ("with_video_pretraining", "without_video_pretraining"):
+            rhos = r[key]["per_rollout"]
+            assert len(rhos) == 2 and all(-1.0 <= x <= 1.0 for x in rhos)
+        assert len(r["heldout"]["reset_seeds"]) == 2
+        assert (out / f"curves_{task}.png").stat().st_size > 10_000
+        curves = json.loads((out / f"curves_{task}.json").read_text())["curves"]
+        lengths = r["heldout"]["lengths"]
+        assert [len(v) for v in curves["video pre-trained + fine-tuned"]["values"]] == lengths
+    assert (out / "runs" / "hinge_video_pretrained_finetuned" / "final" / "model.safetensors").exists()
+    assert json.loads((out / "value_figures.json").read_text())["tasks"].keys() == {"hinge", "slide"}

@@ -81,6 +81,7 @@ class KitchenCabinetEnv(gym.Env):
         self.model, self.data = self.kitchen.model, self.kitchen.data
         self.renderer = KitchenRenderer(self.model, image_size, camera=camera) if image_size else None
         self.render_mode = render_mode
+        self.render_images = True  # False: observations without "image" (a rollout to be replayed)
         spaces = {"state": gym.spaces.Box(-np.inf, np.inf, (STATE_DIM,), np.float32)}
         if image_size:
             spaces["image"] = gym.spaces.Box(0, 255, (image_size, image_size, 3), np.uint8)
@@ -99,7 +100,7 @@ class KitchenCabinetEnv(gym.Env):
     # --- gymnasium --------------------------------------------------------------------------
     def _obs(self, raw: dict) -> dict:
         obs = {"state": np.asarray(raw["observation"], np.float32)}
-        if self.renderer is not None:
+        if self.renderer is not None and self.render_images:
             obs["image"] = self.renderer.render(self.data)
         return obs
 
