@@ -1,19 +1,23 @@
 """A scripted expert for the cabinet tasks: waypoints in task space, DLS inverse kinematics.
 
-The expert reads the simulator's state (privileged: handle positions and door joints) and steers
-the end-effector site (`end_effector`, between the fingertips) through waypoints:
+The expert reads the simulator's state (privileged: handle positions and door joints) and moves
+the end-effector site (`end_effector`, between the fingertips) in four phases:
 
-- slide: in front of the slide cabinet's handle with the gripper open, onto the handle, close,
-  then along the door's rail (+x) until the door is open;
-- hinge: in front of the right door's handle, onto it, close, then along the arc the handle
-  describes about the door's hinge, a little ahead of the door's current angle, turning the
-  gripper with the door, until the door is open.
+1. approach: in joint space to a pre-grasp pose 8 cm in front of the handle, gripper open and
+   pointing into the cabinet (+y), fingers across the vertical handle. The pose comes from inverse
+   kinematics that, among the poses with the site there, picks one the arm reaches soonest;
+2. reach: in task space onto the handle's axis;
+3. close the fingers;
+4. open the door, holding the handle: the slide door along its rail (+x), the hinge door along the
+   arc its handle describes about the hinge, a little ahead of the door's angle. The gripper may
+   turn about the vertical handle (the heading is left free), so the arm follows the door easily.
 
-Each step turns the site's desired linear and angular velocity (proportional to the waypoint's
-error, clipped) into joint velocities with damped least squares on the site's Jacobian
-(`mujoco.mj_jacSite`), plus a small null-space pull toward the starting posture, and scales them
-to the env's action range. Without action noise it opens each cabinet within 50 steps in nearly
-every seeded episode (`benchmarks/kitchen_expert.py` measures it).
+Task-space phases turn the site's desired linear and angular velocity (proportional to the error,
+clipped) into joint velocities with damped least squares on the site's Jacobian (`mujoco.mj_jacSite`),
+plus a small null-space pull toward the starting posture. Joint velocities become actions through
+the measured speed per unit action, with the action that holds the arm against gravity added.
+Without action noise it opens each cabinet within 50 steps (`benchmarks/kitchen_expert.py`:
+50 of 50 seeded episodes per task; the hinge opens at step 43, the slide at step 29).
 """
 
 from __future__ import annotations
@@ -25,12 +29,12 @@ import numpy as np
 from viva_lerobot.envs.kitchen.env import ACTION_DIM, check_task
 
 # Bump whenever the expert's behaviour changes: generated datasets' shard names include it.
-EXPERT_VERSION = 1
+EXPERT_VERSION = 2
 ARM_DOFS = 7
 # The env turns an action a into a position target for the joints' servos, q + a * 2 rad/s * 0.08 s
-# (FrankaRobot.act_rng, dt). The joints' damping (100 on joints 1-4) lets the servo reach only part
-# of that speed: a steady a = 1 on joint 1 moves it at 0.87 rad/s (measured). The expert divides its
-# joint velocities by this, and adds the action whose servo torque holds the arm against gravity.
+# (FrankaRobot.act_rng, dt). The joints' damping lets the servo reach only part of that speed, so
+# the expert divides its joint velocities by the speed measured per unit action (below), and adds
+# the action whose servo torque holds the arm against gravity.
 ACTION_RATE = 2.0  # rad/s per unit action: the servo target's speed
 # rad/s per unit action that each arm joint reaches (measured: a steady action of +-1 for 4 steps;
 # joints 1-4 have damping 100 and servo gain 870, joints 5-7 damping 10 and gain 120).
@@ -177,15 +181,15 @@ class CabinetExpert:
     # Approach: the handles face the robot (-y); the gripper points +y with its fingers across x.
     STANDOFF = 0.08  # m in front of the handle before moving onto it
     GRASP_DEPTH = 0.0  # m: the site this far beyond the handle's axis along the heading
-    YAW_WEIGHT = 0.3  # weight of the heading row while approaching (0 once the handle is held)
+    YAW_WEIGHT = 0.3  # weight of the heading row (rotation about the vertical) before the handle is held
     CLOSE_STEPS = 1  # the fingers go on closing while the door moves
     GRASP_HEIGHT = 0.0  # m: grasp this far above the middle of the handle (0.16 m each way)
     JOINT_GAIN = 10.0  # 1/s: joint velocity per radian still to go in the joint-space approach
     JOINT_AT = 0.04  # rad: the pre-grasp pose is reached when every joint is this close
     AT = 0.025  # m: a waypoint is reached within this distance
-    HINGE_LEAD = 0.3  # rad: the hinge target runs this far ahead of the door's angle
-    HINGE_TURN = 0.5  # the gripper's heading follows this share of the door's angle
-    HINGE_YAW_WEIGHT = 0.0
+    # rad: the hinge target runs this far ahead of the door's angle (0.2-0.3 opened it soonest;
+    # turning the gripper with the door, even softly, made the pull slower: it was left free)
+    HINGE_LEAD = 0.3
     HINGE_OPEN = 1.5  # rad: pull until the target reaches this
     SLIDE_OPEN = 0.30  # m of slide travel to aim for (success at 0.07, the joint stops at 0.44)
 
@@ -194,7 +198,6 @@ class CabinetExpert:
         self.task = task
         self.gains = gains or ControllerGains()
         self.ctrl = None
-        self._model = None
 
     def reset(self) -> None:
         self.phase = "approach"
@@ -238,11 +241,11 @@ class CabinetExpert:
         approach = np.array([-np.sin(yaw), np.cos(yaw), 0.0])  # the gripper's heading, horizontal
         handle = self._handle(m, d)
         finger = OPEN
-        yaw_target, yaw_weight = 0.0, self.YAW_WEIGHT  # face the cabinet, softly
+        heading, yaw_weight = 0.0, self.YAW_WEIGHT  # face the cabinet (softly) until the handle is held
         qdot = None
         if self.phase == "approach":
-            # In joint space, straight to the pre-grasp pose found by inverse kinematics: every
-            # joint arrives together, at the speed of the slowest (the shortest time the joints allow).
+            # In joint space, straight to the pre-grasp pose: every joint arrives together, at the
+            # speed of the slowest (the shortest time the joints allow).
             dq = self.q_pregrasp - d.qpos[:ARM_DOFS]
             if np.abs(dq).max() < self.JOINT_AT:
                 self.phase = "reach"
@@ -258,22 +261,16 @@ class CabinetExpert:
             if self.closing >= self.CLOSE_STEPS:
                 self.phase = "open_door"
         if self.phase == "open_door":
-            # Move the handle (and the grasp with it) to a point ahead on its path; the gripper
-            # may turn about the vertical handle as the door needs.
-            finger = CLOSE
+            # Move the handle (and the grasp with it) to a point ahead on its path; the heading is free.
+            finger, heading, yaw_weight = CLOSE, yaw, 0.0
             door = d.qpos[self.q_door]
-            # The hinge door turns the handle with it: keep the gripper facing the door (softly).
-            if self.task == "hinge":
-                yaw_target, yaw_weight = self.HINGE_TURN * door, self.HINGE_YAW_WEIGHT
-            else:
-                yaw_weight = 0.0
             if self.task == "slide":
                 ahead = handle + np.array([max(self.SLIDE_OPEN - door, 0.0), 0.0, 0.0])
             else:
                 ahead = self.hinge_axis_pt + _rot_z(min(door + self.HINGE_LEAD, self.HINGE_OPEN)) @ self.handle_rel0
             target = pos + (ahead - handle)
         if qdot is None:
-            turn = float(np.clip(yaw_target - yaw, -0.3, 0.3))
+            turn = float(np.clip(heading - yaw, -0.3, 0.3))  # a bounded step toward the heading
             qdot = self.ctrl.joint_velocities(d, target, _rot_z(yaw + turn) @ self.rot0, yaw_weight)
         a = np.zeros(ACTION_DIM)
         arm = qdot / VEL_PER_ACTION
