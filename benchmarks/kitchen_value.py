@@ -188,6 +188,12 @@ class Bench:
         return round(float(np.mean(out)), 3)
 
 
+def _shown(path: Path) -> str:
+    """A path as the figures show it: relative to the project when inside it."""
+    path = Path(path).resolve()
+    return str(path.relative_to(ROOT)) if path.is_relative_to(ROOT) else str(path)
+
+
 def _train_config():
     from viva_lerobot.icvf.config import TrainConfig
 
@@ -208,7 +214,7 @@ def plot(path: Path, task: str, per_model: dict, goal: np.ndarray) -> None:
         for v in c["values"]:
             ax.plot(v, lw=1, alpha=0.8)
         ax.set_title(f"{name}\nmean Spearman {c['mean']:.2f}", fontsize=9)
-        ax.set_xlabel("t (steps to the success frame)")
+        ax.set_xlabel("t (the last frame is the success frame)")
     axes[0].set_ylabel("V(o_t, goal)")
     axes[-1].imshow(goal)
     axes[-1].set_title("goal image", fontsize=9)
@@ -237,7 +243,7 @@ def run(cfg: BenchConfig) -> dict:
     with contextlib.redirect_stdout(sys.stderr):  # stdout carries only the JSON line
         pre, pre_s = bench.pretrain(size)
         video_model = ICVFValue.from_pretrained(pre).eval()
-        result["pretrain"] = {"dataset": str(bench.video_data(size)), "steps": cfg.pretrain_steps,
+        result["pretrain"] = {"dataset": _shown(bench.video_data(size)), "steps": cfg.pretrain_steps,
                               "train_s": round(pre_s, 1)}
         for task in cfg.tasks:
             goal, episodes, drawn = bench.heldout(task, size, settings[task][1])
@@ -253,7 +259,7 @@ def run(cfg: BenchConfig) -> dict:
             (work / f"curves_{task}.json").write_text(json.dumps({"heldout": drawn, "curves": per_model}, indent=1))
             ft, sc = per_model["video pre-trained + fine-tuned"], per_model["kitchen failures only (no video)"]
             result["tasks"][task] = {
-                "dataset": str(roots[task]), "finetune_steps": steps,
+                "dataset": _shown(roots[task]), "finetune_steps": steps,
                 "with_video_pretraining": {"mean_spearman": ft["mean"], "per_rollout": ft["spearman_time"],
                                            "train_s": round(runs["video_pretrained_finetuned"][1], 1)},
                 "without_video_pretraining": {"mean_spearman": sc["mean"], "per_rollout": sc["spearman_time"],
@@ -265,7 +271,7 @@ def run(cfg: BenchConfig) -> dict:
                 "heldout": {k: v for k, v in drawn.items()},
             }
             log.warning("%s: %s", task, {k: v for k, v in result["tasks"][task].items() if k != "heldout"})
-    result["settings"] = {"recipe": str(cfg.recipe.relative_to(ROOT) if cfg.recipe.is_relative_to(ROOT) else cfg.recipe),
+    result["settings"] = {"recipe": _shown(cfg.recipe),
                           "video_recipe": str(cfg.video_recipe.name), "frame_size": size, "video_fps": cfg.video_fps,
                           "pretrain_steps": cfg.pretrain_steps, "torch_threads": cfg.torch_threads, "seed": cfg.seed}
     result["wall_s"] = round(time.perf_counter() - start, 1)

@@ -41,8 +41,9 @@ log = logging.getLogger(__name__)
 
 # The paper's failure counts (50 steps each).
 PAPER_FAILURES = {"hinge": 1013, "slide": 630}
-# The default noise per task, chosen so that about half the rollouts fail and the failures end
-# near the goal (measured, 50 episodes each: README "Franka Kitchen").
+# The default noise per task: a useful share of the rollouts fails, with the least noise that gives
+# it (measured with benchmarks/kitchen_expert.py, 50 episodes: hinge 0.15/0.2/0.25 -> 40/52/74%
+# failures; slide 0.4/0.6/0.8 -> 2/30/52%). Successes are not rendered, so they cost little.
 DEFAULT_NOISE = {"hinge": 0.2, "slide": 0.6}
 # LeRobot datasets have integer frame rates; the env steps at 12.5 Hz (frame_skip 40 x 2 ms), and
 # gymnasium-robotics declares render_fps 12.

@@ -18,6 +18,8 @@ ends at success (a true terminal) or after `horizon` steps (a truncation).
 
 from __future__ import annotations
 
+from typing import ClassVar
+
 import gymnasium as gym
 import numpy as np
 
@@ -41,7 +43,11 @@ def check_task(task: str) -> str:
 
 def task_goal(task: str) -> tuple[np.ndarray, np.ndarray, float]:
     """(qpos indices, goal values, success threshold) of a task, from gymnasium-robotics itself."""
-    from gymnasium_robotics.envs.franka_kitchen.kitchen_env import BONUS_THRESH, OBS_ELEMENT_GOALS, OBS_ELEMENT_INDICES
+    from gymnasium_robotics.envs.franka_kitchen.kitchen_env import (
+        BONUS_THRESH,
+        OBS_ELEMENT_GOALS,
+        OBS_ELEMENT_INDICES,
+    )
 
     name = check_task(task)
     return OBS_ELEMENT_INDICES[name], OBS_ELEMENT_GOALS[name], float(BONUS_THRESH)
@@ -65,7 +71,7 @@ def make_kitchen(task: str, **kwargs) -> gym.Env:
 class KitchenCabinetEnv(gym.Env):
     """One cabinet task of FrankaKitchen-v1; observations {"state", "image"} (see the module docstring)."""
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": FPS}
+    metadata: ClassVar[dict] = {"render_modes": ["rgb_array"], "render_fps": FPS}
 
     def __init__(self, task: str = "hinge", image_size: int = 128, horizon: int = HORIZON,
                  terminate_on_success: bool = True, camera: KitchenCamera | None = None, render_mode: str | None = None):

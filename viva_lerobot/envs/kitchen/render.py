@@ -79,5 +79,5 @@ class KitchenRenderer:
         # context is freed during interpreter shutdown.
         try:
             self.close()
-        except Exception:  # interpreter shutdown: nothing left to free
+        except (AttributeError, TypeError, RuntimeError):  # interpreter shutdown: EGL already torn down
             pass
