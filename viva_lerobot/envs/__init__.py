@@ -1,4 +1,5 @@
-"""Simulated tasks packaged as gymnasium environments, registered on import (like LeRobot's gym-pusht).
+"""Simulated environments the toolkit packages itself (one subpackage per simulator), registered on
+import (like LeRobot's gym-pusht).
 
 - `viva/PixelReach-v0` (`toy.py`): a point to move onto a target, seen as a small image; a task
   that a pixel agent learns in a few hundred updates, for tests of the image RL path.

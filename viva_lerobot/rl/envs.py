@@ -248,15 +248,26 @@ class RoboverseEnvConfig(GymEnvConfig):
 
 @EnvConfig.register_subclass("franka_kitchen")
 @dataclass
-class FrankaKitchenEnvConfig(GymEnvConfig):
-    """Franka Kitchen hinge / slide cabinet (the kitchen package, `viva_lerobot.envs.kitchen`): 50 steps,
-    scored by return, images rendered without shadows or reflections."""
+class FrankaKitchenEnvConfig(EnvConfig):
+    """Franka Kitchen hinge / slide cabinet (`viva_lerobot.envs.kitchen.KitchenCabinetEnv`): 50 steps,
+    reward 1 at every step the cabinet is open, scored by return (rlpd.md: horizon 50); the episode
+    does not end at success. Images from the kitchen package's fast CPU renderer, the same that made
+    the failure datasets (`--source.type=franka_kitchen`): keep `image_size` equal to the data's."""
 
-    id: str = "viva/FrankaKitchenHinge-v0"
+    task: str = "hinge"  # hinge | slide
     episode_length: int = 50
-    score: str = "return"
-    import_module: str | None = "viva_lerobot.envs.kitchen"
+    image_size: int = 64  # the CPU data recipes' size (the method: 128)
+
+    @property
+    def metric(self) -> str:
+        return "return"
 
     @property
     def terminates_at_success(self) -> bool:
         return False
+
+    def make(self) -> gym.Env:
+        from viva_lerobot.envs.kitchen import KitchenCabinetEnv
+
+        return KitchenCabinetEnv(self.task, image_size=self.image_size, horizon=self.episode_length,
+                                 terminate_on_success=False)
