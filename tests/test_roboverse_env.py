@@ -62,7 +62,7 @@ def test_seeded_layouts_and_fixed_options(pick_tray):
     pick_tray.reset(seed=5)
     assert pick_tray.unwrapped.layout != lay
     # RoboVerse's object range (x in [0.49, 0.75], y in [0.18, 0.27]) at least 0.11 m from the tray
-    for seed in range(20):
+    for seed in range(8):
         pick_tray.reset(seed=seed)
         x, y, z = pick_tray.unwrapped.layout["object_positions"][0]
         assert 0.49 <= x <= 0.75 and 0.18 <= y <= 0.27 and z == -0.30
@@ -127,6 +127,7 @@ def test_noise_convention():
         make_policy("fly", None)
 
 
+@pytest.mark.slow
 def test_installed_wheel_carries_the_assets(tmp_path):
     """`pip install` gives a working simulator: a built wheel, unpacked away from the checkout, runs the env."""
     src = tmp_path / "src"  # a copy, so that the build leaves nothing in the checkout

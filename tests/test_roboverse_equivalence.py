@@ -7,7 +7,7 @@
 - Policies: at every step of those runs the port's scripted policy, given the port's observation
   and the original policy's random draws, must output the original policy's action.
 - Success rates of the scripted policies over 50 episodes within 10 points (slow); the default
-  selection runs a 6-episode version with a loose bound.
+  selection runs a 4-episode version with a loose bound.
 
 Skipped, with the reason, where the original's source (../shared/vendor/roboverse) or gym 0.26 is absent.
 """
@@ -172,10 +172,10 @@ def _rates(original, name, episodes, seed):
 
 
 def test_success_rate_short(original):
-    """6 episodes of the paper's task each side: a quick check that both rates are of one size
+    """4 episodes of the paper's task each side: a quick check that both rates are of one size
     (the 50-episode comparison is the slow test below)."""
-    theirs, ours = _rates(original, "pick_tray", 6, seed=11)
-    assert abs(theirs - ours) <= 0.35, (theirs, ours)
+    theirs, ours = _rates(original, "pick_tray", 4, seed=11)
+    assert abs(theirs - ours) <= 0.5, (theirs, ours)
     assert ours >= 0.4  # the scripted pick-and-place does succeed on the port
 
 

@@ -15,6 +15,10 @@ DONE = "next.done"
 # Named extras.
 GOAL = "observation.goal"  # the goal the data collector was steering to (xy for mazes)
 SUCCESS = "next.success"  # the source's own success flag at that step
+TERMINAL = "next.terminal"  # the source's terminal flag (the task ended there; not a time limit)
+OBJECT_POSITION = "observation.object_position"  # a simulator's object pose (RoboVerse/COG)
+OBJECT_ORIENTATION = "observation.object_orientation"
+INFO_PREFIX = "next.info."  # the simulator's per-step info flags, `next.info.<name>` (COG: grasp_success, ...)
 
 # Columns that LeRobot adds to every dataset by itself.
 LEROBOT_INDEX_KEYS = ("timestamp", "frame_index", "episode_index", "index", "task_index")
@@ -23,6 +27,10 @@ LEROBOT_INDEX_KEYS = ("timestamp", "frame_index", "episode_index", "index", "tas
 def image_key(camera: str | None = None) -> str:
     """`observation.image` for a single camera, `observation.images.<camera>` otherwise."""
     return OBS_IMAGE if camera is None else OBS_IMAGES_PREFIX + camera
+
+
+def info_key(name: str) -> str:
+    return INFO_PREFIX + name
 
 
 def is_image_key(key: str) -> bool:

@@ -291,11 +291,12 @@ def _collect(env_id, policy_name, trajectories, steps, noise, accept_key, save_a
 
 
 def _time_steps(env_id, actions, episodes, seed):
-    """Seconds spent in reset and in step (with its 48x48 image) over `episodes` episodes of `actions`."""
+    """Seconds in reset and in step (with its 48x48 image) over `episodes` episodes of `actions`, each
+    from the same seeded reset (np.random.seed(seed) before it, so the same layout as `rollout`)."""
     env = _env(env_id)
-    np.random.seed(seed)
     t_reset = t_step = 0.0
     for _ in range(episodes):
+        np.random.seed(seed)
         t0 = time.perf_counter()
         env.reset()
         t1 = time.perf_counter()

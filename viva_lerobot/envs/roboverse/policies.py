@@ -16,6 +16,7 @@ gain 7 (RoboVerse's `xyz_action_scale` of its policies).
 | name | does | RoboVerse's |
 |---|---|---|
 | `grasp` | go above the object, close the gripper, lift | `Grasp` |
+| `grasp_suboptimal` | `grasp`, aiming at a random point half of the time | (`GraspTransferSuboptimal`) |
 | `grasp_transfer` | the same, with the neutral action while lifting | `GraspTransfer` |
 | `pickplace` | grasp, lift, carry over the container, open the gripper | `PickPlace` |
 | `place` | carry the held object over the container, open the gripper | `Place` |
@@ -101,6 +102,24 @@ class Grasp(ScriptedPolicy):
             neutral = NEUTRAL if self.neutral_while_lifting else 0.0
             return _action((self.env.ee_pos_init - ee) * GAIN, neutral=neutral), {"done": False}
         return _action(), {"done": False}  # hold
+
+
+class GraspSuboptimal(Grasp):
+    """`grasp`, but half of the attempts aim at a random point of the table instead of the object.
+
+    RoboVerse's GraspTransferSuboptimal idea (a random pick point with probability 0.5) with the
+    wider box its GraspTransfer defines for it ((0.39, 0.18)-(0.85, 0.27)); most of those attempts
+    miss, which gives COG's prior its mix of grasps and failures (about 40% succeed on the port).
+    """
+
+    name = "grasp_suboptimal"
+    random_low, random_high = (0.39, 0.18, -0.30), (0.85, 0.27, -0.30)
+
+    def reset(self, obs, info):
+        super().reset(obs, info)
+        if self.rng.uniform() > 0.5:
+            self.pick_point = self.rng.uniform(self.random_low, self.random_high)
+            self.pick_point[2] = self.pick_z + self.rng.normal(0.0, 0.01)
 
 
 class GraspTransfer(Grasp):
@@ -283,7 +302,7 @@ class TakeOut(ScriptedPolicy):
 
 
 POLICIES: dict[str, type[ScriptedPolicy]] = {
-    cls.name: cls for cls in (Grasp, GraspTransfer, PickPlace, Place, DrawerOpen, DrawerCloseOpen,
+    cls.name: cls for cls in (Grasp, GraspSuboptimal, GraspTransfer, PickPlace, Place, DrawerOpen, DrawerCloseOpen,
                               PickPlaceOpen, TakeOut)
 }
 
