@@ -309,3 +309,17 @@ def test_generation_settings_errors(tmp_path, capsys):
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and needle in err[0], err
         assert not (tmp_path / "x").exists()
+
+
+def test_training_index_reads_the_png_frames(grasp_file, tmp_path):
+    """The trainers' frame cache decodes PNG-stored frames (image, not video, features) exactly."""
+    from viva_lerobot.data.index import EpisodeIndex
+
+    root = convert(tmp_path, "--source.type=cog", f"--source.path={grasp_file}")
+    index = EpisodeIndex([root], keys=[F.OBS_IMAGE], cache_dir=tmp_path / "cache", progress=False)
+    trajs = np.load(grasp_file, allow_pickle=True)
+    frames = index.frames(F.OBS_IMAGE)
+    T = len(trajs[0]["observations"])
+    np.testing.assert_array_equal(frames[3], trajs[0]["observations"][3]["image"])
+    np.testing.assert_array_equal(frames[T], trajs[0]["next_observations"][-1]["image"])
+    np.testing.assert_array_equal(frames[T + 1], trajs[1]["observations"][0]["image"])

@@ -211,12 +211,13 @@ class EpisodeIndex:
         bar = tqdm(range(meta.total_episodes), desc=f"caching frames of {part.root.name}", unit="ep",
                    disable=not self.progress)
         if dtype == "image":
-            hf = ds.hf_dataset
+            # Without lerobot's to-tensor transform: the datasets library decodes the PNGs to PIL images.
+            hf = ds.hf_dataset.with_format(None)
             for e in bar:
                 ep = meta.episodes[e]
                 s, t = ep["dataset_from_index"], ep["dataset_to_index"]
-                for i in range(s, t):
-                    out[i] = np.asarray(hf[i][key].convert("RGB"))
+                for i, img in enumerate(hf[s:t][key], start=s):
+                    out[i] = np.asarray(img.convert("RGB"))
             return
         from lerobot.datasets import video_utils as vu
 

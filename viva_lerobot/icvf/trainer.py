@@ -106,7 +106,10 @@ def open_index(cfg: TrainConfig) -> FrameIndex:
     repo_ids = [cfg.dataset.repo_id] if isinstance(cfg.dataset.repo_id, str) else cfg.dataset.repo_id
     if repo_ids is not None and len(repo_ids) != len(roots):
         raise VivaError(f"got {len(repo_ids)} dataset.repo_id for {len(roots)} dataset.root")
-    return EpisodeIndex(roots, repo_ids=repo_ids, cache_dir=cfg.dataset.cache_dir)
+    # With the observation named, only it is read: datasets with other extra features mix (COG
+    # datasets of different tasks carry different `next.info.*` flags).
+    keys = [cfg.dataset.obs_key] if cfg.dataset.obs_key else None
+    return EpisodeIndex(roots, repo_ids=repo_ids, cache_dir=cfg.dataset.cache_dir, keys=keys)
 
 
 def dataset_roots(cfg: TrainConfig) -> list[Path]:
