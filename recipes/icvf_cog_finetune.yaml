@@ -4,6 +4,8 @@
 # drawer), WITHOUT the placing task data: the value curves then look at placing trajectories it
 # never saw. The architecture comes from the pre-trained value; the ICVF settings are the video
 # recipe's. Data: recipes/data_cog_{pickplace_prior,closed_drawer_prior,drawer_task}.yaml.
+# 10,000 steps (about 29 minutes on the 2 cores with other jobs running); at 3,000 steps the
+# failed grasps still rose to the successes' level (README "RoboVerse and COG").
 #   viva-train --config_path=recipes/icvf_cog_finetune.yaml
 dataset:
   root: [outputs/data/cog/pickplace_prior, outputs/data/cog/closed_drawer_prior, outputs/data/cog/drawer_task]
@@ -22,9 +24,9 @@ optimizer:
   lr: 3.0e-4
   eps: 1.5e-4
   batch_size: 32
-steps: 3000
-log_every: 300
-save_every: 3000
+steps: 10000
+log_every: 1000
+save_every: 10000
 crop_padding: 3
 num_workers: 0
 torch_threads: 1

@@ -27,10 +27,10 @@ def test_value_trained_on_mixed_datasets_draws_its_curves(tmp_path):
     """Training reads only the observation, so COG datasets with different info flags (grasping on
     the tray table, the double drawer) mix; the curves command writes its PNG, JSON and JSON line."""
     import cog_value_curves
+    import draccus
 
     from viva_lerobot.icvf.config import TrainConfig
     from viva_lerobot.icvf.trainer import train
-    import draccus
 
     grasps = _generate(tmp_path / "grasps", "Widow250PickTray-v0", "grasp", 4, 14, 0)
     drawer = _generate(tmp_path / "drawer", "Widow250DoubleDrawerOpenGraspNeutral-v0", "drawer_open", 1, 6, 0)
