@@ -7,6 +7,11 @@ env step's worth of learning: 20 critic steps, then one actor and one temperatur
 
     python benchmarks/rl_updates.py                 # float32, and bf16 where the hardware has it
     python benchmarks/rl_updates.py --rounds 3 --bf16=skip   # or --bf16=force to time emulated bf16 too
+    python benchmarks/rl_updates.py --pixels 48 --rounds 3   # DrQ-RLPD with the COG/Franka table, 48x48 images
+
+`--pixels N` times this project's pixel agent alone (`SACRLPDConfig.pixels_cog()`: conv trunk
+32-64-128-256, latent 50, 2 critics, UTD 1, (256, 256), batch 256, random shifts) on random uint8
+NxN images and 8-dim actions: what one env step of image RL costs in learning.
 
 The implementations are timed in alternating rounds (a few updates of each, repeated), so a
 shared machine's changing load falls on all of them alike.
@@ -130,6 +135,22 @@ def interleaved_rates(steps: dict, per_round: dict, rounds: int, warmup: int) ->
     return {name: rounds * per_round[name] / spent[name] for name in steps}
 
 
+def pixel_rate(size: int, rounds: int, per_round: int, warmup: int) -> dict:
+    cfg = SACRLPDConfig.pixels_cog(precision="no")
+    agent = SACRLPD((size, size, 3), ACTION_DIM, cfg)
+    gen = torch.Generator().manual_seed(0)
+    n = cfg.batch_size * cfg.utd_ratio
+    image = lambda: torch.randint(0, 256, (n, size, size, 3), dtype=torch.uint8, generator=gen)  # noqa: E731
+    batches = [{"observations": image(), "actions": torch.rand(n, ACTION_DIM, generator=gen) * 2 - 1,
+                "rewards": torch.zeros(n), "next_observations": image(), "masks": torch.ones(n)} for _ in range(2)]
+    stream = cycle(batches)
+    rate = interleaved_rates({"pixels": lambda: agent.update(next(stream))}, {"pixels": per_round}, rounds, warmup)
+    return {"viva_pixel_updates_per_s": round(rate["pixels"], 3), "image": f"{size}x{size}x3",
+            "config": {"num_critics": cfg.num_critics, "utd_ratio": cfg.utd_ratio, "hidden_dims": list(cfg.hidden_dims),
+                       "batch_size": cfg.batch_size, "channels": list(cfg.pixels.channels),
+                       "latent_dim": cfg.pixels.latent_dim, "rounds": rounds, "updates_per_round": per_round}}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--rounds", type=int, default=8)
@@ -139,8 +160,17 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--bf16", choices=["auto", "skip", "force"], default="auto",
                         help="auto: time bf16 only where the hardware has it; force: also where it is emulated")
+    parser.add_argument("--pixels", type=int, default=0, help="image side: time the pixel agent alone (0: off)")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
+    if args.pixels:
+        from viva_lerobot.precision import cpu_info
+
+        result = pixel_rate(args.pixels, args.rounds, max(1, args.viva_per_round // 4), args.warmup)
+        result |= {"cpu": cpu_info()[0], "threads": args.threads, "torch": torch.__version__,
+                   "load_avg_1min": round(os.getloadavg()[0], 2)}
+        print(json.dumps(result))
+        return
 
     gen = torch.Generator().manual_seed(0)
     batches = [random_batch(BATCH * UTD, gen) for _ in range(4)]

@@ -263,9 +263,11 @@ class FrankaKitchenSource(SourceConfig):
 
 def read_method_npy(path: Path, task: str) -> Conversion:
     """The method's kitchen data file: a dict saved by np.save (see the module docstring)."""
-    from viva_lerobot.data.safe_pickle import load_npy
+    from viva_lerobot.data.safe_npy import load_npy
 
     data = load_npy(path)
+    if data.dtype.hasobject and data.shape == ():
+        data = data.item()  # np.save of one dict
     if not isinstance(data, dict):
         raise SourceError(path, f"expected a dict of arrays, found {type(data).__name__}")
     missing = [k for k in ("observations", "actions", "dones_float") if k not in data]

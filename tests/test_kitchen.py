@@ -225,7 +225,7 @@ def test_method_npy_that_runs_code_is_refused(tmp_path, capsys):
     src = tmp_path / "evil.npy"
     np.save(src, {"observations": Payload(), "actions": np.zeros((2, 9))}, allow_pickle=True)
     err = convert_error(capsys, "--source.type=franka_kitchen", f"--source.path={src}", f"--root={tmp_path / 'o'}")
-    assert str(src) in err and "refusing to load" in err and "system" in err
+    assert str(src) in err and "refused to unpickle" in err and "system" in err
     assert not (tmp_path / "pwned").exists()
 
 

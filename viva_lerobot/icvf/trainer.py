@@ -124,7 +124,9 @@ def open_index(cfg: TrainConfig, share: tuple[int, int] | None = None) -> FrameI
     repo_ids = [cfg.dataset.repo_id] if isinstance(cfg.dataset.repo_id, str) else cfg.dataset.repo_id
     if repo_ids is not None and len(repo_ids) != len(roots):
         raise VivaError(f"got {len(repo_ids)} dataset.repo_id for {len(roots)} dataset.root")
-    keys = [cfg.dataset.obs_key] if cfg.dataset.obs_key else None  # only what the value reads
+    # With the observation named, only it is read: datasets with other extra features mix (COG
+    # datasets of different tasks carry different `next.info.*` flags).
+    keys = [cfg.dataset.obs_key] if cfg.dataset.obs_key else None
     return EpisodeIndex(roots, repo_ids=repo_ids, cache_dir=cfg.dataset.cache_dir, keys=keys, share=share)
 
 
