@@ -247,6 +247,7 @@ def run(cfg: BenchConfig) -> dict:
                               "train_s": round(pre_s, 1)}
         for task in cfg.tasks:
             goal, episodes, drawn = bench.heldout(task, size, settings[task][1])
+            np.save(work / f"goal_{task}.npy", goal)  # the RL recipes' --goal.file (held out of all training data)
             runs = {}
             for label, init in (("video_pretrained_finetuned", pre), ("scratch", None)):
                 final, secs = bench.train(f"{task}_{label}", cfg.recipe, roots[task], steps, init)

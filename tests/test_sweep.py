@@ -48,3 +48,32 @@ def test_variants_run_with_their_own_arguments():
     bad = SweepConfig(variants={"x": ["--value_dir=v"]})
     with pytest.raises(VivaError, match="no --method="):
         run_command(bad, "x", 0)
+
+
+RECIPES = Path(__file__).resolve().parents[1] / "recipes"
+
+
+@pytest.mark.parametrize("path", sorted(RECIPES.glob("rl_*.yaml")), ids=lambda p: p.stem)
+def test_rl_recipes_parse_and_the_visual_ones_keep_the_methods_table(path):
+    """Every RL recipe parses as the runner's config; the kitchen ones keep rlpd.md's COG/Franka table
+    (only the documented departures differ: a state policy, 6,000 steps from step 1,000)."""
+    import draccus
+
+    from viva_lerobot.rl.runner import RLConfig
+
+    cfg = draccus.parse(RLConfig, config_path=path, args=["--output_dir=x"])
+    assert cfg.steps > cfg.start_training > 0
+    if cfg.env.type == "franka_kitchen":
+        a = cfg.agent
+        assert (a.num_critics, a.critic_subset, a.utd_ratio, tuple(a.hidden_dims), a.batch_size) == (2, 2, 1, (256, 256), 256)
+        assert a.init_temperature == 0.1 and a.backup_entropy and a.gamma == 0.99
+        assert cfg.env.episode_length == 50 and cfg.env.task in path.stem and cfg.goal.file
+
+
+@pytest.mark.parametrize("path", sorted(RECIPES.glob("sweep_*.yaml")), ids=lambda p: p.stem)
+def test_sweep_recipes_name_a_recipe_that_exists(path):
+    import draccus
+
+    cfg = draccus.parse(SweepConfig, config_path=path, args=[])
+    assert cfg.recipe.exists() or (RECIPES.parent / cfg.recipe).exists()
+    assert len(set(cfg.seeds)) == len(cfg.seeds) >= 3

@@ -255,6 +255,13 @@ class Setup:
             self.value = FrozenValue(Path(cfg.value_dir), cfg.device)
             if cfg.method == "vptr" and self.value.kind != "image":
                 raise VivaError(f"--method=vptr reads a frozen image encoder, but {cfg.value_dir} reads {self.value.key}")
+        # Rendering is the costliest part of an image task's step: an env renders only where someone reads
+        # the images (the agent, V-PTR's encoder, or an image value in the training env).
+        images_train = cfg.env.policy_obs == "image" or (self.value is not None and self.value.kind == "image")
+        images_eval = cfg.env.policy_obs == "image" or cfg.method == "vptr"
+        for e, wanted in ((self.env, images_train), (self.eval_env, images_eval)):
+            if not wanted and hasattr(e.unwrapped, "render_images"):
+                e.unwrapped.render_images = False
         space = self.env.observation_space
         for kind in set(cfg.env.policy_keys()) | ({self.value.kind} if self.value else set()):
             if kind not in space.spaces:

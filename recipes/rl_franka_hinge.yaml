@@ -1,0 +1,42 @@
+# Online RL on Franka Kitchen's hinge cabinet (FrankaKitchen-v1, 9 joint velocities in [-1, 1], 50-step
+# episodes, reward 1 at every step the door is open past the task's threshold, scored by return), CPU
+# size. Prior data: the expert's noisy FAILURES only (recipes/data_franka_hinge.yaml: 100 failures at
+# 64x64; the paper: 1013 at 128x128); the value reads 64x64 images (recipes/icvf_franka_cpu.yaml,
+# video pre-trained and fine-tuned on the failures; benchmarks/kitchen_value.py trains it).
+# Departures for the CPU, from the method's table (rlpd.md) and written here so they are not missed:
+# - the POLICY reads the env's 59-dim state, not pixels (the table's pixel agent, --env.policy_obs=image, learns at
+#   1.9 updates/s at 48 px here: benchmarks/rl_updates.py --pixels 48); the VALUE still reads images;
+# - 6,000 env steps, training from step 1,000 (the table: 5,000), evaluation every 500 steps (5 episodes).
+# Everything else is the table's: Q ensemble 2, UTD 1, (256, 256), batch 256, init temperature 0.1,
+# backup entropy on, offline ratio 0.5, discount 0.99, tau 0.005, lr 3e-4.
+# The goal image: the success frame of a noiseless expert rollout from a reset seed used by no dataset
+# (benchmarks/kitchen_value.py writes it as goal_hinge.npy).
+#   viva-sweep --config_path=recipes/sweep_franka_hinge.yaml
+method: viva
+env:
+  type: franka_kitchen
+  task: hinge
+  episode_length: 50
+  image_size: 64
+  policy_obs: state
+dataset_root: outputs/data/franka_hinge
+value_dir: outputs/kitchen_value/runs/hinge_video_pretrained_finetuned/final
+goal:
+  file: outputs/kitchen_value/goal_hinge.npy
+beta: 0.1  # not tuned: the only pilot (hinge, seed 100, not reported) never opened the door in 6,000 steps
+reward_form: value
+reward_shift: 0.0
+agent:
+  num_critics: 2
+  critic_subset: 2
+  hidden_dims: [256, 256]
+  utd_ratio: 1
+  batch_size: 256
+  init_temperature: 0.1
+  backup_entropy: true
+  gamma: 0.99
+steps: 6000
+start_training: 1000
+eval_every: 500
+eval_episodes: 5
+checkpoint_every: 2000
