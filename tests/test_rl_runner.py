@@ -224,3 +224,15 @@ def test_rl_recipes_load(name):
         assert cfg.env.robot == "point" and cfg.env.maze == "large"
     start, goal = cfg.env.cells()
     assert tuple(start) == (1, 1) and tuple(goal) == (7, 9)  # the paper's task
+
+
+def test_the_method_codes_antmaze_reward_is_one_setting_of_the_formula():
+    """rlpd.md: the method's own AntMaze reward is (r + 0.001 * V(s', g)) * 10 - 1."""
+    from viva_lerobot.rl.reward import viva_reward
+
+    r = torch.tensor([0.0, 1.0, 0.0])
+    v, v_next = torch.tensor([-50.0, -2.0, -300.0]), torch.tensor([-40.0, 0.0, -310.0])
+    out = viva_reward(r, shift=-1.0, beta=0.001, form="value", v=v, v_next=v_next, scale=10.0, value_of="next_state")
+    torch.testing.assert_close(out, torch.tensor([(0 - 0.040) * 10 - 1, (1 + 0.0) * 10 - 1, (0 - 0.310) * 10 - 1]))
+    same_state = viva_reward(r, shift=-1.0, beta=0.001, form="value", v=v, v_next=v_next, scale=10.0)
+    torch.testing.assert_close(same_state, torch.tensor([(0 - 0.050) * 10 - 1, (1 - 0.002) * 10 - 1, (0 - 0.300) * 10 - 1]))
