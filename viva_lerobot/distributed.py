@@ -47,6 +47,37 @@ def check_launch(state) -> None:
             "with: " + CPU_LAUNCH.format(n="N") + " (or unset MASTER_PORT for a single process)")
 
 
+def available_cores() -> int:
+    """The cores this process may run on (its CPU affinity, which a container or `taskset` narrows),
+    not the machine's count."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not Linux
+        return os.cpu_count() or 1
+
+
+def thread_share(processes: int, cores: int | None = None) -> int:
+    """Threads for each of `processes` processes running at once: the cores divided among them, at
+    least 1. The one formula for every place that runs processes side by side (the trainer's local
+    processes, viva-sweep's runs, converter workers): two torch processes that each use all cores
+    spin-wait on each other's cores and can run many times slower (benchmarks/contention.py)."""
+    return max(1, (available_cores() if cores is None else cores) // max(1, processes))
+
+
+def limit_threads(n: int) -> None:
+    """Give this process `n` threads in the pools that torch and OpenCV start (a worker's share)."""
+    os.environ["OMP_NUM_THREADS"] = str(n)  # read by pools not started yet (libraries imported later)
+    import torch
+
+    torch.set_num_threads(n)
+    try:
+        import cv2
+
+        cv2.setNumThreads(n)
+    except ImportError:  # OpenCV is only needed by the video converters
+        pass
+
+
 def threads_per_process(state, requested: int | None) -> int | None:
     """Intra-op threads for this process: the request, or on CPU with several local processes the
     cores divided among them (two processes of all cores each spin-wait into a 100x slowdown)."""
@@ -57,8 +88,4 @@ def threads_per_process(state, requested: int | None) -> int | None:
     local = int(os.environ.get("LOCAL_WORLD_SIZE", "0") or 0) or (state.num_processes if state.num_processes > 1 else 0)
     if local <= 1:
         return None
-    try:
-        cores = len(os.sched_getaffinity(0))
-    except AttributeError:
-        cores = os.cpu_count() or 1
-    return max(1, cores // local)
+    return thread_share(local)

@@ -1,22 +1,28 @@
 """How close a training step runs to the machine's limit: its floating-point work, counted
 analytically, against the machine's sustained matmul rate for the step's OWN matrix shapes.
 
-- `Gemm` is one (batched) matrix product; `flops` = 2 * batch * m * k * n. A step is the list of
-  the products it does: `icvf_step_gemms` (the value trainer's `update_step`) and
-  `rlpd_update_gemms` (one `SACRLPD.update`). Convolutions count as their im2col products
-  (rows = images * output pixels, inner = in-channels * kernel area, columns = out-channels).
-  Elementwise work (LayerNorm, activations, Adam, Polyak) is left out: it is a few percent of
-  the FLOPs and bound by memory, not arithmetic, so the matmuls are the limit.
-- Backward: every layer gets its weight gradient (when trained) and every layer but the first its
-  input gradient (the first layer's input is data). Forward-only passes (targets, no-grad
-  features) count once.
+- `Gemm` is one (batched) matrix product; `flops` = 2 * batch * m * k * n (a multiply and an add
+  per term, as `torch.utils.flop_counter` counts). A step is the list of the products it does:
+  `icvf_step_gemms` (the value trainer's `update_step`) and `rlpd_update_gemms` (one
+  `SACRLPD.update`). Convolutions count as their im2col products (rows = images * output pixels,
+  inner = in-channels * kernel area, columns = out-channels).
+- Elementwise work (LayerNorm, activations, the loss, Adam, Polyak) is left out: a few percent of
+  the FLOPs, bound by memory rather than arithmetic; so is the ensemble's bias (a broadcast add).
+- Backward: every layer gets its weight gradient (when trained) and its input gradient when
+  something before it needs one (a trained layer or an input that requires grad); the first
+  layer of a network fed with data or with a detached feature gets none. Forward-only passes
+  (targets, no-grad features) count once.
+- `tests/test_perf.py` checks these counts against hand computations and against torch's own
+  count (`FlopCounterMode`) of the real modules and of whole real steps.
 - `GemmBench` runs exactly the step's list of products (same shapes, same dtype, same device and
   threads) with nothing else; `time_interleaved` times it and the step in alternating rounds, so a
   shared machine's load falls on both alike. `roofline_fraction` = (step FLOPs / step time) /
   (the same FLOPs / the products' time) = products' time / step time: 1.0 is a step that does
-  nothing but its matmuls at the rate the matmul library reaches for those shapes.
+  nothing but its matmuls at the rate the matmul library reaches for those shapes. The bench's
+  operands are contiguous, so a transposed operand in the real step (x^T in dW) or a broadcast
+  input (one state for every ensemble member) may run a little faster or slower than here.
 
-The benchmarks print `roofline` with `cpu_report()` (the CPU's name and the flags that decide the
+The benchmarks print the figures with `cpu_report()` (the CPU's name and the flags that decide the
 speed), so a figure always carries the machine it came from.
 """
 
@@ -70,7 +76,7 @@ def linear(rows: int, d_in: int, d_out: int, members: int = 1, *, weight_grad: b
 
 def mlp(rows: int, dims: Sequence[int], members: int = 1, *, backward: bool = False, weight_grad: bool = True,
         first_input_grad: bool = False, what: str = "mlp") -> list[Gemm]:
-    """An MLP with layer widths `dims` (input first, output last). With `backward`, every layer's input
+    """An MLP with layer widths `dims` (input first, output last). With `backward`: every layer's input
     gradient but the first's (unless `first_input_grad`), and weight gradients when `weight_grad`."""
     out: list[Gemm] = []
     for i, (d_in, d_out) in enumerate(zip(dims[:-1], dims[1:])):
@@ -114,9 +120,9 @@ def _layers(encoder: nn.Module, example: torch.Tensor) -> list[_Layer]:
 
 def module_gemms(module: nn.Module, example: torch.Tensor, count: int, *, backward: bool,
                  first_input_grad: bool = False, what: str = "encoder") -> list[Gemm]:
-    """The products of `module` (Conv2d / Linear layers) on `count` inputs shaped like `example` (one
+    """The products of `module`'s Conv2d / Linear layers on `count` inputs shaped like `example` (one
     input with its batch dimension of 1). With `backward`: weight gradients, and input gradients of
-    every layer but the first one run."""
+    every layer but the first one run (unless `first_input_grad`)."""
     out: list[Gemm] = []
     for i, layer in enumerate(_layers(module, example)):
         m = layer.module
@@ -135,13 +141,27 @@ def module_gemms(module: nn.Module, example: torch.Tensor, count: int, *, backwa
 # --- the steps --------------------------------------------------------------------------------------
 
 
+def icvf_encoder_gemms(model, count: int, *, backward: bool, what: str) -> list[Gemm]:
+    """The value's encoder on `count` observations. The Fourier encoder's projection x @ B is a
+    product with a fixed buffer (no Linear module), and its input is data, so it runs forward only."""
+    from viva_lerobot.icvf.encoders import FourierEncoder
+
+    encoder = model.encoder
+    if isinstance(encoder, FourierEncoder):
+        dims, features = encoder.freqs.shape
+        return [Gemm(1, count, dims, features, f"{what}.fourier fwd")]
+    return module_gemms(encoder, _example_input(model), count, backward=backward, what=what)
+
+
 def icvf_heads_gemms(model, rows: int, *, backward: bool, input_grad: bool, what: str) -> list[Gemm]:
-    """The value heads of an `ICVFValue` on `rows` (s, s+, z) triples."""
+    """The value heads of an `ICVFValue` on `rows` (s, s+, z) triples (icvf/model.py: MonolithicHeads,
+    MultilinearHeads). `input_grad`: the heads' inputs need a gradient (a trained encoder)."""
     cfg = model.config
     k, e, hidden = cfg.num_heads, model.encoder.out_dim, list(cfg.hidden_dims)
-    if cfg.type == "monolithic":
+    if cfg.type == "monolithic":  # MLP_k(concat[e(s), e(s+), e(z)]) -> 1
         return mlp(rows, [3 * e, *hidden, 1], k, backward=backward, first_input_grad=input_grad, what=what)
-    # multilinear: phi(s), psi([s+; z]), T(psi(z)), then A and B on the d-wide products.
+    # multilinear: phi(s) on the states, psi on [s+; z] (one pass of 2 * rows), T(psi(z)), then A and B
+    # on the d-wide products t * phi and t * psi (both need their input gradient: T, phi, psi are trained).
     d = hidden[-1]
     return (mlp(rows, [e, *hidden], k, backward=backward, first_input_grad=input_grad, what=f"{what}.phi")
             + mlp(2 * rows, [e, *hidden], k, backward=backward, first_input_grad=input_grad, what=f"{what}.psi")
@@ -153,17 +173,15 @@ def icvf_heads_gemms(model, rows: int, *, backward: bool, input_grad: bool, what
 def icvf_step_gemms(model, batch_size: int) -> list[Gemm]:
     """One value-trainer step (`icvf.trainer.update_step`, `icvf.loss.icvf_loss`) of `model` at `batch_size`:
 
-    - target (no gradients): the encoder on [s; s'; s+; z] (4B), the heads on the three evaluations
-      V(s', s+, z), V(s', z, z), V(s, z, z) as one pass of 3B rows;
-    - online: the encoder on [s; s+; z] (3B) and the heads on B rows, forward and backward (the heads'
-      first layer passes its gradient back only when the encoder has weights)."""
+    - target (no gradients, `ICVFValue.target_values`): the encoder on [s; s'; s+; z] (4B), the heads
+      on the three evaluations V(s', s+, z), V(s', z, z), V(s, z, z) as one pass of 3B rows;
+    - online (`ICVFValue.forward`): the encoder on [s; s+; z] (3B) and the heads on B rows, forward
+      and backward (the heads' first layer passes its gradient back only when the encoder is trained)."""
     b = batch_size
-    encoder = model.encoder
-    trained_encoder = any(p.requires_grad for p in encoder.parameters())
-    example = _example_input(model)
-    return (module_gemms(encoder, example, 4 * b, backward=False, what="target.encoder")
+    trained_encoder = any(p.requires_grad for p in model.encoder.parameters())
+    return (icvf_encoder_gemms(model, 4 * b, backward=False, what="target.encoder")
             + icvf_heads_gemms(model, 3 * b, backward=False, input_grad=False, what="target.heads")
-            + module_gemms(encoder, example, 3 * b, backward=True, what="online.encoder")
+            + icvf_encoder_gemms(model, 3 * b, backward=trained_encoder, what="online.encoder")
             + icvf_heads_gemms(model, b, backward=True, input_grad=trained_encoder, what="online.heads"))
 
 
@@ -180,17 +198,20 @@ def rlpd_update_gemms(agent) -> list[Gemm]:
     - next actions for all G slices in one actor pass (no gradients; pixels: the trunk and the
       actor's head on the G*B next observations first);
     - per critic step: the target critic's K sampled heads on B rows (pixels: the target trunk and
-      head), the E critics forward and backward (pixels: the trunk and critic head, trained);
+      head first), the E critics forward and backward (pixels: the trunk and critic head, trained,
+      so the critics' first layer passes a gradient back);
     - the actor step: the actor forward and backward, the E critics forward and backward to the
-      actions only (no weight gradients; pixels: the trunk and critic head without gradients, the
-      actor's head trained).
+      actions only (no weight gradients, `param_grads=False`; pixels: the trunk and critic head
+      without gradients, the actor's head trained on the detached trunk features).
     The temperature step has no matmul."""
     cfg = agent.cfg
-    b, g, e, k = cfg.batch_size, cfg.utd_ratio, cfg.num_critics, cfg.critic_subset
+    b, g, e = cfg.batch_size, cfg.utd_ratio, cfg.num_critics
+    k = cfg.critic_subset
     a = agent.action_dim
     hidden = list(cfg.hidden_dims)
     out: list[Gemm] = []
-    if agent.is_pixel:
+    pixel = agent.is_pixel
+    if pixel:
         enc = agent.encoders
         example = torch.zeros(1, *agent.image_shape, dtype=torch.uint8)
         trunk_out, feat = enc.trunk.out_dim, cfg.pixels.latent_dim
@@ -198,30 +219,30 @@ def rlpd_update_gemms(agent) -> list[Gemm]:
         def trunk(rows, backward, what):
             return module_gemms(enc.trunk, example, rows, backward=backward, what=what)
 
-        def head(rows, backward, input_grad, what):
+        def head(rows, backward, input_grad, what):  # a LatentHead's Linear
             return linear(rows, trunk_out, feat, weight_grad=backward, input_grad=input_grad, what=what)
     else:
         feat = agent.obs_dim
 
     def actor(rows, backward, what):
         # For pixels the actor's input is its trained head's output, so its first layer passes a gradient back.
-        return (mlp(rows, [feat, *hidden], backward=backward, first_input_grad=agent.is_pixel, what=f"{what}.trunk")
+        return (mlp(rows, [feat, *hidden], backward=backward, first_input_grad=pixel, what=f"{what}.trunk")
                 + linear(rows, hidden[-1], a, weight_grad=backward, input_grad=backward, what=f"{what}.mean")
                 + linear(rows, hidden[-1], a, weight_grad=backward, input_grad=backward, what=f"{what}.log_std"))
 
     critic_dims = [feat + a, *hidden, 1]
-    if agent.is_pixel:
+    if pixel:
         out += trunk(g * b, False, "next.trunk") + head(g * b, False, False, "next.actor_head")
     out += actor(g * b, False, "next.actor")
     per_step: list[Gemm] = []
-    if agent.is_pixel:
+    if pixel:
         per_step += trunk(b, False, "target.trunk") + head(b, False, False, "target.head")
-        per_step += trunk(b, True, "critic.trunk") + head(b, True, True, "critic.head")
     per_step += mlp(b, critic_dims, k, what="target.critic")
-    # The critic's input gradient reaches the trunk only for pixels.
-    per_step += mlp(b, critic_dims, e, backward=True, first_input_grad=agent.is_pixel, what="critic")
+    if pixel:
+        per_step += trunk(b, True, "critic.trunk") + head(b, True, True, "critic.head")
+    per_step += mlp(b, critic_dims, e, backward=True, first_input_grad=pixel, what="critic")
     out += per_step * g
-    if agent.is_pixel:
+    if pixel:
         out += trunk(b, False, "actor_step.trunk") + head(b, False, False, "actor_step.critic_head")
         out += head(b, True, False, "actor_step.actor_head")
     out += actor(b, True, "actor_step.actor")
@@ -233,26 +254,32 @@ def rlpd_update_gemms(agent) -> list[Gemm]:
 
 
 class GemmBench:
-    """Runs a step's products (exactly the list, in its dtype, on its device) and nothing else."""
+    """Runs a step's products (exactly the list, in its dtype, on its device) and nothing else.
+
+    The operands of every product are views of three shared buffers (the largest A, B and C of the
+    list): the values do not change the time, and an image step's im2col products would otherwise
+    hold gigabytes of distinct operands."""
 
     def __init__(self, gemms: Sequence[Gemm], dtype: torch.dtype = torch.float32, device: str | torch.device = "cpu",
                  seed: int = 0):
         self.gemms, self.dtype, self.device = list(gemms), dtype, torch.device(device)
+        if not self.gemms:
+            raise ValueError("GemmBench: the step has no matrix products")
         gen = torch.Generator().manual_seed(seed)
-        self._operands: dict[tuple[int, int, int, int], tuple[torch.Tensor, ...]] = {}
+        a_pool = torch.randn(max(g.batch * g.m * g.k for g in self.gemms), generator=gen).to(self.device, dtype)
+        b_pool = torch.randn(max(g.batch * g.k * g.n for g in self.gemms), generator=gen).to(self.device, dtype)
+        c_pool = torch.empty(max(g.batch * g.m * g.n for g in self.gemms), device=self.device, dtype=dtype)
+        self._operands = []
         for g in self.gemms:
-            key = (g.batch, g.m, g.k, g.n)
-            if key not in self._operands:
-                a = torch.randn(g.batch, g.m, g.k, generator=gen).to(self.device, dtype)
-                b = torch.randn(g.batch, g.k, g.n, generator=gen).to(self.device, dtype)
-                c = torch.empty(g.batch, g.m, g.n, device=self.device, dtype=dtype)
-                self._operands[key] = (a, b, c) if g.batch > 1 else (a[0], b[0], c[0])
+            a = a_pool[: g.batch * g.m * g.k].view(g.batch, g.m, g.k)
+            b = b_pool[: g.batch * g.k * g.n].view(g.batch, g.k, g.n)
+            c = c_pool[: g.batch * g.m * g.n].view(g.batch, g.m, g.n)
+            self._operands.append((a, b, c) if g.batch > 1 else (a[0], b[0], c[0]))
         self.flops = total_flops(self.gemms)
 
     def __call__(self) -> None:
-        for g in self.gemms:
-            a, b, c = self._operands[(g.batch, g.m, g.k, g.n)]
-            if g.batch > 1:
+        for a, b, c in self._operands:
+            if a.dim() == 3:
                 torch.bmm(a, b, out=c)
             else:
                 torch.mm(a, b, out=c)
@@ -265,7 +292,8 @@ def _sync(device: torch.device) -> None:
 
 def time_interleaved(fns: dict[str, Callable[[], object]], rounds: int = 5, seconds_per_round: float = 1.0,
                      device: str | torch.device = "cpu", warmup: int = 2) -> dict[str, float]:
-    """Median seconds per call of each no-argument callable, timed in alternating rounds."""
+    """Median seconds per call of each no-argument callable, timed in alternating rounds (each round
+    calls each callable until `seconds_per_round` have passed, at least once)."""
     device = torch.device(device)
     for fn in fns.values():
         for _ in range(warmup):
@@ -296,15 +324,41 @@ def roofline_figures(step_seconds: float, gemm_seconds: float, flops: int) -> di
     }
 
 
-def measure_roofline(step: Callable[[], object], gemms: Sequence[Gemm], *, dtype: torch.dtype = torch.float32,
-                     device: str | torch.device = "cpu", rounds: int = 5, seconds_per_round: float = 1.0,
-                     extra: dict[str, Callable[[], object]] | None = None) -> tuple[dict, dict[str, float]]:
-    """Time `step` (and any `extra` callables) against its products in alternating rounds.
+def roofline_dtypes(device: str | torch.device) -> tuple[list[torch.dtype], str]:
+    """The dtypes to measure the matmul rate in: float32 always, bf16 only where
+    `viva_lerobot.precision.resolve("auto", device)` chooses it (elsewhere it is emulated and many
+    times slower, which is no limit worth quoting); and the reason."""
+    from viva_lerobot.precision import resolve
 
-    Returns (roofline figures, median seconds per call of every callable: 'step', 'gemms', extras)."""
-    bench = GemmBench(gemms, dtype, device)
-    times = time_interleaved({"step": step, "gemms": bench, **(extra or {})}, rounds, seconds_per_round, device)
-    return roofline_figures(times["step"], times["gemms"], bench.flops), times
+    auto = resolve("auto", device)
+    return ([torch.float32, torch.bfloat16] if auto.is_bf16 else [torch.float32]), auto.reason
+
+
+def measure_roofline(step: Callable[[], object], gemms: Sequence[Gemm], *, step_dtype: torch.dtype = torch.float32,
+                     device: str | torch.device = "cpu", rounds: int = 5, seconds_per_round: float = 1.0,
+                     warmup: int = 2) -> dict:
+    """Time `step` against its products (in float32, and in bf16 where the hardware has it) in
+    alternating rounds. `roofline_fraction` is against the products in `step_dtype`, the precision
+    the step's matmuls run in. Returns the JSON figures, with the step's and every bench's seconds."""
+    dtypes, reason = roofline_dtypes(device)
+    if step_dtype not in dtypes:
+        dtypes.append(step_dtype)
+    benches = {f"gemms_{_dtype_name(d)}": GemmBench(gemms, d, device) for d in dtypes}
+    times = time_interleaved({"step": step, **benches}, rounds, seconds_per_round, device, warmup)
+    flops = total_flops(gemms)
+    figures = roofline_figures(times["step"], times[f"gemms_{_dtype_name(step_dtype)}"], flops)
+    figures["step_dtype"] = _dtype_name(step_dtype)
+    for d in dtypes:
+        figures[f"roofline_gflops_{_dtype_name(d)}"] = round(flops / times[f"gemms_{_dtype_name(d)}"] / 1e9, 2)
+    if torch.bfloat16 not in dtypes:
+        figures["bf16_roofline_skipped"] = reason
+    figures["step_s"] = round(times["step"], 5)
+    figures["num_gemms"] = len(gemms)
+    return figures
+
+
+def _dtype_name(dtype: torch.dtype) -> str:
+    return {torch.float32: "float32", torch.bfloat16: "bf16", torch.float16: "fp16"}.get(dtype, str(dtype))
 
 
 # --- the machine ------------------------------------------------------------------------------------
@@ -313,19 +367,16 @@ def measure_roofline(step: Callable[[], object], gemms: Sequence[Gemm], *, dtype
 def cpu_report() -> dict:
     """The CPU's name, its speed-relevant flags, the cores this process may use, torch's threads and
     the load average (the machine may be shared: every figure carries it)."""
+    from viva_lerobot.distributed import available_cores
     from viva_lerobot.precision import cpu_has_fast_bf16, cpu_info
 
     name, flags = cpu_info()
-    try:
-        cores = len(os.sched_getaffinity(0))
-    except AttributeError:
-        cores = os.cpu_count() or 1
     fast_bf16, why = cpu_has_fast_bf16()
     report = {
         "cpu": name,
         "cpu_flags": [f for f in SPEED_FLAGS if f in flags],
         "torch_cpu_capability": _torch_capability(),
-        "cores_available": cores,
+        "cores_available": available_cores(),
         "torch_threads": torch.get_num_threads(),
         "cpu_fast_bf16": fast_bf16,
         "cpu_bf16_reason": why,
