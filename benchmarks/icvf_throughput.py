@@ -9,8 +9,16 @@ Two settings, each run through the trainer's own `update_step` (loss, backward, 
 the trainer's BatchStream (sampler + frame fetch + crop) through its DataLoader, as `train`
 does. pipeline_fraction = 1 - with / without: the share of a step the pipeline costs.
 
+roofline_fraction (viva_lerobot/perf.py): the step's matrix products alone (the same shapes, counted
+from the model: target encoder and heads, online forward and backward), run back to back in the
+same process and threads, against the whole step on the fixed batch; both timed in alternating
+rounds. 1.0 would be a step doing nothing but its matmuls at the rate the matmul library reaches
+on those shapes. The products run in float32, and in bf16 too where `precision auto` picks bf16;
+the fraction is against the step's own precision. The line carries the CPU's name and flags.
+
     python benchmarks/icvf_throughput.py --mixed_precision bf16   # both settings, bf16 autocast
     python benchmarks/icvf_throughput.py --only state --num_workers 1 --threads 1
+    python benchmarks/icvf_throughput.py --threads 1 --seconds 4 --roofline_rounds 3 --roofline_seconds 1
 
 Reference: the ICVF JAX reference code does 38-43 steps/s on this 2-core machine for the state
 setting (monolithic (512, 512, 512), 2 heads, batch 256, state dim 29).
@@ -22,7 +30,7 @@ import argparse
 import copy
 import dataclasses
 import json
-import platform
+import os
 import time
 from pathlib import Path
 
@@ -30,6 +38,7 @@ import draccus
 import numpy as np
 import torch
 
+from viva_lerobot import perf
 from viva_lerobot.features import OBS_IMAGE, OBS_STATE
 from viva_lerobot.icvf.config import ImpalaEncoderConfig, MonolithicConfig, OptimizerConfig, TrainConfig
 from viva_lerobot.icvf.model import ICVFValue
@@ -64,14 +73,16 @@ def image_setting(num_frames: int) -> tuple[TrainConfig, ArrayIndex]:
     return cfg, ArrayIndex({OBS_IMAGE: frames}, dones, name="synthetic-video")
 
 
-def measure(cfg: TrainConfig, index: ArrayIndex, seconds: float, num_workers: int, rounds: int = 4) -> dict:
+def measure(cfg: TrainConfig, index: ArrayIndex, seconds: float, num_workers: int, rounds: int = 4,
+            roofline_rounds: int = 5, roofline_seconds: float = 1.0) -> dict:
     from accelerate import Accelerator
     from accelerate.state import AcceleratorState
 
     from viva_lerobot.precision import resolve
 
     AcceleratorState._reset_state()
-    accelerator = Accelerator(mixed_precision=resolve(cfg.mixed_precision, "cuda" if torch.cuda.is_available() else "cpu").name)
+    precision = resolve(cfg.mixed_precision, "cuda" if torch.cuda.is_available() else "cpu")
+    accelerator = Accelerator(mixed_precision=precision.name)
     obs_key = index.keys[0]
     obs_shape = list(index.get(obs_key, np.array([0])).shape[1:])
     torch.manual_seed(0)
@@ -110,11 +121,19 @@ def measure(cfg: TrainConfig, index: ArrayIndex, seconds: float, num_workers: in
     while time.perf_counter() - start < min(seconds, 2.0):
         stream.batch_at(n)
         n += 1
+    pipeline_batches_per_s = n / (time.perf_counter() - start)
+    # The roofline: the step on the fixed batch against its own matrix products.
+    gemms = perf.icvf_step_gemms(accelerator.unwrap_model(model), cfg.optimizer.batch_size)
+    roofline = perf.measure_roofline(
+        lambda: update_step(accelerator, model, target, optimizer, fixed, cfg), gemms,
+        step_dtype=torch.bfloat16 if precision.is_bf16 else torch.float32, device=accelerator.device,
+        rounds=roofline_rounds, seconds_per_round=roofline_seconds)
     return {
+        "roofline": roofline,
         "steps_per_s": with_pipeline,
         "steps_per_s_no_pipeline": without,
         "pipeline_fraction": max(0.0, 1.0 - with_pipeline / without),
-        "pipeline_batches_per_s": n / (time.perf_counter() - start),
+        "pipeline_batches_per_s": pipeline_batches_per_s,
     }
 
 
@@ -128,16 +147,17 @@ def main() -> None:
     parser.add_argument("--mixed_precision", default="auto", choices=["auto", "no", "bf16"])
     parser.add_argument("--threads", type=int, default=None, help="torch intra-op threads (default: torch's)")
     parser.add_argument("--only", choices=["state", "image"], default=None)
+    parser.add_argument("--roofline_rounds", type=int, default=5, help="alternating rounds of step and products")
+    parser.add_argument("--roofline_seconds", type=float, default=1.0, help="seconds per round and callable")
     args = parser.parse_args()
     if args.threads:
         torch.set_num_threads(args.threads)
 
-    from viva_lerobot.precision import cpu_info, resolve
+    from viva_lerobot.precision import resolve
 
     device = "cuda" if torch.cuda.is_available() else "cpu"
     chosen = resolve(args.mixed_precision, device)
-    result: dict = {"device": device, "cpu": cpu_info()[0] or platform.processor(),
-                    "torch_threads": torch.get_num_threads(), "mixed_precision": chosen.label,
+    result: dict = {"device": device, **perf.cpu_report(), "mixed_precision": chosen.label,
                     "precision_reason": chosen.reason}
     for name, setting, frames in (("state", state_setting, 200_000), ("image", image_setting, 5_000)):
         if args.only and args.only != name:
@@ -145,15 +165,19 @@ def main() -> None:
         cfg, index = setting(frames)
         cfg.mixed_precision = args.mixed_precision
         workers = args.num_workers
-        r = measure(cfg, index, args.seconds, workers)
+        r = measure(cfg, index, args.seconds, workers, roofline_rounds=args.roofline_rounds,
+                    roofline_seconds=args.roofline_seconds)
         result[f"{name}_steps_per_s"] = round(r["steps_per_s"], 2)
         result[f"{name}_steps_per_s_no_pipeline"] = round(r["steps_per_s_no_pipeline"], 2)
         result[f"{name}_pipeline_fraction"] = round(r["pipeline_fraction"], 3)
         result[f"{name}_pipeline_batches_per_s"] = round(r["pipeline_batches_per_s"], 1)
         result[f"{name}_num_workers"] = workers
+        result[f"{name}_roofline_fraction"] = r["roofline"]["roofline_fraction"]
+        result[f"{name}_roofline"] = r["roofline"]
     fractions = [v for k, v in result.items() if k.endswith("_pipeline_fraction")]
     result["pipeline_fraction"] = max(fractions) if fractions else None
     result["jax_reference_state_steps_per_s"] = list(JAX_REFERENCE_STATE_STEPS_PER_S)
+    result["load_avg_1min_end"] = round(os.getloadavg()[0], 2)
     print(json.dumps(result))
 
 

@@ -13,6 +13,16 @@ env step's worth of learning: 20 critic steps, then one actor and one temperatur
 32-64-128-256, latent 50, 2 critics, UTD 1, (256, 256), batch 256, random shifts) on random uint8
 NxN images and 8-dim actions: what one env step of image RL costs in learning.
 
+Both modes also print `roofline_fraction` (viva_lerobot/perf.py): this project's update against its
+own matrix products alone (the shapes counted from the agent: next actions, per critic step the
+target heads and the ensemble's forward and backward, the actor step; conv layers as im2col
+products), run back to back in the same process and threads, timed in alternating rounds. 1.0
+would be an update doing nothing but its matmuls at the rate the matmul library reaches on those
+shapes. Products in float32, and in bf16 where `precision auto` picks bf16; the line carries the
+CPU's name and flags.
+
+    python benchmarks/rl_updates.py --threads 1 --rounds 3 --roofline_rounds 3
+
 The implementations are timed in alternating rounds (a few updates of each, repeated), so a
 shared machine's changing load falls on all of them alike.
 
@@ -42,6 +52,7 @@ from itertools import cycle
 
 import torch
 
+from viva_lerobot import perf
 from viva_lerobot.rl import SACRLPD, SACRLPDConfig
 
 STATE_DIM, ACTION_DIM = 29, 8  # antmaze
@@ -59,12 +70,19 @@ def random_batch(n: int, generator: torch.Generator) -> dict[str, torch.Tensor]:
 
 
 def make_viva(batches: list[dict], bf16: bool):
-    """A no-argument callable doing one update of this project's agent on the next batch."""
+    """This project's agent and a no-argument callable doing one update of it on the next batch."""
     cfg = SACRLPDConfig.antmaze(num_critics=NUM_CRITICS, utd_ratio=UTD, hidden_dims=HIDDEN, batch_size=BATCH,
                                 critic_subset=SUBSET, backup_entropy=False, precision="bf16" if bf16 else "no")
     agent = SACRLPD(STATE_DIM, ACTION_DIM, cfg)
     stream = cycle(batches)
-    return lambda: agent.update(next(stream))
+    return agent, lambda: agent.update(next(stream))
+
+
+def roofline(agent, step, rounds: int, seconds: float) -> dict:
+    """The update against its own matrix products (viva_lerobot/perf.py), in the agent's precision."""
+    dtype = torch.bfloat16 if agent.precision.is_bf16 else torch.float32
+    return perf.measure_roofline(step, perf.rlpd_update_gemms(agent), step_dtype=dtype, device=agent.device,
+                                 rounds=rounds, seconds_per_round=seconds, warmup=1)
 
 
 def make_lerobot_sac():
@@ -135,7 +153,8 @@ def interleaved_rates(steps: dict, per_round: dict, rounds: int, warmup: int) ->
     return {name: rounds * per_round[name] / spent[name] for name in steps}
 
 
-def pixel_rate(size: int, rounds: int, per_round: int, warmup: int) -> dict:
+def pixel_rate(size: int, rounds: int, per_round: int, warmup: int, roofline_rounds: int,
+               roofline_seconds: float) -> dict:
     cfg = SACRLPDConfig.pixels_cog(precision="no")
     agent = SACRLPD((size, size, 3), ACTION_DIM, cfg)
     gen = torch.Generator().manual_seed(0)
@@ -144,8 +163,11 @@ def pixel_rate(size: int, rounds: int, per_round: int, warmup: int) -> dict:
     batches = [{"observations": image(), "actions": torch.rand(n, ACTION_DIM, generator=gen) * 2 - 1,
                 "rewards": torch.zeros(n), "next_observations": image(), "masks": torch.ones(n)} for _ in range(2)]
     stream = cycle(batches)
-    rate = interleaved_rates({"pixels": lambda: agent.update(next(stream))}, {"pixels": per_round}, rounds, warmup)
+    step = lambda: agent.update(next(stream))  # noqa: E731
+    rate = interleaved_rates({"pixels": step}, {"pixels": per_round}, rounds, warmup)
+    figures = roofline(agent, step, roofline_rounds, roofline_seconds)
     return {"viva_pixel_updates_per_s": round(rate["pixels"], 3), "image": f"{size}x{size}x3",
+            "roofline_fraction": figures["roofline_fraction"], "roofline": figures,
             "config": {"num_critics": cfg.num_critics, "utd_ratio": cfg.utd_ratio, "hidden_dims": list(cfg.hidden_dims),
                        "batch_size": cfg.batch_size, "channels": list(cfg.pixels.channels),
                        "latent_dim": cfg.pixels.latent_dim, "rounds": rounds, "updates_per_round": per_round}}
@@ -161,25 +183,28 @@ def main() -> None:
     parser.add_argument("--bf16", choices=["auto", "skip", "force"], default="auto",
                         help="auto: time bf16 only where the hardware has it; force: also where it is emulated")
     parser.add_argument("--pixels", type=int, default=0, help="image side: time the pixel agent alone (0: off)")
+    parser.add_argument("--roofline_rounds", type=int, default=5, help="alternating rounds of update and products")
+    parser.add_argument("--roofline_seconds", type=float, default=1.0, help="seconds per round and callable")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     if args.pixels:
-        from viva_lerobot.precision import cpu_info
-
-        result = pixel_rate(args.pixels, args.rounds, max(1, args.viva_per_round // 4), args.warmup)
-        result |= {"cpu": cpu_info()[0], "threads": args.threads, "torch": torch.__version__,
-                   "load_avg_1min": round(os.getloadavg()[0], 2)}
+        load_start = round(os.getloadavg()[0], 2)
+        result = pixel_rate(args.pixels, args.rounds, max(1, args.viva_per_round // 4), args.warmup,
+                            args.roofline_rounds, args.roofline_seconds)
+        result |= {**perf.cpu_report(), "threads": args.threads, "load_avg_1min_start": load_start}
         print(json.dumps(result))
         return
 
     gen = torch.Generator().manual_seed(0)
     batches = [random_batch(BATCH * UTD, gen) for _ in range(4)]
-    from viva_lerobot.precision import cpu_info, resolve
+    from viva_lerobot.precision import resolve
 
-    steps = {"lerobot": make_lerobot(batches), "viva": make_viva(batches, bf16=False)}
+    load_start = round(os.getloadavg()[0], 2)
+    agents = {"viva": make_viva(batches, bf16=False)}
     auto = resolve("auto", "cpu")
     if args.bf16 == "force" or (args.bf16 == "auto" and auto.is_bf16):
-        steps["viva_bf16"] = make_viva(batches, bf16=True)
+        agents["viva_bf16"] = make_viva(batches, bf16=True)
+    steps = {"lerobot": make_lerobot(batches), **{name: step for name, (_, step) in agents.items()}}
     per_round = {name: args.lerobot_per_round if name == "lerobot" else args.viva_per_round for name in steps}
     rates = interleaved_rates(steps, per_round, args.rounds, args.warmup)
 
@@ -190,7 +215,13 @@ def main() -> None:
                    "speedup_bf16": round(rates["viva_bf16"] / rates["lerobot"], 2)}
     else:
         result["bf16_skipped"] = auto.reason if args.bf16 == "auto" else "--bf16=skip"
-    result["cpu"] = cpu_info()[0]
+    figures = roofline(*agents["viva"], args.roofline_rounds, args.roofline_seconds)
+    result |= {"roofline_fraction": figures["roofline_fraction"], "roofline": figures}
+    if "viva_bf16" in agents and auto.is_bf16:  # emulated bf16 (--bf16=force) has no roofline worth quoting
+        figures = roofline(*agents["viva_bf16"], args.roofline_rounds, args.roofline_seconds)
+        result |= {"roofline_fraction_bf16": figures["roofline_fraction"], "roofline_bf16": figures}
+    result |= perf.cpu_report()
+    result["load_avg_1min_start"] = load_start
     result["config"] = {
         "num_critics": NUM_CRITICS, "utd_ratio": UTD, "hidden_dims": list(HIDDEN), "batch_size": BATCH,
         "state_dim": STATE_DIM, "action_dim": ACTION_DIM, "critic_subset": SUBSET, "backup_entropy": False,
