@@ -159,11 +159,11 @@ def pixel_rate(size: int, rounds: int, per_round: int, warmup: int, roofline_rou
     agent = SACRLPD((size, size, 3), ACTION_DIM, cfg)
     gen = torch.Generator().manual_seed(0)
     n = cfg.batch_size * cfg.utd_ratio
-    image = lambda: torch.randint(0, 256, (n, size, size, 3), dtype=torch.uint8, generator=gen)  # noqa: E731
+    image = lambda: torch.randint(0, 256, (n, size, size, 3), dtype=torch.uint8, generator=gen)
     batches = [{"observations": image(), "actions": torch.rand(n, ACTION_DIM, generator=gen) * 2 - 1,
                 "rewards": torch.zeros(n), "next_observations": image(), "masks": torch.ones(n)} for _ in range(2)]
     stream = cycle(batches)
-    step = lambda: agent.update(next(stream))  # noqa: E731
+    step = lambda: agent.update(next(stream))
     rate = interleaved_rates({"pixels": step}, {"pixels": per_round}, rounds, warmup)
     figures = roofline(agent, step, roofline_rounds, roofline_seconds)
     return {"viva_pixel_updates_per_s": round(rate["pixels"], 3), "image": f"{size}x{size}x3",

@@ -35,6 +35,7 @@ from converters.base import Conversion, SourceConfig
 from viva_lerobot import __version__
 from viva_lerobot import features as F
 from viva_lerobot.data.writer import Episode, Provenance, Shard, ShardedEpisodes, shard_name
+from viva_lerobot.distributed import available_cores, thread_share
 from viva_lerobot.errors import SourceError, VivaError
 
 log = logging.getLogger(__name__)
@@ -52,13 +53,6 @@ ROBOT_TYPE = "franka_kitchen"
 # lerobot's AV1 encoder (SVT-AV1) kills the process (SIGFPE) on frames of 16 or 24 px; 32 works.
 MIN_VIDEO_SIDE = 32
 ACTION_NAMES = [f"joint{i}_velocity" for i in range(1, 8)] + ["right_finger_velocity", "left_finger_velocity"]
-
-
-def available_cores() -> int:
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # not Linux
-        return os.cpu_count() or 1
 
 
 def task_instruction(task: str) -> str:
@@ -153,14 +147,10 @@ class KitchenShard:
 
 def _limit_threads(n: int) -> None:
     """This worker's share of the cores: Mesa's software rasteriser (llvmpipe) and torch's pools."""
-    os.environ["LP_NUM_THREADS"] = str(n)  # read when the first GL context is made
-    os.environ.setdefault("OMP_NUM_THREADS", str(n))
-    try:
-        import torch
+    from viva_lerobot.distributed import limit_threads
 
-        torch.set_num_threads(n)
-    except ImportError:  # torch is a dependency, but the generator does not need it
-        pass
+    os.environ["LP_NUM_THREADS"] = str(n)  # read when the first GL context is made
+    limit_threads(n)
 
 
 @SourceConfig.register_subclass("franka_kitchen")
@@ -223,7 +213,7 @@ class FrankaKitchenSource(SourceConfig):
 
         n = math.ceil(failures / self.shard_failures)
         sizes = [failures // n + (i < failures % n) for i in range(n)]
-        threads = max(1, available_cores() // max(1, min(workers, n)))
+        threads = thread_share(min(workers, n))
         shards = []
         for i, size in enumerate(sizes):
             max_attempts = self.max_attempts or 20 * size

@@ -30,9 +30,9 @@ import numpy as np
 
 from converters.base import Conversion, SourceConfig
 from converters.cog import COG_DATASETS, COG_FPS, ROBOT_TYPE, CogSchema, cog_features, trajectory_episode
-from converters.video_common import available_cores
 from viva_lerobot import __version__
 from viva_lerobot.data.writer import Episode, Provenance, Shard, ShardedEpisodes, shard_name
+from viva_lerobot.distributed import available_cores
 from viva_lerobot.errors import VivaError
 
 # A shard that keeps only successes gives up after this many attempts per wanted trajectory.

@@ -35,6 +35,7 @@ from converters.base import Conversion
 from viva_lerobot import __version__
 from viva_lerobot import features as F
 from viva_lerobot.data.writer import Episode, Provenance, Shard, ShardedEpisodes, shard_name
+from viva_lerobot.distributed import available_cores, thread_share
 from viva_lerobot.errors import SourceError, VivaError
 
 log = logging.getLogger(__name__)
@@ -48,14 +49,6 @@ _TIME_EPS = 1e-6
 # A clip that decodes more than this many frames fewer than its container announces is truncated
 # (a cut download still opens and decodes its first part); containers round their counts by a frame or so.
 TRUNCATION_TOLERANCE = 2
-
-
-def available_cores() -> int:
-    """The cores this process may run on (its CPU affinity), not the machine's count."""
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # not Linux
-        return os.cpu_count() or 1
 
 
 @dataclass
@@ -91,7 +84,7 @@ class VideoSourceFields:
         return VideoSettings(
             fps=self.fps, resize_short=self.resize_short or 0, crop=self.crop or 0, size=self.size or 0,
             max_episode_frames=self.max_episode_frames, min_clip_frames=self.min_clip_frames, strict=self.strict,
-            decode_threads=0 if workers == 1 else max(1, available_cores() // workers),
+            decode_threads=0 if workers == 1 else thread_share(workers),
         )
 
     def workers(self) -> int:

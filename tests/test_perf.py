@@ -160,7 +160,7 @@ def test_rlpd_update_count_matches_torch_on_a_real_update(pixels):
         agent = SACRLPD(shape, 2, cfg)
     else:
         cfg = SACRLPDConfig.antmaze(precision="no", batch_size=4, utd_ratio=3, num_critics=5, hidden_dims=(16, 16))
-        obs = lambda n: torch.randn(n, 7, generator=gen)  # noqa: E731
+        obs = lambda n: torch.randn(n, 7, generator=gen)
         agent = SACRLPD(7, 2, cfg)
     n = cfg.batch_size * cfg.utd_ratio
     batch = {"observations": obs(n), "actions": torch.rand(n, 2, generator=gen) * 2 - 1, "rewards": torch.zeros(n),

@@ -33,6 +33,7 @@ import statistics
 import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
+from itertools import pairwise
 
 import torch
 from torch import nn
@@ -79,7 +80,7 @@ def mlp(rows: int, dims: Sequence[int], members: int = 1, *, backward: bool = Fa
     """An MLP with layer widths `dims` (input first, output last). With `backward`: every layer's input
     gradient but the first's (unless `first_input_grad`), and weight gradients when `weight_grad`."""
     out: list[Gemm] = []
-    for i, (d_in, d_out) in enumerate(zip(dims[:-1], dims[1:])):
+    for i, (d_in, d_out) in enumerate(pairwise(dims)):
         out += linear(rows, d_in, d_out, members, weight_grad=backward and weight_grad,
                       input_grad=backward and (i > 0 or first_input_grad), what=f"{what}[{i}]")
     return out

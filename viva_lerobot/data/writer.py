@@ -460,8 +460,14 @@ def _run_shards(todo: list[Shard], args: tuple, num_workers: int, bar) -> None:
     ctx = mp.get_context("forkserver")
     ctx.set_forkserver_preload(["viva_lerobot.data.writer", "lerobot.datasets.lerobot_dataset",
                                 type(todo[0].read).__module__])
-    with ProcessPoolExecutor(max_workers=min(num_workers, len(todo)), mp_context=ctx,
-                             initializer=_init_worker) as pool:
+    from viva_lerobot.distributed import thread_share
+
+    workers = min(num_workers, len(todo))
+    # Each worker gets its share of the cores for torch's and OpenCV's pools (a shard may also set
+    # its own, smaller share, as the kitchen renderer does): workers that each start a pool of all
+    # cores spin-wait on each other's cores.
+    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker,
+                             initargs=(thread_share(workers),)) as pool:
         futures = [pool.submit(_write_shard, shard, *args) for shard in todo]
         try:
             for f in as_completed(futures):
@@ -473,7 +479,10 @@ def _run_shards(todo: list[Shard], args: tuple, num_workers: int, bar) -> None:
             raise
 
 
-def _init_worker() -> None:
+def _init_worker(threads: int) -> None:
+    from viva_lerobot.distributed import limit_threads
+
+    limit_threads(threads)
     # force: an imported module may have configured logging already, without times.
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s", force=True)
 

@@ -38,8 +38,12 @@ class SweepConfig:
     seeds: list[int] = field(default_factory=lambda: [0, 1, 2])
     results_dir: Path = Path("results")
     runs_dir: Path = Path("outputs/sweeps")
-    parallel: int = 0  # processes at once; 0: the number of cores
+    # Runs at once; 0: as many as the cores this process may use hold at threads_per_run each (at most
+    # the number of runs).
+    parallel: int = 0
     overrides: list[str] = field(default_factory=list)  # extra viva-rl arguments, e.g. ["--steps=2000"]
+    # torch threads of each run; 0: its share of the cores, cores // parallel (distributed.thread_share).
+    # More runs x threads than cores makes every run spin-wait on the others' cores (benchmarks/contention.py).
     threads_per_run: int = 1
     status_every_s: float = 60.0  # seconds between progress lines of the running runs
     # Named variants: name -> viva-rl arguments (must include --method unless the name is a method).
@@ -54,23 +58,47 @@ def run_dir(cfg: SweepConfig, method: str, seed: int) -> Path:
     return Path(cfg.runs_dir) / recipe_name(cfg.recipe) / f"{method}_seed{seed}"
 
 
-def run_command(cfg: SweepConfig, method: str, seed: int) -> list[str]:
-    """The viva-rl command of one run: the recipe, the method (or the variant's arguments), the seed."""
+def plan_processes(cfg: SweepConfig, num_runs: int, cores: int | None = None) -> tuple[int, int]:
+    """(runs at once, torch threads per run) such that together they fit the cores: every run gets its
+    share. An explicit choice that oversubscribes the cores is kept, with a warning."""
+    from viva_lerobot.distributed import available_cores, thread_share
+
+    cores = cores or available_cores()
+    if cfg.parallel < 0 or cfg.threads_per_run < 0:
+        raise VivaError(f"--parallel ({cfg.parallel}) and --threads_per_run ({cfg.threads_per_run}) must be 0 "
+                        "(automatic) or positive")
+    if cfg.parallel:
+        parallel = cfg.parallel
+    else:
+        parallel = max(1, cores // cfg.threads_per_run) if cfg.threads_per_run else cores
+    parallel = max(1, min(parallel, num_runs))
+    threads = cfg.threads_per_run or thread_share(parallel, cores)
+    if parallel * threads > cores:
+        log.warning("viva-sweep: %d runs at once x %d threads each is more than the %d cores this process may use: "
+                    "the runs will spin-wait on each other's cores (set --threads_per_run=0 for each run's share)",
+                    parallel, threads, cores)
+    return parallel, threads
+
+
+def run_command(cfg: SweepConfig, method: str, seed: int, threads: int | None = None) -> list[str]:
+    """The viva-rl command of one run: the recipe, the method (or the variant's arguments), the seed,
+    its torch threads (default: `threads_per_run`, or 1 where that is automatic)."""
+    threads = threads or cfg.threads_per_run or 1
     method_args = list(cfg.variants.get(method, [f"--method={method}"]))
     if not any(a.startswith("--method=") for a in method_args):
         raise VivaError(f"variant {method!r} has no --method= among its arguments {method_args}")
     return [sys.executable, "-m", "viva_lerobot.scripts.rl", f"--config_path={cfg.recipe}", *method_args,
             f"--seed={seed}", f"--output_dir={run_dir(cfg, method, seed)}", "--progress=false",
-            f"--torch_threads={cfg.threads_per_run}", "--resume=true", *cfg.overrides]
+            f"--torch_threads={threads}", "--resume=true", *cfg.overrides]
 
 
-def _launch(cfg: SweepConfig, method: str, seed: int) -> dict:
+def _launch(cfg: SweepConfig, method: str, seed: int, threads: int) -> dict:
     out = run_dir(cfg, method, seed)
     if (out / "metrics.json").exists():
         return json.loads((out / "metrics.json").read_text())
     out.mkdir(parents=True, exist_ok=True)
-    cmd = run_command(cfg, method, seed)
-    env = dict(os.environ, OMP_NUM_THREADS=str(cfg.threads_per_run))
+    cmd = run_command(cfg, method, seed, threads)
+    env = dict(os.environ, OMP_NUM_THREADS=str(threads))
     t0 = time.time()
     with (out / "stdout.log").open("w") as f:
         r = subprocess.run(cmd, stdout=f, stderr=subprocess.STDOUT, env=env)
@@ -178,10 +206,10 @@ def sweep(cfg: SweepConfig) -> list[dict]:
     if not Path(cfg.recipe).exists():
         raise VivaError(f"{cfg.recipe}: recipe not found")
     jobs = [(m, s) for s in cfg.seeds for m in cfg.methods]  # seed by seed: every method gets seed 0 first
-    parallel = cfg.parallel or os.cpu_count() or 1
-    print(f"viva-sweep: {len(jobs)} runs of {cfg.recipe}, {parallel} at a time", flush=True)
+    parallel, threads = plan_processes(cfg, len(jobs))
+    print(f"viva-sweep: {len(jobs)} runs of {cfg.recipe}, {parallel} at a time, {threads} thread(s) each", flush=True)
     with ThreadPoolExecutor(parallel) as pool:
-        futures = {job: pool.submit(_launch, cfg, *job) for job in jobs}
+        futures = {job: pool.submit(_launch, cfg, *job, threads) for job in jobs}
         while not all(f.done() for f in futures.values()):  # a status line while runs go on
             for _ in range(int(cfg.status_every_s * 10)):
                 if all(f.done() for f in futures.values()):
