@@ -9,18 +9,23 @@ share buys, each case in fresh processes (OMP_NUM_THREADS and torch's threads se
 - idle: the measured process alone, with all cores (measured first and last; the mean is the base);
 - alone_share: alone, with its share (cores // 2): what one process may get at best beside another;
 - shared: beside a competitor, both with their share (cores // 2 threads each);
-- naive: beside a competitor, both with all cores (what torch does by default).
+- naive: beside a competitor, both with all cores (what torch does by default);
+- naive_passive: as naive, with OMP_WAIT_POLICY=PASSIVE in both (idle OpenMP threads sleep rather
+  than spin): whether the spin-waiting is what collapses.
 
 The step is the value trainer's own `update_step` of the maze recipe (recipes/icvf_antmaze.yaml:
 monolithic, 2 heads of [512, 512, 512], batch 256, a 29-D state) on a fixed batch; the competitor
-runs the same step in a loop (a second trainer on the machine). `shared_ratio` and `naive_ratio`
-are steps/s divided by the idle figure; the issue's target is shared_ratio >= 0.4.
+runs the same step in a loop (a second trainer on the machine). The `*_ratio` figures are steps/s
+divided by `alone_steps_per_s`, the best of the cases without a competitor (idle, idle again,
+alone_share): on an idle machine that is the idle figure; on a machine that other work already
+loads, a process of all cores spin-waits against that work too and its idle figure collapses, so
+the best alone rate is the fair base. The issue's target is shared_ratio >= 0.4.
 
     python benchmarks/contention.py                  # about 2 minutes on 2 cores
     python benchmarks/contention.py --seconds 5 --cases idle,shared,naive
 
 The machine may be shared with other work: the line carries the load average before and after
-each case; the idle figure is then not an idle machine's, and all ratios are against it.
+each case.
 """
 
 from __future__ import annotations
@@ -37,7 +42,9 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-CASES = ("idle", "alone_share", "shared", "naive")
+CASES = ("idle", "alone_share", "shared", "naive", "naive_passive")
+ALONE = ("idle", "alone_share")  # the cases without a competitor
+PASSIVE = {"OMP_WAIT_POLICY": "PASSIVE"}  # OpenMP threads sleep at a barrier instead of spinning
 
 
 def make_step():
@@ -94,22 +101,22 @@ def worker(role: str, threads: int, seconds: float, warmup: int) -> None:
     print(json.dumps({"steps_per_s": n / elapsed, "steps": n, "threads": torch.get_num_threads()}), flush=True)
 
 
-def spawn(role: str, threads: int, seconds: float, warmup: int) -> subprocess.Popen:
-    env = dict(os.environ, OMP_NUM_THREADS=str(threads), PYTHONPATH=str(ROOT))
+def spawn(role: str, threads: int, seconds: float, warmup: int, extra_env: dict) -> subprocess.Popen:
+    env = dict(os.environ, OMP_NUM_THREADS=str(threads), PYTHONPATH=str(ROOT), **extra_env)
     cmd = [sys.executable, __file__, f"--role={role}", f"--threads={threads}", f"--seconds={seconds}",
            f"--warmup={warmup}"]
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True, env=env, cwd=ROOT)
 
 
-def measure(threads: int, competitor_threads: int | None, seconds: float, warmup: int) -> dict:
+def measure(threads: int, competitor_threads: int | None, extra_env: dict, seconds: float, warmup: int) -> dict:
     busy = None
     load_before = round(os.getloadavg()[0], 2)
     try:
         if competitor_threads is not None:
-            busy = spawn("busy", competitor_threads, seconds, warmup)
+            busy = spawn("busy", competitor_threads, seconds, warmup, extra_env)
             if busy.stdout.readline().strip() != "ready":
                 raise RuntimeError("the competing process did not start")
-        proc = spawn("measure", threads, seconds, warmup)
+        proc = spawn("measure", threads, seconds, warmup, extra_env)
         out, _ = proc.communicate(timeout=600)
         if proc.returncode != 0:
             raise RuntimeError(f"the measured process failed (exit {proc.returncode})")
@@ -119,7 +126,8 @@ def measure(threads: int, competitor_threads: int | None, seconds: float, warmup
             busy.send_signal(signal.SIGTERM)
             busy.wait(timeout=60)
     return {"steps_per_s": round(result["steps_per_s"], 2), "steps": result["steps"], "threads": threads,
-            "competitor_threads": competitor_threads, "load_avg_1min_before": load_before,
+            "competitor_threads": competitor_threads, **({"env": extra_env} if extra_env else {}),
+            "load_avg_1min_before": load_before,
             "load_avg_1min_after": round(os.getloadavg()[0], 2)}
 
 
@@ -143,7 +151,8 @@ def main() -> None:
     unknown = set(cases) - set(CASES)
     if unknown:
         parser.error(f"unknown cases {sorted(unknown)}; choose from {', '.join(CASES)}")
-    plan = {"idle": (cores, None), "alone_share": (share, None), "shared": (share, share), "naive": (cores, cores)}
+    plan = {"idle": (cores, None, {}), "alone_share": (share, None, {}), "shared": (share, share, {}),
+            "naive": (cores, cores, {}), "naive_passive": (cores, cores, PASSIVE)}
     result: dict = {"cores": cores, "share_threads": share, **perf.cpu_report()}
     result.pop("torch_threads")  # the orchestrator's own, not the measured processes'
     runs: dict[str, dict] = {}
@@ -152,13 +161,17 @@ def main() -> None:
         figures = measure(*plan[case], args.seconds, args.warmup)
         print(f"  {case}: {figures['steps_per_s']} steps/s", file=sys.stderr, flush=True)
         runs[case if case not in runs else f"{case}_again"] = figures
-    if "idle" in runs:
-        idle = (runs["idle"]["steps_per_s"] + runs["idle_again"]["steps_per_s"]) / 2
-        result["idle_steps_per_s"] = round(idle, 2)
-        for case in ("alone_share", "shared", "naive"):
+    alone = {name: r["steps_per_s"] for name, r in runs.items() if name.removesuffix("_again") in ALONE}
+    if alone:
+        base = max(alone.values())
+        result["alone_steps_per_s"] = base
+        result["alone_best_of"] = max(alone, key=alone.get)
+        if "idle" in runs:
+            result["idle_steps_per_s"] = round((runs["idle"]["steps_per_s"] + runs["idle_again"]["steps_per_s"]) / 2, 2)
+        for case in ("alone_share", "shared", "naive", "naive_passive"):
             if case in runs:
                 result[f"{case}_steps_per_s"] = runs[case]["steps_per_s"]
-                result[f"{case}_ratio"] = round(runs[case]["steps_per_s"] / idle, 3)
+                result[f"{case}_ratio"] = round(runs[case]["steps_per_s"] / base, 3)
         if "shared" in runs:
             result["target_shared_ratio"] = 0.4
             result["target_met"] = result["shared_ratio"] >= 0.4
