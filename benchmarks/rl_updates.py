@@ -79,7 +79,9 @@ def make_viva(batches: list[dict], bf16: bool):
 
 
 def roofline(agent, step, rounds: int, seconds: float) -> dict:
-    """The update against its own matrix products (viva_lerobot/perf.py), in the agent's precision."""
+    """The update against its own matrix products (viva_lerobot/perf.py), in the agent's precision. A bf16
+    agent keeps its critics' first and output layers and the actor in float32; its fraction is taken
+    against all products in bf16, the faster bound."""
     dtype = torch.bfloat16 if agent.precision.is_bf16 else torch.float32
     return perf.measure_roofline(step, perf.rlpd_update_gemms(agent), step_dtype=dtype, device=agent.device,
                                  rounds=rounds, seconds_per_round=seconds, warmup=1)
