@@ -9,9 +9,11 @@ env step's worth of learning: 20 critic steps, then one actor and one temperatur
     python benchmarks/rl_updates.py --rounds 3 --bf16=skip   # or --bf16=force to time emulated bf16 too
     python benchmarks/rl_updates.py --pixels 48 --rounds 3   # DrQ-RLPD with the COG/Franka table, 48x48 images
 
-`--pixels N` times this project's pixel agent alone (`SACRLPDConfig.pixels_cog()`: conv trunk
+`--pixels N` times this project's pixel agent (`SACRLPDConfig.pixels_cog()`: conv trunk
 32-64-128-256, latent 50, 2 critics, UTD 1, (256, 256), batch 256, random shifts) on random uint8
-NxN images and 8-dim actions: what one env step of image RL costs in learning.
+NxN images and 8-dim actions, against lerobot's SACAlgorithm with its own trained image encoder at
+the closest settings (`make_lerobot_pixels`), in alternating rounds: what one env step of image RL
+costs in learning.
 
 Both modes also print `roofline_fraction` (viva_lerobot/perf.py): this project's update against its
 own matrix products alone (the shapes counted from the agent: next actions, per critic step the
@@ -155,6 +157,43 @@ def interleaved_rates(steps: dict, per_round: dict, rounds: int, warmup: int) ->
     return {name: rounds * per_round[name] / spent[name] for name in steps}
 
 
+def make_lerobot_pixels(size: int, batches: list[dict]):
+    """lerobot's SACAlgorithm on the same images, at the closest settings it offers: its default conv
+    encoder (4 layers of 32 channels, kernels 7-5-3-3, stride 2: it has no per-layer widths), TRAINED
+    (freeze_vision_encoder=False, as DrQ trains its trunk), shared by actor and critics, latent 50;
+    2 critics, UTD 1, (256, 256), backup entropy, init temperature 0.1, batch 256. It takes float
+    images in [0, 1], channels first (its preprocessor's output), so they are converted once here."""
+    from lerobot.configs.types import FeatureType, PolicyFeature
+    from lerobot.policies.gaussian_actor.configuration_gaussian_actor import (
+        ActorNetworkConfig,
+        CriticNetworkConfig,
+        GaussianActorConfig,
+    )
+    from lerobot.policies.gaussian_actor.modeling_gaussian_actor import GaussianActorPolicy
+    from lerobot.rl.algorithms.sac.configuration_sac import SACAlgorithmConfig
+    from lerobot.rl.algorithms.sac.sac_algorithm import SACAlgorithm
+    from lerobot.utils.constants import ACTION, OBS_IMAGE
+
+    policy_cfg = GaussianActorConfig(
+        input_features={OBS_IMAGE: PolicyFeature(type=FeatureType.VISUAL, shape=(3, size, size))},
+        output_features={ACTION: PolicyFeature(type=FeatureType.ACTION, shape=(ACTION_DIM,))},
+        device="cpu", latent_dim=50, freeze_vision_encoder=False,
+        actor_network_kwargs=ActorNetworkConfig(hidden_dims=[256, 256]),
+    )
+    algo_cfg = SACAlgorithmConfig(
+        policy_config=policy_cfg, num_critics=2, utd_ratio=1, use_backup_entropy=True,
+        critic_network_kwargs=CriticNetworkConfig(hidden_dims=[256, 256]), discount=0.99,
+        critic_target_update_weight=0.005, temperature_init=0.1,
+    )
+    algo = SACAlgorithm(GaussianActorPolicy(policy_cfg), algo_cfg)
+    algo.make_optimizers_and_scheduler()
+    chw = lambda x: x.permute(0, 3, 1, 2).float().div(255)  # noqa: E731
+    converted = [{"state": {OBS_IMAGE: chw(b["observations"])}, ACTION: b["actions"], "reward": b["rewards"],
+                  "next_state": {OBS_IMAGE: chw(b["next_observations"])}, "done": 1.0 - b["masks"]} for b in batches]
+    stream = cycle(converted)
+    return lambda: algo.update(stream)
+
+
 def pixel_rate(size: int, rounds: int, per_round: int, warmup: int, roofline_rounds: int,
                roofline_seconds: float) -> dict:
     cfg = SACRLPDConfig.pixels_cog(precision="no")
@@ -166,9 +205,13 @@ def pixel_rate(size: int, rounds: int, per_round: int, warmup: int, roofline_rou
                 "rewards": torch.zeros(n), "next_observations": image(), "masks": torch.ones(n)} for _ in range(2)]
     stream = cycle(batches)
     step = lambda: agent.update(next(stream))
-    rate = interleaved_rates({"pixels": step}, {"pixels": per_round}, rounds, warmup)
+    lerobot = make_lerobot_pixels(size, batches)
+    rate = interleaved_rates({"pixels": step, "lerobot": lerobot}, {"pixels": per_round, "lerobot": per_round},
+                             rounds, warmup)
     figures = roofline(agent, step, roofline_rounds, roofline_seconds)
-    return {"viva_pixel_updates_per_s": round(rate["pixels"], 3), "image": f"{size}x{size}x3",
+    return {"viva_pixel_updates_per_s": round(rate["pixels"], 3),
+            "lerobot_pixel_updates_per_s": round(rate["lerobot"], 3),
+            "speedup_pixels": round(rate["pixels"] / rate["lerobot"], 2), "image": f"{size}x{size}x3",
             "roofline_fraction": figures["roofline_fraction"], "roofline": figures,
             "config": {"num_critics": cfg.num_critics, "utd_ratio": cfg.utd_ratio, "hidden_dims": list(cfg.hidden_dims),
                        "batch_size": cfg.batch_size, "channels": list(cfg.pixels.channels),
