@@ -45,6 +45,10 @@ if [ ! -f "$venv/.complete" ]; then
   # Install the dependencies (not the project itself: it is installed editable from the clone
   # in use, below, so one cached environment serves every clone with the same dependencies).
   "$venv.tmp/bin/pip" install -q -e "$here[dev]" >&2
+  # The DreamerV2 baseline: sheeprl without its own requirements (its opencv-python would sit beside
+  # lerobot's opencv-python-headless, its moviepy downgrade pillow); the `dreamer` extra, part of `dev`,
+  # has what it imports (pyproject.toml).
+  "$venv.tmp/bin/pip" install -q --no-deps "sheeprl==0.8.4" >&2
   "$venv.tmp/bin/pip" uninstall -q -y viva-lerobot >&2
   rm -rf "$venv"
   mv "$venv.tmp" "$venv"

@@ -8,7 +8,10 @@ Methods (one code path, `--method`):
   episode, then the learner (Uchendu et al. 2023, `rl/jsrl.py`); the curriculum moves h one stage
   shorter when the combined policy's evaluation holds up; the reported evaluation is the learner alone;
 - `vptr`: V-PTR, the agent reads the frozen value's image encoder e(o) instead of learning its own
-  (features computed once per frame), with prior data and the extrinsic reward only.
+  (features computed once per frame), with prior data and the extrinsic reward only;
+- `dreamerv2`: the DreamerV2 baseline, sheeprl's implementation on the same task, budget and seed, no prior
+  data (`rl/dreamer.py`; the optional extra `viva-lerobot[dreamer]`); the agent, prior and value settings
+  are not used, `--dreamer.*` are.
 
 The agent reads the task's `policy_obs` (a state, or an image: then it is DrQ-RLPD), the value reads
 what it was trained on (`observation.state` or `observation.image`); the goal of V(s, g) comes from
@@ -35,6 +38,7 @@ import torch
 
 from viva_lerobot.errors import VivaError
 from viva_lerobot.rl.agent import SACRLPD, SACRLPDConfig
+from viva_lerobot.rl.dreamer import DreamerConfig
 from viva_lerobot.rl.envs import EnvConfig, MazeEnvConfig, obs_kind_of
 from viva_lerobot.rl.jsrl import Curriculum, JSRLConfig, guide_horizon, train_bc
 from viva_lerobot.rl.prior import GoalConfig
@@ -43,7 +47,7 @@ from viva_lerobot.rl.reward import REWARD_FORMS, check_reward_form, viva_reward 
 from viva_lerobot.sysutil import release_free_memory
 
 log = logging.getLogger(__name__)
-METHODS = ("viva", "rlpd", "sac", "jsrl", "vptr")
+METHODS = ("viva", "rlpd", "sac", "jsrl", "vptr", "dreamerv2")
 PRIOR_METHODS = ("viva", "rlpd", "jsrl", "vptr")
 TRIM_EVERY = 20  # env steps between heap trims (sysutil.release_free_memory: glibc fragments otherwise)
 
@@ -72,6 +76,7 @@ class RLConfig:
     checkpoint_every: int = 5000
     replay_capacity: int = 1_000_000
     jsrl: JSRLConfig = field(default_factory=JSRLConfig)
+    dreamer: DreamerConfig = field(default_factory=DreamerConfig)  # --method=dreamerv2 only
     seed: int = 0
     output_dir: Path = Path("outputs/rl")
     resume: bool = False
@@ -363,6 +368,10 @@ def run(cfg: RLConfig) -> dict:
 
     if cfg.method not in METHODS:
         raise VivaError(f"--method must be one of {', '.join(METHODS)}, got {cfg.method!r}")
+    if cfg.method == "dreamerv2":
+        from viva_lerobot.rl.dreamer import run_dreamer
+
+        return run_dreamer(cfg)
     if cfg.torch_threads:
         torch.set_num_threads(cfg.torch_threads)
     out = Path(cfg.output_dir)
