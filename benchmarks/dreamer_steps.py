@@ -71,7 +71,10 @@ def main() -> None:
             cfg.dreamer.overrides = [f"algo.per_rank_pretrain_steps={a.pretrain}"]
         result = run(cfg)
         tb = read_scalars(out / "sheeprl")
-    last = lambda tag: tb[tag][-1][1] if tag in tb else None  # noqa: E731
+
+    def last(tag):
+        return tb[tag][-1][1] if tag in tb else None
+
     grad_steps = result["history"][-1]["gradient_steps"]
     sps_train, sps_env = last("Time/sps_train"), last("Time/sps_env_interaction")
     ratio = 0.2  # sheeprl's dreamer_v2 algo.replay_ratio (no size changes it)

@@ -53,8 +53,8 @@ def test_sheeprl_env_is_the_runs_task(tmp_path):
     assert list(env.observation_space.spaces) == ["image"] and env.observation_space["image"].shape == (64, 64, 3)
     obs, _ = env.reset(seed=0)
     assert obs["image"].dtype == np.uint8 and obs["image"].shape == (64, 64, 3)
-    for t in range(7):
-        obs, r, term, trunc, info = env.step(np.zeros(env.action_space.shape, np.float32))
+    for _ in range(7):
+        obs, _, term, trunc, info = env.step(np.zeros(env.action_space.shape, np.float32))
         assert "success" in info and not term
     assert trunc  # the task's own horizon
     env.close()
