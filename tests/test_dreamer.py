@@ -35,7 +35,8 @@ def test_overrides_carry_the_run_and_refuse_what_it_owns(tmp_path):
     assert o[-1] == "algo.replay_ratio=0.5" and o[-1 - len(SIZES["tiny"]):-1] == SIZES["tiny"]  # size, then the user's
     state = _cfg(tmp_path, RoboverseEnvConfig(policy_obs="state"))
     assert "algo.mlp_keys.encoder=[state,object_position]" in sheeprl_overrides(state, tmp_path, tmp_path, "32-true")
-    for owned in ("env.num_envs=4", "algo.total_steps=5", "seed=1", "fabric.devices=2", "+checkpoint.every=3"):
+    for owned in ("env.num_envs=4", "algo.total_steps=5", "seed=1", "fabric.devices=2", "+checkpoint.every=3",
+                  "algo.cnn_keys.encoder=[rgb]"):
         cfg.dreamer.overrides = [owned]
         with pytest.raises(VivaError, match="run's own settings"):
             sheeprl_overrides(cfg, tmp_path, tmp_path, "32-true")
@@ -115,6 +116,20 @@ def test_dreamerv2_runs_on_a_toolkit_task_and_writes_viva_rl_metrics(tmp_path):
     assert json.loads((out / "metrics.json").read_text()) == m
     with pytest.raises(SystemExit):  # without --resume, a finished run is refused
         main(args)
+
+
+def test_a_bad_sheeprl_override_is_one_clear_error(tmp_path):
+    pytest.importorskip("sheeprl", reason=NO_SHEEPRL)
+    from viva_lerobot.rl.dreamer import compose_sheeprl
+
+    cfg = _cfg(tmp_path, FrankaKitchenEnvConfig(policy_obs="image"))
+    cfg.dreamer.size = "tiny"
+    good = compose_sheeprl(sheeprl_overrides(cfg, tmp_path / "config.yaml", tmp_path / "sheeprl", "32-true"))
+    assert good.algo.name == "dreamer_v2" and good.algo.dense_units == 32 and good.env.max_episode_steps == 50
+    assert good.env.wrapper["_target_"] == "viva_lerobot.rl.dreamer.make_sheeprl_env"
+    cfg.dreamer.overrides = ["algo.no_such_setting=1"]
+    with pytest.raises(VivaError, match="no_such_setting"):
+        compose_sheeprl(sheeprl_overrides(cfg, tmp_path / "config.yaml", tmp_path / "sheeprl", "32-true"))
 
 
 def test_without_sheeprl_the_method_says_how_to_install(tmp_path, monkeypatch):

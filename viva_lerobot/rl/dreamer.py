@@ -44,7 +44,7 @@ log = logging.getLogger(__name__)
 SHEEPRL_VERSION = "0.8.4"
 INSTALL = f"pip install 'viva-lerobot[dreamer]' && pip install --no-deps sheeprl=={SHEEPRL_VERSION}"
 # The sheeprl settings the adapter owns (the task, the budget, the outputs): not settable by --dreamer.overrides.
-OWNED = ("exp", "env", "env.", "algo.total_steps", "algo.learning_starts", "algo.cnn_keys", "algo.mlp_keys",
+OWNED = ("exp", "env", "env.", "algo.total_steps", "algo.learning_starts", "algo.cnn_keys.", "algo.mlp_keys.",
          "algo.run_test", "seed", "checkpoint.", "fabric.", "log_root", "root_dir", "run_name", "buffer.size",
          "buffer.checkpoint", "num_threads", "model_manager.")
 
@@ -186,6 +186,23 @@ def sheeprl_overrides(cfg, config_path: Path, sheeprl_dir: Path, precision: str)
     ]
 
 
+def compose_sheeprl(overrides: list[str]):
+    """sheeprl's configuration (its `config` with these hydra overrides), resolved as its `sheeprl` command does."""
+    from hydra import compose, initialize_config_module
+    from hydra.errors import HydraException
+    from omegaconf import OmegaConf
+    from omegaconf.errors import OmegaConfBaseException
+    from sheeprl.utils.utils import dotdict
+
+    try:
+        with initialize_config_module(config_module="sheeprl.configs", version_base="1.3"):
+            composed = compose(config_name="config", overrides=overrides)
+        return dotdict(OmegaConf.to_container(composed, resolve=True, throw_on_missing=True))
+    except (HydraException, OmegaConfBaseException) as e:
+        raise VivaError(f"sheeprl's configuration refuses the overrides (--dreamer.overrides?): "
+                        f"{' '.join(str(e).split())[:400]}") from e
+
+
 def run_dreamer(cfg) -> dict:
     """viva-rl's `run` for `--method=dreamerv2`: sheeprl trains, the callback evaluates, metrics.json at the end."""
     import draccus
@@ -204,10 +221,7 @@ def run_dreamer(cfg) -> dict:
         log.info("%s already finished; nothing to do", out)
         return json.loads((out / "metrics.json").read_text())
     require_sheeprl()
-    from hydra import compose, initialize_config_module
-    from omegaconf import OmegaConf
     from sheeprl.cli import check_configs, run_algorithm
-    from sheeprl.utils.utils import dotdict
 
     sheeprl_dir = out / "sheeprl"
     if (out / "log.jsonl").exists() or sheeprl_dir.exists():
@@ -224,9 +238,7 @@ def run_dreamer(cfg) -> dict:
         raise VivaError("dreamer.precision=fp16 is not supported: use auto, no or bf16")
     log.info("dreamerv2 (sheeprl) %s", prec.describe())
     overrides = sheeprl_overrides(cfg, config_path, sheeprl_dir, "bf16-mixed" if prec.is_bf16 else "32-true")
-    with initialize_config_module(config_module="sheeprl.configs", version_base="1.3"):
-        composed = compose(config_name="config", overrides=overrides)
-    scfg = dotdict(OmegaConf.to_container(composed, resolve=True, throw_on_missing=True))
+    scfg = compose_sheeprl(overrides)
     with (out / "log.jsonl").open("a") as f:
         f.write(json.dumps({"event": "start", "step": 0, "method": cfg.method, "goal": None,
                             "sheeprl_overrides": overrides}) + "\n")
