@@ -130,6 +130,11 @@ def test_a_bad_sheeprl_override_is_one_clear_error(tmp_path):
     cfg.dreamer.overrides = ["algo.no_such_setting=1"]
     with pytest.raises(VivaError, match="no_such_setting"):
         compose_sheeprl(sheeprl_overrides(cfg, tmp_path / "config.yaml", tmp_path / "sheeprl", "32-true"))
+    from viva_lerobot.rl.dreamer import run_dreamer
+
+    with pytest.raises(VivaError, match="no_such_setting"):
+        run_dreamer(cfg)
+    assert not cfg.output_dir.exists()  # refused before anything is written
 
 
 def test_without_sheeprl_the_method_says_how_to_install(tmp_path, monkeypatch):

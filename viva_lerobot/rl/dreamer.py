@@ -223,22 +223,21 @@ def run_dreamer(cfg) -> dict:
     require_sheeprl()
     from sheeprl.cli import check_configs, run_algorithm
 
-    sheeprl_dir = out / "sheeprl"
-    if (out / "log.jsonl").exists() or sheeprl_dir.exists():
-        log.warning("%s: an unfinished dreamerv2 run; starting it over (sheeprl's buffer is not checkpointed)", out)
-        shutil.rmtree(sheeprl_dir, ignore_errors=True)
-        (out / "log.jsonl").unlink(missing_ok=True)
-    out.mkdir(parents=True, exist_ok=True)
-    config_path = out / "config.yaml"
-    config_path.write_text(draccus.dump(cfg))
-    if cfg.torch_threads:
-        torch.set_num_threads(cfg.torch_threads)
+    sheeprl_dir, config_path = out / "sheeprl", out / "config.yaml"
     prec = resolve_precision(cfg.dreamer.precision, cfg.device, "dreamer.precision")
     if prec.name == "fp16":
         raise VivaError("dreamer.precision=fp16 is not supported: use auto, no or bf16")
     log.info("dreamerv2 (sheeprl) %s", prec.describe())
     overrides = sheeprl_overrides(cfg, config_path, sheeprl_dir, "bf16-mixed" if prec.is_bf16 else "32-true")
-    scfg = compose_sheeprl(overrides)
+    scfg = compose_sheeprl(overrides)  # a bad setting stops here, before anything is written
+    if (out / "log.jsonl").exists() or sheeprl_dir.exists():
+        log.warning("%s: an unfinished dreamerv2 run; starting it over (sheeprl's buffer is not checkpointed)", out)
+        shutil.rmtree(sheeprl_dir, ignore_errors=True)
+        (out / "log.jsonl").unlink(missing_ok=True)
+    out.mkdir(parents=True, exist_ok=True)
+    config_path.write_text(draccus.dump(cfg))  # what make_sheeprl_env reads
+    if cfg.torch_threads:
+        torch.set_num_threads(cfg.torch_threads)
     with (out / "log.jsonl").open("a") as f:
         f.write(json.dumps({"event": "start", "step": 0, "method": cfg.method, "goal": None,
                             "sheeprl_overrides": overrides}) + "\n")
