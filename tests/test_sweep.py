@@ -63,9 +63,10 @@ def test_rl_recipes_parse_and_the_visual_ones_keep_the_methods_table(path):
 
     cfg = draccus.parse(RLConfig, config_path=path, args=["--output_dir=x"])
     assert cfg.steps > cfg.start_training > 0
-    if cfg.method == "dreamerv2":  # the DreamerV2 baseline: the paper's sizes, the task's images and horizon
-        assert cfg.dreamer.size == "paper" and cfg.env.policy_obs == "image" and cfg.eval_episodes == 10
-        assert cfg.env.episode_length == (50 if cfg.env.type == "franka_kitchen" else 40)
+    if cfg.method == "dreamerv2":  # the DreamerV2 baseline: the task's images and horizon; on GPU the paper's sizes
+        assert cfg.env.policy_obs == "image" and cfg.env.episode_length == (50 if cfg.env.type == "franka_kitchen" else 40)
+        if path.stem.endswith("_gpu"):
+            assert cfg.dreamer.size == "paper" and cfg.eval_episodes == 10 and cfg.device == "cuda"
     elif cfg.env.type == "franka_kitchen":
         a = cfg.agent
         assert (a.num_critics, a.critic_subset, a.utd_ratio, tuple(a.hidden_dims), a.batch_size) == (2, 2, 1, (256, 256), 256)
