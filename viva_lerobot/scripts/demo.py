@@ -1,4 +1,5 @@
-"""`viva-demo`: the whole pipeline on the embedded default, in about 20 minutes on 2 CPU cores.
+"""`viva-demo`: the whole pipeline on the embedded default: 10 minutes on 2 cores with bf16 hardware
+(AMX), 37 minutes in float32 on a 2-core Xeon without bf16 (the README has the stages' times).
 
 1. generate PointMaze-Large data, corrupt it (drop the goal region) and convert it to LeRobot;
 2. train the ICVF value on it;
