@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import json
 import logging
-import os
 import shutil
 import time
 from dataclasses import dataclass, field
@@ -209,7 +208,7 @@ def run_dreamer(cfg) -> dict:
     import torch
 
     from viva_lerobot.precision import resolve as resolve_precision
-    from viva_lerobot.rl.runner import halfway, steps_to
+    from viva_lerobot.rl.runner import write_run_metrics
 
     cfg.env.check()
     if cfg.eval_every < 1 or cfg.steps < 1 or cfg.eval_episodes < 1:
@@ -255,19 +254,8 @@ def run_dreamer(cfg) -> dict:
     metric = cfg.env.metric
     import sheeprl
 
-    result = {
-        "method": cfg.method, "seed": cfg.seed, "steps": cfg.steps, "metric": metric, "env": cfg.env.type,
-        "final_success": history[-1]["success"], "final_return": history[-1]["return"],
-        "halfway_success": halfway(history, cfg.steps, "success"),
-        "halfway_return": halfway(history, cfg.steps, "return"),
-        "steps_to_0.8": steps_to(history, 0.8),
-        "history": history, "wall_s": round(time.time() - start, 1),
-        "precision": prec.label, "goal": None, "sheeprl": sheeprl.__version__,
-        "checkpoint": str(next(iter(sorted(sheeprl_dir.glob("**/checkpoint/*.ckpt"))), "")),
-    }
-    tmp = out / "metrics.json.tmp"
-    tmp.write_text(json.dumps(result, indent=2))
-    os.replace(tmp, out / "metrics.json")
+    result = write_run_metrics(out, cfg, history, time.time() - start, prec.label, None, sheeprl=sheeprl.__version__,
+                               checkpoint=str(next(iter(sorted(sheeprl_dir.glob("**/checkpoint/*.ckpt"))), "")))
     print(f"{cfg.method} seed {cfg.seed}: final {metric} {result[f'final_{metric}']:.2f} "
           f"(halfway {result[f'halfway_{metric}']}), steps to success 0.8: {result['steps_to_0.8']} -> "
           f"{out / 'metrics.json'}")

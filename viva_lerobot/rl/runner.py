@@ -191,6 +191,24 @@ def halfway(history: list[dict], steps: int, key: str = "success") -> float | No
     return before[-1][key] if before else None
 
 
+def write_run_metrics(out: Path, cfg: RLConfig, history: list[dict], wall_s: float, precision: str,
+                      goal: str | None, **extra) -> dict:
+    """The one `metrics.json` of a run (viva-rl's agents and the DreamerV2 adapter alike; viva-sweep
+    reads it): the final and halfway figures of both success and return, written atomically."""
+    result = {
+        "method": cfg.method, "seed": cfg.seed, "steps": cfg.steps, "metric": cfg.env.metric, "env": cfg.env.type,
+        "final_success": history[-1]["success"], "final_return": history[-1]["return"],
+        "halfway_success": halfway(history, cfg.steps, "success"),
+        "halfway_return": halfway(history, cfg.steps, "return"),
+        "steps_to_0.8": steps_to(history, 0.8),
+        "history": history, "wall_s": round(wall_s, 1), "precision": precision, "goal": goal, **extra,
+    }
+    tmp = out / "metrics.json.tmp"
+    tmp.write_text(json.dumps(result, indent=2))
+    os.replace(tmp, out / "metrics.json")
+    return result
+
+
 def halfway_success(history: list[dict], steps: int) -> float | None:
     return halfway(history, steps, "success")
 
@@ -489,19 +507,9 @@ def run(cfg: RLConfig) -> dict:
     bar.close()
     multi = multistart_eval(cfg, learner) if cfg.final_eval_starts and isinstance(cfg.env, MazeEnvConfig) else None
     metric = cfg.env.metric
-    result = {
-        "method": cfg.method, "seed": cfg.seed, "steps": cfg.steps, "metric": metric, "env": cfg.env.type,
-        "final_success": history[-1]["success"], "final_return": history[-1]["return"],
-        "halfway_success": halfway(history, cfg.steps, "success"),
-        "halfway_return": halfway(history, cfg.steps, "return"),
-        "steps_to_0.8": steps_to(history, 0.8),
-        "history": history, "wall_s": round(time.time() - start_time, 1),
-        "precision": agent.precision.label, "goal": su.goal_source,
-        **({"final_multistart_success": multi["success"], "multistart": multi["cells"]} if multi else {}),
-    }
-    tmp = out / "metrics.json.tmp"
-    tmp.write_text(json.dumps(result, indent=2))
-    os.replace(tmp, out / "metrics.json")
+    result = write_run_metrics(out, cfg, history, time.time() - start_time, agent.precision.label, su.goal_source,
+                               **({"final_multistart_success": multi["success"], "multistart": multi["cells"]}
+                                  if multi else {}))
     torch.save(agent.state_dict(), out / "agent_final.pt")
     shutil.rmtree(out / "checkpoint", ignore_errors=True)
     env.close()
