@@ -38,6 +38,22 @@ def test_summary_uses_the_sample_std_and_the_tasks_metric(tmp_path):
     assert "Return" in (tmp_path / "table.md").read_text() and "8.00 +- 2.83" in (tmp_path / "table.md").read_text()
 
 
+def test_multistart_column_only_when_every_seed_has_it(tmp_path):
+    runs = [dict(_run(1, 1.0, 0.5), final_multistart_success=0.8), dict(_run(2, 0.0, 0.0), final_multistart_success=0.4)]
+    (row,) = summarize({"viva": runs})
+    assert row["multistart_mean"] == pytest.approx(0.6)
+    assert row["multistart_std"] == pytest.approx(np.std([0.8, 0.4], ddof=1))
+    write_table([row], tmp_path, "t", "cmd")
+    assert "final, several starts" in (tmp_path / "table.md").read_text()
+    assert "0.60 +- 0.28" in (tmp_path / "table.md").read_text()
+    with (tmp_path / "table.csv").open() as f:  # the csv keeps its columns: other tools read them
+        assert next(csv.reader(f)) == ["method", "halfway_mean", "halfway_std", "final_mean", "final_std", "steps_to_0.8"]
+    (partial,) = summarize({"viva": [runs[0], _run(3, 1.0, 1.0)]})
+    assert "multistart_mean" not in partial
+    write_table([partial], tmp_path / "p", "t", "cmd")
+    assert "several starts" not in (tmp_path / "p" / "table.md").read_text()
+
+
 def test_variants_run_with_their_own_arguments():
     cfg = SweepConfig(recipe=Path("recipes/rl_pointmaze_corrupt.yaml"),
                       variants={"viva_novideo": ["--method=viva", "--value_dir=elsewhere/final"]})

@@ -148,6 +148,9 @@ def summarize(results: dict[str, list[dict]]) -> list[dict]:
             "seeds_reaching_0.8": f"{len(reached)}/{len(runs)}",
             "seeds": len(runs),
         })
+        multi = [r["final_multistart_success"] for r in runs if r.get("final_multistart_success") is not None]
+        if len(multi) == len(runs):  # every seed's final learner evaluated from several start cells (--final_eval_starts)
+            rows[-1].update(multistart_mean=float(np.mean(multi)), multistart_std=sample_std(np.array(multi)))
     return rows
 
 
@@ -162,13 +165,18 @@ def write_table(rows: list[dict], out_dir: Path, title: str, command: str) -> No
                        + ["" if r["steps_to_0.8"] is None else f"{r['steps_to_0.8']:.0f}"])
     metric = rows[0].get("metric", "success") if rows else "success"
     what = ("Success rate" if metric == "success" else "Return (the summed reward of an episode)")
+    multi = bool(rows) and all("multistart_mean" in r for r in rows)  # a column only when every row has it
     lines = [f"# {title}", "", f"Made by: `{command}`", "",
-             f"{what} over the deterministic evaluation episodes, mean +- sample std (ddof=1) over seeds.", "",
-             "| method | halfway | final | env steps to success 0.8 (seeds reaching it) |", "|---|---|---|---|"]
+             f"{what} over the deterministic evaluation episodes, mean +- sample std (ddof=1) over seeds."
+             + (" 'final, several starts': the final learner evaluated from start cells spread over the maze "
+                "(--final_eval_starts), beside the task's own start." if multi else ""), "",
+             "| method | halfway | final | env steps to success 0.8 (seeds reaching it) |"
+             + (" final, several starts |" if multi else ""), "|---|---|---|---|" + ("---|" if multi else "")]
     for r in rows:
         steps = "never" if r["steps_to_0.8"] is None else f"{r['steps_to_0.8']:.0f}"
         lines.append(f"| {r['method']} | {r['halfway_mean']:.2f} +- {r['halfway_std']:.2f} | "
-                     f"{r['final_mean']:.2f} +- {r['final_std']:.2f} | {steps} ({r['seeds_reaching_0.8']}) |")
+                     f"{r['final_mean']:.2f} +- {r['final_std']:.2f} | {steps} ({r['seeds_reaching_0.8']}) |"
+                     + (f" {r['multistart_mean']:.2f} +- {r['multistart_std']:.2f} |" if multi else ""))
     (out_dir / "table.md").write_text("\n".join(lines) + "\n")
 
 
@@ -229,7 +237,8 @@ def sweep(cfg: SweepConfig) -> list[dict]:
     plot_curves(results, out_dir / "curves.png", title)
     (out_dir / "runs.json").write_text(json.dumps(
         {m: [{k: r.get(k) for k in ("seed", "final_success", "halfway_success", "steps_to_0.8", "wall_s")
-              + (("final_return", "halfway_return") if metric_of(runs) == "return" else ())} for r in runs]
+              + (("final_return", "halfway_return") if metric_of(runs) == "return" else ())
+              + (("final_multistart_success",) if "final_multistart_success" in r else ())} for r in runs]
          for m, runs in results.items()}, indent=2))
     print((out_dir / "table.md").read_text())
     return rows
