@@ -54,6 +54,26 @@ def test_multistart_column_only_when_every_seed_has_it(tmp_path):
     assert "several starts" not in (tmp_path / "p" / "table.md").read_text()
 
 
+def test_launch_false_tabulates_the_finished_runs_only(tmp_path):
+    from viva_lerobot.rl.sweep import run_dir, sweep
+
+    cfg = SweepConfig(recipe=Path("recipes/rl_pointmaze_corrupt.yaml"), methods=["viva", "rlpd", "sac"], seeds=[1, 2, 3],
+                      runs_dir=tmp_path / "runs", results_dir=tmp_path / "results", launch=False)
+    for method, seed, final in [("viva", 1, 1.0), ("viva", 2, 0.6), ("viva", 3, 0.8), ("rlpd", 2, 0.0)]:
+        d = run_dir(cfg, method, seed)
+        d.mkdir(parents=True)
+        (d / "metrics.json").write_text(json.dumps(dict(_run(seed, final, 0.0), steps=1000)))
+    rows = sweep(cfg)  # nothing is started: sac has no finished run and is left out
+    assert [r["method"] for r in rows] == ["viva", "rlpd"]
+    assert rows[0]["final_mean"] == pytest.approx(0.8) and rows[0]["seeds"] == 3 and rows[1]["seeds"] == 1
+    table = (tmp_path / "results" / "pointmaze_corrupt" / "table.md").read_text()
+    assert "seeds per method: viva 3, rlpd 1" in table
+    runs = json.loads((tmp_path / "results" / "pointmaze_corrupt" / "runs.json").read_text())
+    assert [r["seed"] for r in runs["viva"]] == [1, 2, 3] and [r["seed"] for r in runs["rlpd"]] == [2]
+    with pytest.raises(VivaError, match="no finished run"):
+        sweep(SweepConfig(recipe=cfg.recipe, methods=["sac"], seeds=[1], runs_dir=cfg.runs_dir, launch=False))
+
+
 def test_variants_run_with_their_own_arguments():
     cfg = SweepConfig(recipe=Path("recipes/rl_pointmaze_corrupt.yaml"),
                       variants={"viva_novideo": ["--method=viva", "--value_dir=elsewhere/final"]})

@@ -48,6 +48,9 @@ class SweepConfig:
     status_every_s: float = 60.0  # seconds between progress lines of the running runs
     # Named variants: name -> viva-rl arguments (must include --method unless the name is a method).
     variants: dict[str, list[str]] = field(default_factory=dict)
+    # false: start nothing; tabulate the runs that have finished (each method over the seeds it has), e.g. while
+    # the rest of a long sweep still runs or when the compute ran out. The table says how many seeds each row has.
+    launch: bool = True
 
 
 def recipe_name(recipe: Path) -> str:
@@ -209,10 +212,10 @@ def plot_curves(results: dict[str, list[dict]], path: Path, title: str) -> None:
 
 
 def sweep(cfg: SweepConfig) -> list[dict]:
-    from viva_lerobot.scripts.cli import command_line
-
     if not Path(cfg.recipe).exists():
         raise VivaError(f"{cfg.recipe}: recipe not found")
+    if not cfg.launch:
+        return tabulate(cfg, finished_runs(cfg))
     jobs = [(m, s) for s in cfg.seeds for m in cfg.methods]  # seed by seed: every method gets seed 0 first
     parallel, threads = plan_processes(cfg, len(jobs))
     print(f"viva-sweep: {len(jobs)} runs of {cfg.recipe}, {parallel} at a time, {threads} thread(s) each", flush=True)
@@ -227,12 +230,36 @@ def sweep(cfg: SweepConfig) -> list[dict]:
             if status and not all(f.done() for f in futures.values()):
                 print("  " + "; ".join(status), flush=True)
         done = {job: f.result() for job, f in futures.items()}
-    results = {m: [done[(m, s)] for s in cfg.seeds] for m in cfg.methods}
+    return tabulate(cfg, {m: [done[(m, s)] for s in cfg.seeds] for m in cfg.methods})
+
+
+def finished_runs(cfg: SweepConfig) -> dict[str, list[dict]]:
+    """Every method's finished runs among cfg.seeds (methods with none are left out, and said)."""
+    results = {}
+    for m in cfg.methods:
+        runs = [json.loads(p.read_text()) for s in cfg.seeds if (p := run_dir(cfg, m, s) / "metrics.json").exists()]
+        if runs:
+            results[m] = runs
+        else:
+            print(f"viva-sweep: {m}: no finished run among seeds {cfg.seeds}; left out of the table", flush=True)
+    if not results:
+        raise VivaError(f"no finished run under {Path(cfg.runs_dir) / recipe_name(cfg.recipe)} for methods "
+                        f"{cfg.methods} and seeds {cfg.seeds}")
+    return results
+
+
+def tabulate(cfg: SweepConfig, results: dict[str, list[dict]]) -> list[dict]:
+    """table.md, table.csv, curves.png and runs.json of the runs in `results` (method -> runs)."""
+    from viva_lerobot.scripts.cli import command_line
+
     name = recipe_name(cfg.recipe)
     out_dir = Path(cfg.results_dir) / name
     rows = summarize(results)
-    steps = results[cfg.methods[0]][0]["steps"]
-    title = f"{name}: {len(cfg.seeds)} seeds, {steps} env steps"
+    steps = next(iter(results.values()))[0]["steps"]
+    counts = sorted({len(r) for r in results.values()})
+    seeds = (f"{counts[0]} seeds" if len(counts) == 1 else
+             "seeds per method: " + ", ".join(f"{m} {len(r)}" for m, r in results.items()))
+    title = f"{name}: {seeds}, {steps} env steps"
     write_table(rows, out_dir, title, command_line())
     plot_curves(results, out_dir / "curves.png", title)
     (out_dir / "runs.json").write_text(json.dumps(
