@@ -117,3 +117,50 @@ def test_sweep_recipes_name_a_recipe_that_exists(path):
     cfg = draccus.parse(SweepConfig, config_path=path, args=[])
     assert cfg.recipe.exists() or (RECIPES.parent / cfg.recipe).exists()
     assert len(set(cfg.seeds)) == len(cfg.seeds) >= 3
+
+
+def test_an_interrupted_sweep_stops_its_runs_and_starts_no_more(tmp_path, monkeypatch):
+    """Ctrl-C (or SIGTERM) in a sweep: the running runs are stopped and the queued ones never start. Before,
+    the thread pool's exit waited for the running runs and then started every queued one."""
+    import os
+    import signal
+    import sys
+    import threading
+    import time
+
+    from viva_lerobot.rl import sweep as sweep_mod
+
+    started = tmp_path / "started"
+    started.mkdir()
+    pids = []
+
+    def sleeper(cfg, method, seed, threads=None):  # a real child process standing for viva-rl
+        return [sys.executable, "-c", "import os, sys, time; open(os.path.join(sys.argv[1], sys.argv[2]), 'w'); "
+                "time.sleep(120)", str(started), f"{method}{seed}"]
+
+    real_popen = sweep_mod.subprocess.Popen
+
+    def popen(*a, **k):
+        p = real_popen(*a, **k)
+        pids.append(p)
+        return p
+
+    monkeypatch.setattr(sweep_mod, "run_command", sleeper)
+    monkeypatch.setattr(sweep_mod.subprocess, "Popen", popen)
+    cfg = SweepConfig(recipe=Path("recipes/rl_pointmaze_corrupt.yaml"), methods=["rlpd", "sac"], seeds=[1, 2, 3],
+                      runs_dir=tmp_path / "runs", results_dir=tmp_path / "results", parallel=2, status_every_s=0.2)
+
+    def interrupt():
+        deadline = time.time() + 60
+        while len(list(started.iterdir())) < 2 and time.time() < deadline:
+            time.sleep(0.05)
+        os.kill(os.getpid(), signal.SIGINT)
+
+    threading.Thread(target=interrupt, daemon=True).start()
+    t0 = time.time()
+    with pytest.raises(KeyboardInterrupt):
+        sweep_mod.sweep(cfg)
+    assert time.time() - t0 < 60  # not the 120 s of the runs
+    time.sleep(1.0)
+    assert len(pids) == 2 and sorted(p.name for p in started.iterdir()) == ["rlpd1", "sac1"]  # no third run
+    assert all(p.poll() is not None for p in pids)  # both stopped

@@ -19,6 +19,7 @@ import logging
 import os
 import subprocess
 import sys
+import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -95,7 +96,28 @@ def run_command(cfg: SweepConfig, method: str, seed: int, threads: int | None = 
             f"--torch_threads={threads}", "--resume=true", *cfg.overrides]
 
 
-def _launch(cfg: SweepConfig, method: str, seed: int, threads: int) -> dict:
+class _Runs:
+    """The sweep's running viva-rl processes, so that an interrupted sweep stops them and starts no more."""
+
+    def __init__(self):
+        self.lock = threading.Lock()
+        self.procs: set[subprocess.Popen] = set()
+        self.stopping = False
+
+    def stop(self) -> None:
+        with self.lock:
+            self.stopping = True
+            procs = list(self.procs)
+        for p in procs:  # SIGTERM: viva-rl stops like Ctrl-C; --resume=true continues from its last checkpoint
+            p.terminate()
+        for p in procs:
+            try:
+                p.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                p.kill()
+
+
+def _launch(cfg: SweepConfig, method: str, seed: int, threads: int, runs: _Runs | None = None) -> dict | None:
     out = run_dir(cfg, method, seed)
     if (out / "metrics.json").exists():
         return json.loads((out / "metrics.json").read_text())
@@ -103,10 +125,22 @@ def _launch(cfg: SweepConfig, method: str, seed: int, threads: int) -> dict:
     cmd = run_command(cfg, method, seed, threads)
     env = dict(os.environ, OMP_NUM_THREADS=str(threads))
     t0 = time.time()
+    runs = runs or _Runs()
     with (out / "stdout.log").open("w") as f:
-        r = subprocess.run(cmd, stdout=f, stderr=subprocess.STDOUT, env=env)
-    if r.returncode != 0:
-        raise VivaError(f"{method} seed {seed} failed (exit {r.returncode}); see {out / 'stdout.log'}")
+        with runs.lock:
+            if runs.stopping:
+                return None
+            proc = subprocess.Popen(cmd, stdout=f, stderr=subprocess.STDOUT, env=env)
+            runs.procs.add(proc)
+        try:
+            rc = proc.wait()
+        finally:
+            with runs.lock:
+                runs.procs.discard(proc)
+    if runs.stopping:
+        return None
+    if rc != 0:
+        raise VivaError(f"{method} seed {seed} failed (exit {rc}); see {out / 'stdout.log'}")
     print(f"  done: {method} seed {seed} in {time.time() - t0:.0f} s", flush=True)
     return json.loads((out / "metrics.json").read_text())
 
@@ -219,8 +253,10 @@ def sweep(cfg: SweepConfig) -> list[dict]:
     jobs = [(m, s) for s in cfg.seeds for m in cfg.methods]  # seed by seed: every method gets seed 0 first
     parallel, threads = plan_processes(cfg, len(jobs))
     print(f"viva-sweep: {len(jobs)} runs of {cfg.recipe}, {parallel} at a time, {threads} thread(s) each", flush=True)
-    with ThreadPoolExecutor(parallel) as pool:
-        futures = {job: pool.submit(_launch, cfg, *job, threads) for job in jobs}
+    runs = _Runs()
+    pool = ThreadPoolExecutor(parallel)
+    try:
+        futures = {job: pool.submit(_launch, cfg, *job, threads, runs) for job in jobs}
         while not all(f.done() for f in futures.values()):  # a status line while runs go on
             for _ in range(int(cfg.status_every_s * 10)):
                 if all(f.done() for f in futures.values()):
@@ -230,6 +266,11 @@ def sweep(cfg: SweepConfig) -> list[dict]:
             if status and not all(f.done() for f in futures.values()):
                 print("  " + "; ".join(status), flush=True)
         done = {job: f.result() for job, f in futures.items()}
+    except BaseException:  # Ctrl-C, SIGTERM or a failed run: start no more runs and stop the running ones
+        runs.stop()
+        pool.shutdown(wait=True, cancel_futures=True)
+        raise
+    pool.shutdown()
     return tabulate(cfg, {m: [done[(m, s)] for s in cfg.seeds] for m in cfg.methods})
 
 
