@@ -7,7 +7,8 @@ agent's deterministic episodes end. Diagnostics for the RL recipe (figures in th
 Prints one JSON line: V at each cell centre of the BFS path from the task's start to its goal
 (at rest, goal state as the RL runner builds it), its rank correlation with the position on the
 path, and per agent run (its `checkpoint/agent.pt` or `agent_final.pt`) the final xy and the
-smallest BFS distance to the goal over 2 deterministic episodes.
+smallest BFS distance to the goal over 2 deterministic episodes, and V there (at rest): compare it with
+the path's values at the same BFS distance to see whether the value pulls the agent where it ends.
 """
 
 from __future__ import annotations
@@ -69,7 +70,10 @@ def main() -> None:
                 best = min(best, float(grid.distance(o[None, :2], goal_xy[None])[0]))
                 if term or trunc:
                     break
-            episodes.append({"success": bool(term), "final_xy": np.round(o[:2], 2).tolist(), "min_bfs_distance": best})
+            at_rest = np.zeros((1, prior.observations.shape[1]), np.float32)
+            at_rest[0, :2] = o[:2]
+            episodes.append({"success": bool(term), "final_xy": np.round(o[:2], 2).tolist(), "min_bfs_distance": best,
+                             "value_at_final_xy": round(float(state_values(value, g, at_rest)[0]), 2)})
         out["runs"][str(run)] = episodes
     print(json.dumps(out))
 

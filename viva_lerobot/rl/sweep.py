@@ -19,6 +19,7 @@ import logging
 import os
 import subprocess
 import sys
+import textwrap
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -238,7 +239,7 @@ def plot_curves(results: dict[str, list[dict]], path: Path, title: str) -> None:
     ax.set_ylabel("evaluation success rate" if metric == "success" else "evaluation return")
     if metric == "success":
         ax.set_ylim(-0.02, 1.02)
-    ax.set_title(title)
+    ax.set_title(textwrap.fill(title, 70), fontsize=9)  # long titles (seeds per method) stay inside the figure
     ax.legend()
     fig.tight_layout()
     fig.savefig(path, dpi=110)
