@@ -30,8 +30,27 @@ from viva_lerobot.rl.networks import CriticEnsemble, TanhGaussianActor
 from viva_lerobot.rl.pixels import ConvTrunk, PixelConfig
 
 
+def _mv_flops(matrix_shape, vector_shape, *args, **kwargs) -> int:
+    return 2 * matrix_shape[0] * matrix_shape[1]
+
+
+def _outer_product_flops(a_shape, b_shape, *args, **kwargs) -> int:
+    """A broadcast multiply (..., m, 1) * (..., 1, n) is an outer product (viva_lerobot/ops.py: the output
+    layer's input gradient); perf counts it as a product of inner size 1, 2 * m * n. Other multiplies: 0."""
+    if not (isinstance(a_shape, torch.Size) and isinstance(b_shape, torch.Size)) or len(a_shape) < 2:
+        return 0
+    row_vector = len(b_shape) == 1 or (len(b_shape) == len(a_shape) and b_shape[-2] == 1)  # (n,): torch.outer's
+    if a_shape[-1] == 1 and a_shape[-2] > 1 and row_vector and b_shape[-1] > 1:
+        batch = max(a_shape[:-2].numel(), b_shape[:-2].numel())
+        return 2 * batch * a_shape[-2] * b_shape[-1]
+    return 0
+
+
 def torch_flops(fn) -> int:
-    counter = FlopCounterMode(display=False)
+    """torch's own count, with formulas for the two products it has none for: matrix-vector (`mv`, the
+    value and Q outputs) and outer products (their input gradients), viva_lerobot/ops.py."""
+    counter = FlopCounterMode(display=False, custom_mapping={torch.ops.aten.mv: _mv_flops,
+                                                               torch.ops.aten.mul: _outer_product_flops})
     with counter:
         fn()
     return counter.get_total_flops()

@@ -280,7 +280,13 @@ class GemmBench:
 
     def __call__(self) -> None:
         for a, b, c in self._operands:
-            if a.dim() == 3:
+            if b.shape[-1] == 1:  # matrix-vector products: the fast way to run them (a batched matmul with
+                # one output column is MKL's slow case, ~10x slower: viva_lerobot/ops.py)
+                for ai, bi, ci in zip(a.view(-1, *a.shape[-2:]), b.view(-1, *b.shape[-2:]), c.view(-1, *c.shape[-2:])):
+                    torch.mv(ai, bi[:, 0], out=ci[:, 0])
+            elif a.shape[-1] == 1:  # an outer product (inner size 1): a broadcast multiply
+                torch.mul(a, b, out=c)
+            elif a.dim() == 3:
                 torch.bmm(a, b, out=c)
             else:
                 torch.mm(a, b, out=c)

@@ -26,6 +26,7 @@ from viva_lerobot.errors import VivaError
 from viva_lerobot.features import is_image_key
 from viva_lerobot.icvf.config import ICVFModelConfig, model_config_from_dict, model_config_to_dict
 from viva_lerobot.icvf.encoders import GELU_APPROXIMATE, LAYER_NORM_EPS, make_encoder
+from viva_lerobot.ops import batched_matvec
 
 MIN_OBS_STD = 1e-3  # floor of the per-dimension std used to normalise state inputs
 
@@ -51,7 +52,10 @@ class EnsembleLinear(nn.Module):
         """x: (B, in) shared by every head, or (K, B, in) one input per head -> (K, B, out)."""
         if x.dim() == 2:  # the same input for every head (a broadcast view, no copy)
             x = x.expand(self.weight.shape[0], *x.shape)
+        elif self.weight.shape[-1] == 1:  # the value output: one matrix-vector product per head (ops.py)
+            return batched_matvec(x, self.weight) + self.bias
         return torch.baddbmm(self.bias, x, self.weight)
+
 
 
 class EnsembleLayerNorm(nn.Module):

@@ -20,6 +20,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from viva_lerobot.ops import batched_matvec, batched_matvec_t
+
 LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0  # rlpd.md: the actor's log-std is clipped to [-20, 2]
 LAYER_NORM_EPS = 1e-6  # flax's LayerNorm default, as in the reference code
 
@@ -111,7 +113,10 @@ def _ensemble_forward(x, params, hidden_dtype, save: bool = False):
         if save:
             saved.append((inp, weight, h, normed, mean, rstd, act, ln_w))
     last = act.to(full)
-    out = torch.baddbmm(params[-1], last, params[-2])
+    if params[-2].shape[-1] == 1:  # a Q output: one matrix-vector product per member (viva_lerobot/ops.py)
+        out = batched_matvec(last, params[-2]) + params[-1]
+    else:
+        out = torch.baddbmm(params[-1], last, params[-2])
     if save:
         saved.append((last,))
     return out, saved
@@ -140,10 +145,13 @@ class _FusedEnsembleMLP(torch.autograd.Function):
         full = params[0].dtype
         grads: list[torch.Tensor | None] = [None] * len(params)
 
-        # Output layer, in full precision: out = last @ W + b.
-        grads[-2] = torch.bmm(last.transpose(1, 2), grad_out) if wants[-2] else None
+        # Output layer, in full precision: out = last @ W + b. With one output (a Q value) the products
+        # are matrix-vector and outer products, run as such (viva_lerobot/ops.py).
+        one_out = params[-2].shape[-1] == 1
+        if wants[-2]:
+            grads[-2] = batched_matvec_t(last, grad_out) if one_out else torch.bmm(last.transpose(1, 2), grad_out)
         grads[-1] = grad_out.sum(1, keepdim=True) if wants[-1] else None
-        grad_act = torch.bmm(grad_out, params[-2].transpose(1, 2))
+        grad_act = grad_out * params[-2].transpose(1, 2) if one_out else torch.bmm(grad_out, params[-2].transpose(1, 2))
         grad_x = None
         for i in reversed(range(ctx.num_hidden)):
             inp, weight, h, normed, mean, rstd, act, ln_w = layers[i]
