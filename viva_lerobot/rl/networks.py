@@ -79,18 +79,28 @@ class EnsembleLayerNorm(nn.Module):
 
 def _norm_relu(h, ln_w, ln_b):
     """LayerNorm with a per-member scale and offset, then ReLU (rlpd.md: LayerNorm before the
-    activation). Also returns what the backward needs."""
+    activation). Also returns the row statistics the backward needs."""
     normed, mean, rstd = torch.native_layer_norm(h, h.shape[-1:], None, None, LAYER_NORM_EPS)
-    return torch.addcmul(ln_b, normed, ln_w).relu_(), normed, mean, rstd
+    return torch.addcmul(ln_b, normed, ln_w).relu_(), mean, rstd
 
 
-def _norm_relu_backward(grad_act, act, h, normed, mean, rstd, ln_w):
-    """Gradients of `_norm_relu` (and of the Linear bias before it): d h, d b, d ln_w, d ln_b."""
+def _norm_relu_backward(grad_act, act, h, mean, rstd, ln_w, ln_b):
+    """Gradients of `_norm_relu` (and of the Linear bias before it): d h, d b, d ln_w, d ln_b.
+
+    LayerNorm's backward runs once per member with that member's scale and offset, writing into
+    slices of one (E, B, H) gradient: ATen's kernel then yields d h, d ln_w and d ln_b in its own
+    passes, where the ensemble-wide form (scale the gradient, two products and sums, a weightless
+    backward) took 5.8 ms against 3.4 ms for (10, 256, 256) on an AMD EPYC, 1 thread; the SAC-RLPD
+    update has 63 of them (`benchmarks/rl_updates.py`)."""
     grad_z = torch.ops.aten.threshold_backward(grad_act, act, 0)
-    grad_ln_b = grad_z.sum(1, keepdim=True)
-    grad_ln_w = (grad_z * normed).sum(1, keepdim=True)
-    grad_h = torch.ops.aten.native_layer_norm_backward(
-        grad_z * ln_w, h, h.shape[-1:], mean, rstd, None, None, [True, False, False])[0]
+    members, features = h.shape[0], h.shape[-1]
+    grad_h = torch.empty_like(h)
+    grad_ln_w = torch.empty(members, 1, features, dtype=ln_w.dtype, device=h.device)
+    grad_ln_b = torch.empty(members, 1, features, dtype=ln_b.dtype, device=h.device)
+    for e in range(members):
+        torch.ops.aten.native_layer_norm_backward.out(
+            grad_z[e], h[e], [features], mean[e], rstd[e], ln_w[e, 0], ln_b[e, 0], [True, True, True],
+            out0=grad_h[e], out1=grad_ln_w[e, 0], out2=grad_ln_b[e, 0])
     return grad_h, grad_h.sum(1, keepdim=True), grad_ln_w, grad_ln_b
 
 
@@ -109,9 +119,9 @@ def _ensemble_forward(x, params, hidden_dtype, save: bool = False):
         inp = act.to(dtype)
         inp = inp if inp.dim() == 3 else inp.expand(weight.shape[0], *inp.shape)
         h = torch.baddbmm(bias, inp, weight)
-        act, normed, mean, rstd = _norm_relu(h, ln_w, ln_b)
+        act, mean, rstd = _norm_relu(h, ln_w, ln_b)
         if save:
-            saved.append((inp, weight, h, normed, mean, rstd, act, ln_w))
+            saved.append((inp, weight, h, mean, rstd, act, ln_w, ln_b))
     last = act.to(full)
     if params[-2].shape[-1] == 1:  # a Q output: one matrix-vector product per member (viva_lerobot/ops.py)
         out = batched_matvec(last, params[-2]) + params[-1]
@@ -154,9 +164,9 @@ class _FusedEnsembleMLP(torch.autograd.Function):
         grad_act = grad_out * params[-2].transpose(1, 2) if one_out else torch.bmm(grad_out, params[-2].transpose(1, 2))
         grad_x = None
         for i in reversed(range(ctx.num_hidden)):
-            inp, weight, h, normed, mean, rstd, act, ln_w = layers[i]
+            inp, weight, h, mean, rstd, act, ln_w, ln_b = layers[i]
             grad_h, grad_b, grad_ln_w, grad_ln_b = _norm_relu_backward(
-                grad_act.to(act.dtype), act, h, normed, mean, rstd, ln_w)
+                grad_act.to(act.dtype), act, h, mean, rstd, ln_w, ln_b)
             grads[4 * i + 1: 4 * i + 4] = (grad_b.to(full), grad_ln_w.to(full), grad_ln_b.to(full))
             if wants[4 * i]:
                 grads[4 * i] = torch.bmm(inp.transpose(1, 2), grad_h).to(full)
