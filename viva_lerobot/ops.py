@@ -23,3 +23,21 @@ def batched_matvec_t(x: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
     """x^T @ v per member: (K, B, n), (K, B, 1) -> (K, n, 1) (the weight gradient of `batched_matvec`)."""
     return torch.stack([torch.mv(rows.t(), col) for rows, col in zip(x.unbind(0), v.squeeze(-1).unbind(0))]
                        ).unsqueeze(-1)
+
+
+def member_layer_norm_backward(grad: torch.Tensor, x: torch.Tensor, mean: torch.Tensor, rstd: torch.Tensor,
+                               weight: torch.Tensor, bias: torch.Tensor
+                               ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """The gradients (d x, d weight, d bias) of a LayerNorm over the last dim of (K, B, F) with a scale and
+    offset per member ((K, 1, F) each), from the forward's row statistics: one ATen kernel per member
+    writing into slices of one output. Against the ensemble-wide form (scale the gradient, two products
+    and sums, a weightless backward): 3.4 against 5.8 ms for (10, 256, 256) on an AMD EPYC, 1 thread.
+    (Per member in the forward too measured no faster, and ICVF's autograd LayerNorm with this backward
+    gained 1-5% at one thread and lost 5% at two, so only the SAC-RLPD critics use it.)"""
+    features = x.shape[-1]
+    grad_x, grad_w, grad_b = torch.empty_like(x), torch.empty_like(weight), torch.empty_like(bias)
+    for k in range(x.shape[0]):
+        torch.ops.aten.native_layer_norm_backward.out(
+            grad[k], x[k], [features], mean[k], rstd[k], weight[k, 0], bias[k, 0], [True, True, True],
+            out0=grad_x[k], out1=grad_w[k, 0], out2=grad_b[k, 0])
+    return grad_x, grad_w, grad_b

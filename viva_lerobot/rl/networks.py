@@ -20,7 +20,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from viva_lerobot.ops import batched_matvec, batched_matvec_t
+from viva_lerobot.ops import batched_matvec, batched_matvec_t, member_layer_norm_backward
 
 LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0  # rlpd.md: the actor's log-std is clipped to [-20, 2]
 LAYER_NORM_EPS = 1e-6  # flax's LayerNorm default, as in the reference code
@@ -86,21 +86,9 @@ def _norm_relu(h, ln_w, ln_b):
 
 def _norm_relu_backward(grad_act, act, h, mean, rstd, ln_w, ln_b):
     """Gradients of `_norm_relu` (and of the Linear bias before it): d h, d b, d ln_w, d ln_b.
-
-    LayerNorm's backward runs once per member with that member's scale and offset, writing into
-    slices of one (E, B, H) gradient: ATen's kernel then yields d h, d ln_w and d ln_b in its own
-    passes, where the ensemble-wide form (scale the gradient, two products and sums, a weightless
-    backward) took 5.8 ms against 3.4 ms for (10, 256, 256) on an AMD EPYC, 1 thread; the SAC-RLPD
-    update has 63 of them (`benchmarks/rl_updates.py`)."""
+    LayerNorm's backward runs once per member with its own scale and offset (viva_lerobot/ops.py)."""
     grad_z = torch.ops.aten.threshold_backward(grad_act, act, 0)
-    members, features = h.shape[0], h.shape[-1]
-    grad_h = torch.empty_like(h)
-    grad_ln_w = torch.empty(members, 1, features, dtype=ln_w.dtype, device=h.device)
-    grad_ln_b = torch.empty(members, 1, features, dtype=ln_b.dtype, device=h.device)
-    for e in range(members):
-        torch.ops.aten.native_layer_norm_backward.out(
-            grad_z[e], h[e], [features], mean[e], rstd[e], ln_w[e, 0], ln_b[e, 0], [True, True, True],
-            out0=grad_h[e], out1=grad_ln_w[e, 0], out2=grad_ln_b[e, 0])
+    grad_h, grad_ln_w, grad_ln_b = member_layer_norm_backward(grad_z, h, mean, rstd, ln_w, ln_b)
     return grad_h, grad_h.sum(1, keepdim=True), grad_ln_w, grad_ln_b
 
 
