@@ -20,8 +20,10 @@ the fraction is against the step's own precision. The line carries the CPU's nam
     python benchmarks/icvf_throughput.py --only state --num_workers 1 --threads 1
     python benchmarks/icvf_throughput.py --threads 1 --seconds 4 --roofline_rounds 3 --roofline_seconds 1
 
-Reference: the ICVF JAX reference code does 38-43 steps/s on this 2-core machine for the state
-setting (monolithic (512, 512, 512), 2 heads, batch 256, state dim 29).
+The reference code (icvf_release, JAX) is measured outside this project, in its own environment, on the
+same machine and hour (README, "How close to the machine's limit"): on an AMD EPYC (AVX2, 2026-12-17)
+6.81 and 5.00 state steps/s at one thread against this project's 6.78 and 6.71; earlier on an AMX Xeon
+38-43 at two threads. Those are figures of other runs, so the JSON line does not carry them.
 """
 
 from __future__ import annotations
@@ -53,7 +55,6 @@ from viva_lerobot.icvf.trainer import (
 )
 
 RECIPES = Path(__file__).resolve().parents[1] / "recipes"
-JAX_REFERENCE_STATE_STEPS_PER_S = (38, 43)
 
 
 def state_setting(num_frames: int) -> tuple[TrainConfig, ArrayIndex]:
@@ -176,7 +177,6 @@ def main() -> None:
         result[f"{name}_roofline"] = r["roofline"]
     fractions = [v for k, v in result.items() if k.endswith("_pipeline_fraction")]
     result["pipeline_fraction"] = max(fractions) if fractions else None
-    result["jax_reference_state_steps_per_s"] = list(JAX_REFERENCE_STATE_STEPS_PER_S)
     result["load_avg_1min_end"] = round(os.getloadavg()[0], 2)
     print(json.dumps(result))
 
