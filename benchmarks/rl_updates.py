@@ -24,6 +24,7 @@ shapes. Products in float32, and in bf16 where `precision auto` picks bf16; the 
 CPU's name and flags.
 
     python benchmarks/rl_updates.py --threads 1 --rounds 3 --roofline_rounds 3
+    python benchmarks/rl_updates.py --device cuda   # the default where a GPU is present (bf16 where native)
 
 The implementations are timed in alternating rounds (a few updates of each, repeated), so a
 shared machine's changing load falls on all of them alike.
@@ -71,11 +72,11 @@ def random_batch(n: int, generator: torch.Generator) -> dict[str, torch.Tensor]:
     }
 
 
-def make_viva(batches: list[dict], bf16: bool):
+def make_viva(batches: list[dict], bf16: bool, device: str = "cpu"):
     """This project's agent and a no-argument callable doing one update of it on the next batch."""
     cfg = SACRLPDConfig.antmaze(num_critics=NUM_CRITICS, utd_ratio=UTD, hidden_dims=HIDDEN, batch_size=BATCH,
                                 critic_subset=SUBSET, backup_entropy=False, precision="bf16" if bf16 else "no")
-    agent = SACRLPD(STATE_DIM, ACTION_DIM, cfg)
+    agent = SACRLPD(STATE_DIM, ACTION_DIM, cfg, device=device)
     stream = cycle(batches)
     return agent, lambda: agent.update(next(stream))
 
@@ -89,7 +90,7 @@ def roofline(agent, step, rounds: int, seconds: float) -> dict:
                                  rounds=rounds, seconds_per_round=seconds, warmup=1)
 
 
-def make_lerobot_sac():
+def make_lerobot_sac(device: str = "cpu"):
     from lerobot.configs.types import FeatureType, PolicyFeature
     from lerobot.policies.gaussian_actor.configuration_gaussian_actor import (
         ActorNetworkConfig,
@@ -104,7 +105,7 @@ def make_lerobot_sac():
     policy_cfg = GaussianActorConfig(
         input_features={OBS_STATE: PolicyFeature(type=FeatureType.STATE, shape=(STATE_DIM,))},
         output_features={ACTION: PolicyFeature(type=FeatureType.ACTION, shape=(ACTION_DIM,))},
-        device="cpu",
+        device=device,
         latent_dim=STATE_DIM,  # its state encoder's width: the critics see [29 + 8] as in RLPD
         actor_network_kwargs=ActorNetworkConfig(hidden_dims=list(HIDDEN)),
     )
@@ -119,14 +120,14 @@ def make_lerobot_sac():
         critic_target_update_weight=0.005,
         temperature_init=1.0,
     )
-    algo = SACAlgorithm(GaussianActorPolicy(policy_cfg), algo_cfg)
+    algo = SACAlgorithm(GaussianActorPolicy(policy_cfg).to(device), algo_cfg)
     algo.make_optimizers_and_scheduler()
     return algo, OBS_STATE, ACTION
 
 
-def make_lerobot(batches: list[dict]):
+def make_lerobot(batches: list[dict], device: str = "cpu"):
     """The same for lerobot's SAC, which pulls utd_ratio batches of 256 from an iterator."""
-    algo, obs_key, action_key = make_lerobot_sac()
+    algo, obs_key, action_key = make_lerobot_sac(device)
     slices = [
         {
             "state": {obs_key: b["observations"][i * BATCH:(i + 1) * BATCH]},
@@ -141,23 +142,28 @@ def make_lerobot(batches: list[dict]):
     return lambda: algo.update(stream)
 
 
-def interleaved_rates(steps: dict, per_round: dict, rounds: int, warmup: int) -> dict[str, float]:
+def interleaved_rates(steps: dict, per_round: dict, rounds: int, warmup: int, device: str = "cpu"
+                      ) -> dict[str, float]:
     """Updates per second of each callable, timed in alternating rounds so that every
-    implementation sees the same share of a shared machine's load."""
+    implementation sees the same share of a shared machine's load (on a GPU, each round ends with a
+    synchronisation, so queued work is counted)."""
+    sync = torch.cuda.synchronize if torch.device(device).type == "cuda" else (lambda: None)
     for name, step in steps.items():
         for _ in range(warmup):
             step()
+    sync()
     spent = dict.fromkeys(steps, 0.0)
     for _ in range(rounds):
         for name, step in steps.items():
             start = time.perf_counter()
             for _ in range(per_round[name]):
                 step()
+            sync()
             spent[name] += time.perf_counter() - start
     return {name: rounds * per_round[name] / spent[name] for name in steps}
 
 
-def make_lerobot_pixels(size: int, batches: list[dict]):
+def make_lerobot_pixels(size: int, batches: list[dict], device: str = "cpu"):
     """lerobot's SACAlgorithm on the same images, at the closest settings it offers: its default conv
     encoder (4 layers of 32 channels, kernels 7-5-3-3, stride 2: it has no per-layer widths), TRAINED
     (freeze_vision_encoder=False, as DrQ trains its trunk), shared by actor and critics, latent 50;
@@ -177,7 +183,7 @@ def make_lerobot_pixels(size: int, batches: list[dict]):
     policy_cfg = GaussianActorConfig(
         input_features={OBS_IMAGE: PolicyFeature(type=FeatureType.VISUAL, shape=(3, size, size))},
         output_features={ACTION: PolicyFeature(type=FeatureType.ACTION, shape=(ACTION_DIM,))},
-        device="cpu", latent_dim=50, freeze_vision_encoder=False,
+        device=device, latent_dim=50, freeze_vision_encoder=False,
         actor_network_kwargs=ActorNetworkConfig(hidden_dims=[256, 256]),
     )
     algo_cfg = SACAlgorithmConfig(
@@ -185,7 +191,7 @@ def make_lerobot_pixels(size: int, batches: list[dict]):
         critic_network_kwargs=CriticNetworkConfig(hidden_dims=[256, 256]), discount=0.99,
         critic_target_update_weight=0.005, temperature_init=0.1,
     )
-    algo = SACAlgorithm(GaussianActorPolicy(policy_cfg), algo_cfg)
+    algo = SACAlgorithm(GaussianActorPolicy(policy_cfg).to(device), algo_cfg)
     algo.make_optimizers_and_scheduler()
     chw = lambda x: x.permute(0, 3, 1, 2).float().div(255)  # noqa: E731
     converted = [{"state": {OBS_IMAGE: chw(b["observations"])}, ACTION: b["actions"], "reward": b["rewards"],
@@ -195,19 +201,20 @@ def make_lerobot_pixels(size: int, batches: list[dict]):
 
 
 def pixel_rate(size: int, rounds: int, per_round: int, warmup: int, roofline_rounds: int,
-               roofline_seconds: float) -> dict:
+               roofline_seconds: float, device: str = "cpu") -> dict:
     cfg = SACRLPDConfig.pixels_cog(precision="no")
-    agent = SACRLPD((size, size, 3), ACTION_DIM, cfg)
+    agent = SACRLPD((size, size, 3), ACTION_DIM, cfg, device=device)
     gen = torch.Generator().manual_seed(0)
     n = cfg.batch_size * cfg.utd_ratio
     image = lambda: torch.randint(0, 256, (n, size, size, 3), dtype=torch.uint8, generator=gen)
     batches = [{"observations": image(), "actions": torch.rand(n, ACTION_DIM, generator=gen) * 2 - 1,
                 "rewards": torch.zeros(n), "next_observations": image(), "masks": torch.ones(n)} for _ in range(2)]
+    batches = [{k: v.to(device) for k, v in b.items()} for b in batches]
     stream = cycle(batches)
     step = lambda: agent.update(next(stream))
-    lerobot = make_lerobot_pixels(size, batches)
+    lerobot = make_lerobot_pixels(size, batches, device)
     rate = interleaved_rates({"pixels": step, "lerobot": lerobot}, {"pixels": per_round, "lerobot": per_round},
-                             rounds, warmup)
+                             rounds, warmup, device)
     figures = roofline(agent, step, roofline_rounds, roofline_seconds)
     return {"viva_pixel_updates_per_s": round(rate["pixels"], 3),
             "lerobot_pixel_updates_per_s": round(rate["lerobot"], 3),
@@ -230,28 +237,31 @@ def main() -> None:
     parser.add_argument("--pixels", type=int, default=0, help="image side: time the pixel agent alone (0: off)")
     parser.add_argument("--roofline_rounds", type=int, default=5, help="alternating rounds of update and products")
     parser.add_argument("--roofline_seconds", type=float, default=1.0, help="seconds per round and callable")
+    parser.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu",
+                        help="where both agents and the batches live (default: the GPU when there is one)")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
+    device = args.device
     if args.pixels:
         load_start = round(os.getloadavg()[0], 2)
         result = pixel_rate(args.pixels, args.rounds, max(1, args.viva_per_round // 4), args.warmup,
-                            args.roofline_rounds, args.roofline_seconds)
-        result |= {**perf.cpu_report(), "threads": args.threads, "load_avg_1min_start": load_start}
+                            args.roofline_rounds, args.roofline_seconds, device)
+        result |= {**perf.cpu_report(), "device": device, "threads": args.threads, "load_avg_1min_start": load_start}
         print(json.dumps(result))
         return
 
     gen = torch.Generator().manual_seed(0)
-    batches = [random_batch(BATCH * UTD, gen) for _ in range(4)]
+    batches = [{k: v.to(device) for k, v in random_batch(BATCH * UTD, gen).items()} for _ in range(4)]
     from viva_lerobot.precision import resolve
 
     load_start = round(os.getloadavg()[0], 2)
-    agents = {"viva": make_viva(batches, bf16=False)}
-    auto = resolve("auto", "cpu")
+    agents = {"viva": make_viva(batches, bf16=False, device=device)}
+    auto = resolve("auto", device)
     if args.bf16 == "force" or (args.bf16 == "auto" and auto.is_bf16):
-        agents["viva_bf16"] = make_viva(batches, bf16=True)
-    steps = {"lerobot": make_lerobot(batches), **{name: step for name, (_, step) in agents.items()}}
+        agents["viva_bf16"] = make_viva(batches, bf16=True, device=device)
+    steps = {"lerobot": make_lerobot(batches, device), **{name: step for name, (_, step) in agents.items()}}
     per_round = {name: args.lerobot_per_round if name == "lerobot" else args.viva_per_round for name in steps}
-    rates = interleaved_rates(steps, per_round, args.rounds, args.warmup)
+    rates = interleaved_rates(steps, per_round, args.rounds, args.warmup, device)
 
     result = {"viva_updates_per_s": round(rates["viva"], 3), "lerobot_updates_per_s": round(rates["lerobot"], 3),
               "speedup": round(rates["viva"] / rates["lerobot"], 2)}
@@ -266,6 +276,7 @@ def main() -> None:
         figures = roofline(*agents["viva_bf16"], args.roofline_rounds, args.roofline_seconds)
         result |= {"roofline_fraction_bf16": figures["roofline_fraction"], "roofline_bf16": figures}
     result |= perf.cpu_report()
+    result["device"] = device
     result["load_avg_1min_start"] = load_start
     result["config"] = {
         "num_critics": NUM_CRITICS, "utd_ratio": UTD, "hidden_dims": list(HIDDEN), "batch_size": BATCH,
