@@ -156,10 +156,18 @@ def test_an_interrupted_sweep_stops_its_runs_and_starts_no_more(tmp_path, monkey
             time.sleep(0.05)
         os.kill(os.getpid(), signal.SIGINT)
 
+    # What Ctrl-C does in a Python started from a terminal: KeyboardInterrupt in the main thread. A pytest
+    # started as a background job of a non-interactive shell (`(bash -c "make test" &)`) inherits SIGINT
+    # ignored, and Python then leaves it ignored: the suite failed so once (the sweep ran its 120 s sleepers
+    # to the end). The test sets Python's handler for its own span.
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
     threading.Thread(target=interrupt, daemon=True).start()
     t0 = time.time()
-    with pytest.raises(KeyboardInterrupt):
-        sweep_mod.sweep(cfg)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            sweep_mod.sweep(cfg)
+    finally:
+        signal.signal(signal.SIGINT, previous)
     assert time.time() - t0 < 60  # not the 120 s of the runs
     time.sleep(1.0)
     assert len(pids) == 2 and sorted(p.name for p in started.iterdir()) == ["rlpd1", "sac1"]  # no third run
