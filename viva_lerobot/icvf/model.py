@@ -57,7 +57,6 @@ class EnsembleLinear(nn.Module):
         return torch.baddbmm(self.bias, x, self.weight)
 
 
-
 class EnsembleLayerNorm(nn.Module):
     """LayerNorm with its own scale and offset per head, (K, 1, features)."""
 
