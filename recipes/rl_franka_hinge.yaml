@@ -6,7 +6,10 @@
 # Departures for the CPU, from the method's table (rlpd.md) and written here so they are not missed:
 # - the POLICY reads the env's 59-dim state, not pixels (the table's pixel agent, --env.policy_obs=image, learns at
 #   1.9 updates/s at 48 px here: benchmarks/rl_updates.py --pixels 48); the VALUE still reads images;
-# - 6,000 env steps, training from step 1,000 (the table: 5,000), evaluation every 500 steps (5 episodes).
+# - 6,000 env steps, training from step 1,000 (the table: 5,000).
+# Evaluation: the table's two points, halfway (3,000) and final (6,000), with the method's 10 episodes; curve
+# points every 1,000 steps from 1,500 on (2,000, 4,000, 5,000) with 3 episodes: 29 episodes a run (was 60:
+# 5 every 500 steps from the untrained policy on, benchmarks/rl_run_cost.py).
 # Everything else is the table's: Q ensemble 2, UTD 1, (256, 256), batch 256, init temperature 0.1,
 # backup entropy on, offline ratio 0.5, discount 0.99, tau 0.005, lr 3e-4.
 # The goal image: the success frame of a noiseless expert rollout from a reset seed used by no dataset
@@ -37,6 +40,8 @@ agent:
   gamma: 0.99
 steps: 6000
 start_training: 1000
-eval_every: 500
-eval_episodes: 5
+eval_every: 1000
+eval_episodes: 10  # halfway and final
+curve_episodes: 3  # the other curve points
+eval_from: 1500
 checkpoint_every: 2000

@@ -40,6 +40,10 @@ agent:
   precision: auto  # bf16 hidden layers only where the CPU/GPU has bf16 (1.2-1.5x on an AMX Xeon), float32 elsewhere
 steps: 8000
 start_training: 1000
+# Evaluation: the table's points, halfway (4,000) and final (8,000), with 10 episodes; a curve point every 500
+# steps from 1,000 on with 3 episodes (62 episodes a run; was 160: 10 every 500 steps from step 500 on).
 eval_every: 500
-eval_episodes: 10
+eval_episodes: 10  # halfway and final
+curve_episodes: 3  # the other curve points
+eval_from: 1000
 checkpoint_every: 2000

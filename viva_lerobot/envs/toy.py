@@ -27,13 +27,34 @@ class PixelReach(gym.Env):
         })
         self.action_space = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
         self.pos = np.zeros(2, np.float32)
+        self._render_images = True
 
-    def _obs(self) -> dict:
+    @property
+    def render_images(self) -> bool:
+        """False: observations (and the observation space) without "image", as in every toolkit env."""
+        return self._render_images
+
+    @render_images.setter
+    def render_images(self, on: bool) -> None:
+        self._render_images = bool(on)
+        spaces = dict(self.observation_space.spaces)
+        if on:
+            spaces["image"] = gym.spaces.Box(0, 255, (self.size, self.size, 3), np.uint8)
+        else:
+            spaces.pop("image", None)
+        self.observation_space = gym.spaces.Dict(spaces)
+
+    def _draw(self) -> np.ndarray:
         img = np.zeros((self.size, self.size, 3), np.uint8)
         r, c = ((1 - self.pos[1]) / 2 * (self.size - 1)).round(), ((self.pos[0] + 1) / 2 * (self.size - 1)).round()
         r, c = int(np.clip(r, 1, self.size - 2)), int(np.clip(c, 1, self.size - 2))
         img[r - 1:r + 2, c - 1:c + 2] = 255
-        return {"state": self.pos.copy(), "image": img}
+        return img
+
+    def _obs(self) -> dict:
+        if not self.render_images:
+            return {"state": self.pos.copy()}
+        return {"state": self.pos.copy(), "image": self._draw()}
 
     def reset(self, *, seed=None, options=None):
         super().reset(seed=seed)
@@ -46,4 +67,4 @@ class PixelReach(gym.Env):
         return self._obs(), float(success), success, False, {"success": success}
 
     def render(self):
-        return self._obs()["image"]
+        return self._draw()

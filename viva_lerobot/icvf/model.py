@@ -223,19 +223,37 @@ class ICVFValue(
         return v[:, :b], v[:, b:2 * b], v[:, 2 * b:]
 
     @torch.no_grad()
-    def value(self, s: torch.Tensor | np.ndarray, g: torch.Tensor | np.ndarray,
-              batch_size: int | None = None) -> torch.Tensor:
-        """V(s, g) = mean_k V_k(s, g, g), (B,), on the model's device; `batch_size` chunks big inputs."""
-        s, g = self._as_obs(s), self._as_obs(g)
-        if g.shape[0] == 1 and s.shape[0] > 1:  # one goal for every state
-            g = g.expand(s.shape[0], *g.shape[1:])
-        if s.shape != g.shape:
-            raise ValueError(f"value(s, g): s has shape {tuple(s.shape)} but g has {tuple(g.shape)}")
+    def goal_embedding(self, g: torch.Tensor | np.ndarray) -> torch.Tensor:
+        """e(g) of ONE goal, (1, E): encode a goal once per run and give it to `value(s, goal_embedding=...)`
+        at every step instead of encoding the goal again with every state."""
+        g = self._as_obs(g)
+        if g.shape[0] != 1:
+            raise ValueError(f"goal_embedding(g): one goal expected, got a batch of {g.shape[0]}")
+        return self.embed(g)
+
+    @torch.no_grad()
+    def value(self, s: torch.Tensor | np.ndarray, g: torch.Tensor | np.ndarray | None = None,
+              batch_size: int | None = None, goal_embedding: torch.Tensor | None = None) -> torch.Tensor:
+        """V(s, g) = mean_k V_k(s, g, g), (B,), on the model's device; `batch_size` chunks big inputs.
+        One goal for every state (g of one row, or its `goal_embedding`) is encoded once, not per state."""
+        s = self._as_obs(s)
+        if goal_embedding is None:
+            if g is None:
+                raise ValueError("value(s, g): give the goal g or its goal_embedding")
+            g = self._as_obs(g)
+            if g.shape[0] == 1 and s.shape[0] > 1:
+                goal_embedding = self.embed(g)
+            elif s.shape != g.shape:
+                raise ValueError(f"value(s, g): s has shape {tuple(s.shape)} but g has {tuple(g.shape)}")
         chunk = batch_size or s.shape[0]
         out = []
         for start in range(0, s.shape[0], chunk):
-            s_c, g_c = s[start:start + chunk], g[start:start + chunk]
-            e_s, e_g = self.embed(torch.cat([s_c, g_c])).split(s_c.shape[0])
+            s_c = s[start:start + chunk]
+            if goal_embedding is not None:
+                e_s = self.embed(s_c)
+                e_g = goal_embedding.expand(e_s.shape[0], -1)
+            else:  # a goal per state: both in one encoder pass
+                e_s, e_g = self.embed(torch.cat([s_c, g[start:start + chunk]])).split(s_c.shape[0])
             out.append(self.heads(e_s, e_g, e_g).mean(0))
         return torch.cat(out)
 

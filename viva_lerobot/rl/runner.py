@@ -68,8 +68,15 @@ class RLConfig:
     reward_shift: float = -1.0  # added to every reward of the batch at update time (rlpd.md, antmaze)
     steps: int = 20000  # env steps
     start_training: int = 1000  # env steps of random actions before the first update
+    # The evaluation schedule. The tables read two points, halfway (the last curve point at or before
+    # steps // 2: `halfway_step`) and final, always
+    # evaluated with `eval_episodes`; the curves also get a point every `eval_every` steps from `eval_from` on,
+    # with `curve_episodes` episodes (0: eval_episodes). Evaluation episodes are seeded 10_000 + step, so a
+    # point's first k episodes are the same whatever k is, and nothing here changes the training transitions.
     eval_every: int = 2000
     eval_episodes: int = 10
+    curve_episodes: int = 0
+    eval_from: int = 0  # no curve point before this env step (e.g. start_training: the untrained policy)
     # Mazes: the final agent is also evaluated from this many start cells spread over the maze (at least
     # 6 moves from the goal), 2 episodes each, beside the paper's single start (0: off).
     final_eval_starts: int = 0
@@ -83,6 +90,10 @@ class RLConfig:
     device: str = "cpu"
     torch_threads: int = 0  # 0: leave torch's default
     progress: bool = True
+    # benchmarks/rl_run_cost.py only: the costs before they were cut (every env renders at every step,
+    # the goal is encoded again with every state); the training transitions are the same either way.
+    legacy_costs: bool = False
+    keep_replay: bool = False  # also write the final replay buffer (replay.npz) beside agent_final.pt
 
 
 # ----------------------------------------------------------------------------- the frozen value
@@ -100,13 +111,30 @@ class FrozenValue:
         self.kind = obs_kind_of(self.key)
         self.shape = tuple(self.model.config.obs_shape)
         self.path = Path(path)
+        self._goal_cache: tuple[np.ndarray, torch.Tensor] | None = None
+        self.legacy_goal = False  # benchmarks/rl_run_cost.py: the cost before the goal was cached
 
     def values(self, obs: np.ndarray, goal: np.ndarray, batch_size: int = 4096) -> np.ndarray:
-        """V(o, g) of a batch (N, *shape), float32 (N,)."""
-        g = torch.as_tensor(np.asarray(goal))[None]
-        out = [self.model.value(torch.from_numpy(np.ascontiguousarray(obs[i:i + batch_size])), g).float().cpu().numpy()
-               for i in range(0, len(obs), batch_size)]
+        """V(o, g) of a batch (N, *shape), float32 (N,). The goal's encoding is kept between calls
+        (one goal a run: encoded once, not again with every state at every env step)."""
+        out = []
+        for i in range(0, len(obs), batch_size):
+            s = torch.from_numpy(np.ascontiguousarray(obs[i:i + batch_size]))
+            if self.legacy_goal:  # the goal expanded to the batch and encoded with every state (the old cost)
+                g = torch.as_tensor(np.asarray(goal))[None].expand(len(s), *np.shape(goal))
+                v = self.model.value(s, g)
+            else:
+                v = self.model.value(s, goal_embedding=self.goal_embedding(goal))
+            out.append(v.float().cpu().numpy())
         return np.concatenate(out).reshape(-1) if out else np.zeros(0, np.float32)
+
+    def goal_embedding(self, goal: np.ndarray) -> torch.Tensor:
+        """e(g), computed once per distinct goal and kept."""
+        goal = np.asarray(goal)
+        cached = self._goal_cache
+        if cached is None or cached[0].shape != goal.shape or not np.array_equal(cached[0], goal):
+            self._goal_cache = cached = (goal.copy(), self.model.goal_embedding(torch.as_tensor(goal)[None]))
+        return cached[1]
 
     @torch.no_grad()
     def features(self, obs: np.ndarray, batch_size: int = 1024) -> np.ndarray:
@@ -176,6 +204,32 @@ def run_episode(env, policy, seed: int, guide=None, guide_steps: int = 0) -> dic
 def evaluate(policy, env, episodes: int, seed: int, guide=None, guide_steps: int = 0) -> dict:
     runs = [run_episode(env, policy, seed + e, guide, guide_steps) for e in range(episodes)]
     return {k: float(np.mean([r[k] for r in runs])) for k in ("success", "return", "length")}
+
+
+def halfway_step(cfg: RLConfig) -> int:
+    """The env step of the tables' halfway point: the last multiple of eval_every at or before steps // 2
+    (what `halfway` reads); 0 when there is none (then the run has no halfway figure, as before)."""
+    return (cfg.steps // 2) // cfg.eval_every * cfg.eval_every
+
+
+def eval_episodes_at(cfg: RLConfig, step: int) -> int:
+    """How many evaluation episodes the schedule runs at env step `step` (0: no evaluation there):
+    `eval_episodes` at the tables' two points (halfway and final), `curve_episodes` at the other curve points."""
+    if step in (halfway_step(cfg), cfg.steps):
+        return cfg.eval_episodes
+    if step % cfg.eval_every == 0 and step >= cfg.eval_from:
+        return cfg.curve_episodes or cfg.eval_episodes
+    return 0
+
+
+def check_schedule(cfg: RLConfig) -> None:
+    """One-line errors for a budget or schedule that cannot run."""
+    for name in ("steps", "eval_every", "eval_episodes"):
+        if getattr(cfg, name) < 1:
+            raise VivaError(f"--{name} must be a positive integer, got {getattr(cfg, name)}")
+    for name in ("curve_episodes", "eval_from", "start_training"):
+        if getattr(cfg, name) < 0:
+            raise VivaError(f"--{name} must be 0 or more, got {getattr(cfg, name)}")
 
 
 def steps_to(history: list[dict], threshold: float = 0.8, key: str = "success") -> int | None:
@@ -283,8 +337,10 @@ class Setup:
         images_train = cfg.env.policy_obs == "image" or (self.value is not None and self.value.kind == "image")
         images_eval = cfg.env.policy_obs == "image" or cfg.method == "vptr"
         for e, wanted in ((self.env, images_train), (self.eval_env, images_eval)):
-            if not wanted and hasattr(e.unwrapped, "render_images"):
-                e.unwrapped.render_images = False
+            if hasattr(e.unwrapped, "render_images"):
+                e.unwrapped.render_images = wanted or cfg.legacy_costs
+        if self.value is not None:
+            self.value.legacy_goal = cfg.legacy_costs
         space = self.env.observation_space
         for kind in set(cfg.env.policy_keys()) | ({self.value.kind} if self.value else set()):
             if kind not in space.spaces:
@@ -392,6 +448,7 @@ def run(cfg: RLConfig) -> dict:
         return run_dreamer(cfg)
     if cfg.torch_threads:
         torch.set_num_threads(cfg.torch_threads)
+    check_schedule(cfg)
     out = Path(cfg.output_dir)
     if (out / "metrics.json").exists() and not cfg.resume:
         raise VivaError(f"{out}: a finished run is already there (choose another --output_dir)")
@@ -480,13 +537,16 @@ def run(cfg: RLConfig) -> dict:
             metrics = agent.update(batch, return_metrics=step % 1000 == 0) or metrics
             if step % TRIM_EVERY == 0:
                 release_free_memory()
-        if step % cfg.eval_every == 0 or step == cfg.steps:
-            ev = evaluate(learner, eval_env, cfg.eval_episodes, seed=10_000 + step)
-            ev.update(step=step, episodes=episodes, train_successes=train_successes,
+        n_eval = eval_episodes_at(cfg, step)
+        if n_eval:
+            ev = evaluate(learner, eval_env, n_eval, seed=10_000 + step)
+            ev.update(step=step, eval_episodes=n_eval, episodes=episodes, train_successes=train_successes,
                       wall_s=round(time.time() - start_time, 1),
                       steps_per_s=round((step - start_step) / max(time.time() - start_time, 1e-9), 2), **metrics)
-            if curriculum is not None:  # the curriculum follows the COMBINED policy; the table, the learner alone
-                combined = evaluate(learner, eval_env, cfg.eval_episodes, seed=30_000 + step,
+            if curriculum is not None and not cfg.jsrl.random:
+                # the curriculum follows the COMBINED policy; the table, the learner alone. The random-switching
+                # variant has no curriculum, so its combined policy is not evaluated.
+                combined = evaluate(learner, eval_env, n_eval, seed=30_000 + step,
                                     guide=lambda o: guide.act(su.policy_obs(o)), guide_steps=curriculum.h)
                 ev["jsrl_h"] = curriculum.h
                 ev["jsrl_combined_success"], ev["jsrl_combined_return"] = combined["success"], combined["return"]
@@ -511,6 +571,8 @@ def run(cfg: RLConfig) -> dict:
                                **({"final_multistart_success": multi["success"], "multistart": multi["cells"]}
                                   if multi else {}))
     torch.save(agent.state_dict(), out / "agent_final.pt")
+    if cfg.keep_replay:
+        np.savez(out / "replay.npz", **replay.state_arrays())
     shutil.rmtree(out / "checkpoint", ignore_errors=True)
     env.close()
     eval_env.close()

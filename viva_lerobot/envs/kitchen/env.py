@@ -87,13 +87,22 @@ class KitchenCabinetEnv(gym.Env):
         self.model, self.data = self.kitchen.model, self.kitchen.data
         self.renderer = KitchenRenderer(self.model, image_size, camera=camera) if image_size else None
         self.render_mode = render_mode
-        self.render_images = True  # False: observations without "image" (a rollout to be replayed)
-        spaces = {"state": gym.spaces.Box(-np.inf, np.inf, (STATE_DIM,), np.float32)}
-        if image_size:
-            spaces["image"] = gym.spaces.Box(0, 255, (image_size, image_size, 3), np.uint8)
-        self.observation_space = gym.spaces.Dict(spaces)
+        self.render_images = True  # False: observations without "image" (a rollout to be replayed, the RL runner)
         self.action_space = gym.spaces.Box(-1.0, 1.0, (ACTION_DIM,), np.float32)
         self._t = 0
+
+    @property
+    def render_images(self) -> bool:
+        """False: observations (and the observation space) without "image", as in every toolkit env."""
+        return self._render_images
+
+    @render_images.setter
+    def render_images(self, on: bool) -> None:
+        self._render_images = bool(on)
+        spaces = {"state": gym.spaces.Box(-np.inf, np.inf, (STATE_DIM,), np.float32)}
+        if self.image_size and self._render_images:
+            spaces["image"] = gym.spaces.Box(0, 255, (self.image_size, self.image_size, 3), np.uint8)
+        self.observation_space = gym.spaces.Dict(spaces)
 
     # --- the task ---------------------------------------------------------------------------
     def error(self) -> float:

@@ -134,6 +134,18 @@ class Widow250Env(gym.Env):
         self.layout: dict = {}
         self.is_gripper_open = True
         self.ee_pos_init: np.ndarray | None = None
+        self._render_images = True
+
+    @property
+    def render_images(self) -> bool:
+        """False: observations (and the observation space) without "image". The camera is the costliest part
+        of a step; the RL runner turns it off where neither the agent nor the value reads images."""
+        return self._render_images
+
+    @render_images.setter
+    def render_images(self, on: bool) -> None:
+        self._render_images = bool(on)
+        self.observation_space = gym.spaces.Dict(self._observation_spaces())
 
     # --- spaces ---
     def _observation_spaces(self) -> dict:
@@ -146,6 +158,8 @@ class Widow250Env(gym.Env):
             "object_position": vec(3),
             "object_orientation": vec(4),
         }
+        if not getattr(self, "_render_images", True):
+            del spaces["image"]
         if self.task.scene == "pick_place":
             spaces["container_position"] = vec(3)
         else:
@@ -313,11 +327,12 @@ class Widow250Env(gym.Env):
         fingers = S.joint_positions(p, self.robot, self.joints[-2:])
         obj_pos, obj_quat = S.base_pose(p, self.object)
         obs = {
-            "image": S.render(p, self.image_size, self.image_size, self._view, self._projection),
             "state": np.concatenate((ee_pos, ee_quat, fingers, [float(self.is_gripper_open)])),
             "object_position": obj_pos,
             "object_orientation": obj_quat,
         }
+        if self.render_images:
+            obs["image"] = S.render(p, self.image_size, self.image_size, self._view, self._projection)
         if self.task.scene == "pick_place":
             obs["container_position"] = self.container_position.copy()
         else:

@@ -1,0 +1,172 @@
+"""What a whole RL run costs, cut without changing what it learns (benchmarks/rl_run_cost.py measures it):
+
+- every env has the `render_images` switch, and a run whose policy and value read no image never calls
+  the renderer (RoboVerse's pybullet camera, counted at the real function);
+- the evaluation schedule: the tables' two points (halfway, final) with `eval_episodes`, curve points
+  with `curve_episodes` from `eval_from` on;
+- the frozen value's goal is encoded once, and V is the same as encoding it with every state;
+- the same seed gives the same training transitions and the same agent whether the old costs
+  (`legacy_costs`: render everything, encode the goal per state) and the old schedule are on or not.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from test_rl_visual import reach_prior  # noqa: F401  (a fixture: expert PixelReach rollouts as a LeRobot dataset)
+
+from viva_lerobot.rl.runner import RLConfig, eval_episodes_at, run
+
+
+@pytest.fixture
+def count_roboverse_renders(monkeypatch):
+    """Counts calls of the RoboVerse port's real camera function (it still renders)."""
+    from viva_lerobot.envs.roboverse import scene
+
+    calls = {"n": 0}
+    real = scene.render
+
+    def counted(*a, **k):
+        calls["n"] += 1
+        return real(*a, **k)
+
+    monkeypatch.setattr(scene, "render", counted)
+    return calls
+
+
+def test_roboverse_env_renders_only_when_asked(count_roboverse_renders):
+    from viva_lerobot.envs.roboverse import Widow250Env
+
+    env = Widow250Env("pick_tray")
+    obs, _ = env.reset(seed=0)
+    assert obs["image"].shape == (48, 48, 3) and count_roboverse_renders["n"] == 1
+    env.render_images = False
+    obs, *_ = env.step(np.zeros(8, np.float32))
+    assert "image" not in obs and count_roboverse_renders["n"] == 1
+    assert obs["state"].shape == (10,) and obs["object_position"].shape == (3,)
+    env.render_images = True
+    obs, *_ = env.step(np.zeros(8, np.float32))
+    assert obs["image"].shape == (48, 48, 3) and count_roboverse_renders["n"] == 2
+    env.close()
+
+
+def test_a_state_run_on_roboverse_never_renders(tmp_path, count_roboverse_renders):
+    from viva_lerobot.rl.agent import SACRLPDConfig
+    from viva_lerobot.rl.envs import RoboverseEnvConfig
+
+    cfg = RLConfig(method="sac", env=RoboverseEnvConfig(episode_length=10), steps=40, start_training=20,
+                   eval_every=20, eval_episodes=1, output_dir=tmp_path / "sac", progress=False, reward_shift=0.0,
+                   agent=SACRLPDConfig(num_critics=2, critic_subset=2, hidden_dims=(32, 32), batch_size=16,
+                                       precision="no"))
+    result = run(cfg)
+    assert len(result["history"]) == 2  # halfway and final: the schedule ran its evaluations
+    assert count_roboverse_renders["n"] == 0
+    cfg.output_dir, cfg.legacy_costs = tmp_path / "sac_legacy", True  # the old cost: a frame at every step
+    run(cfg)
+    assert count_roboverse_renders["n"] >= 40 + 2 * 10
+
+
+def test_the_evaluation_schedule():
+    cfg = RLConfig(steps=6000, eval_every=1000, eval_episodes=10, curve_episodes=3, eval_from=1500)
+    points = {s: eval_episodes_at(cfg, s) for s in range(1, cfg.steps + 1) if eval_episodes_at(cfg, s)}
+    assert points == {2000: 3, 3000: 10, 4000: 3, 5000: 3, 6000: 10}
+    old = RLConfig(steps=6000, eval_every=500, eval_episodes=5)  # the defaults keep the old rule
+    assert [s for s in range(1, 6001) if eval_episodes_at(old, s)] == list(range(500, 6001, 500))
+    assert all(eval_episodes_at(old, s) == 5 for s in range(500, 6001, 500))
+
+
+def test_the_goal_is_encoded_once_and_gives_the_same_values(tmp_path):
+    from viva_lerobot.icvf.config import D4PGEncoderConfig, MLPEncoderConfig, MonolithicConfig
+    from viva_lerobot.icvf.model import ICVFValue
+    from viva_lerobot.rl.runner import FrozenValue
+
+    for encoder in ("mlp", "d4pg"):
+        if encoder == "mlp":
+            cfg = MonolithicConfig(encoder=MLPEncoderConfig(hidden_dims=[32, 32]), hidden_dims=[32, 32],
+                                   obs_shape=[7], obs_key="observation.state")
+        else:
+            cfg = MonolithicConfig(encoder=D4PGEncoderConfig(channels=[8, 8], latent_dim=16), hidden_dims=[32, 32],
+                                   obs_shape=[16, 16, 3], obs_key="observation.image")
+        torch.manual_seed(0)
+        model = ICVFValue(cfg)
+        model.save_pretrained(tmp_path / encoder)
+        fv = FrozenValue(tmp_path / encoder)
+        rng = np.random.default_rng(0)
+        if encoder == "mlp":
+            obs, goal = rng.normal(size=(33, 7)).astype(np.float32), rng.normal(size=7).astype(np.float32)
+        else:
+            obs, goal = (rng.integers(0, 256, (33, 16, 16, 3), dtype=np.uint8),
+                         rng.integers(0, 256, (16, 16, 3), dtype=np.uint8))
+        calls = {"n": 0}
+        real_embed = fv.model.embed
+
+        def counted(x, real_embed=real_embed):
+            calls["n"] += len(x)
+            return real_embed(x)
+
+        fv.model.embed = counted
+        v_once = np.concatenate([fv.values(obs[i:i + 1], goal) for i in range(len(obs))])
+        assert calls["n"] == len(obs) + 1  # every state once, the goal once for all 33 calls
+        fv.legacy_goal, calls["n"] = True, 0
+        v_each = np.concatenate([fv.values(obs[i:i + 1], goal) for i in range(len(obs))])
+        assert calls["n"] == 2 * len(obs)
+        np.testing.assert_allclose(v_once, v_each, rtol=1e-5, atol=1e-5)
+        fv.legacy_goal = False
+        np.testing.assert_allclose(fv.values(obs, goal), v_each, rtol=1e-5, atol=1e-5)  # a batch, one goal
+        # Another goal replaces the kept one.
+        np.testing.assert_allclose(fv.values(obs, goal[::-1].copy()),
+                                   model.value(torch.as_tensor(obs), torch.as_tensor(goal[::-1].copy())[None]).numpy(),
+                                   rtol=1e-5, atol=1e-5)
+
+
+def test_the_cost_changes_leave_the_training_transitions_and_updates_unchanged(tmp_path, reach_prior):
+    """viva on PixelReach with a state value and the goal from a held-out dataset: the old costs (images rendered
+    where nothing reads them, the goal encoded with every state) and the old evaluation schedule against the
+    new ones, same seed: the same replay buffer and the same agent, bit for bit. (A state value's encoder gives
+    bit-equal e(s) whether the goal is in its batch or not; a conv encoder's oneDNN kernels differ by ~1e-6
+    between batch sizes, so an image value's V agrees to 1e-5, tested above, and training then drifts by as much.)"""
+    from test_rl_visual import _cfg
+
+    from viva_lerobot.rl.prior import GoalConfig
+    from viva_lerobot.scripts.train import main as train
+
+    train([f"--dataset.root={reach_prior}", f"--output_dir={tmp_path / 'value'}", "--dataset.obs_key=observation.state",
+           "--model.type=monolithic", "--model.hidden_dims=[32,32]", "--steps=20", "--log_every=10", "--optimizer.batch_size=32", "--tracker=none",
+           "--num_workers=0", "--mixed_precision=no", f"--dataset.cache_dir={tmp_path / 'cache'}"])
+    value_dir = tmp_path / "value" / "final"
+    import shutil
+
+    held_out = tmp_path / "held_out"
+    shutil.copytree(reach_prior, held_out)
+    state = _cfg(tmp_path, "x").env
+    state.policy_obs = "state"
+    common = dict(method="viva", env=state, dataset_root=reach_prior, value_dir=value_dir, steps=300, start_training=100,
+                  beta=0.1, goal=GoalConfig(dataset=held_out, episode=0, frame=-1), keep_replay=True)
+    old = run(_cfg(tmp_path, "old", legacy_costs=True, eval_every=50, eval_episodes=4, **common))
+    new = run(_cfg(tmp_path, "new", eval_every=50, eval_episodes=4, curve_episodes=1, eval_from=200, **common))
+    assert [h["step"] for h in old["history"]] == list(range(50, 301, 50))
+    assert [(h["step"], h["eval_episodes"]) for h in new["history"]] == [(150, 4), (200, 1), (250, 1), (300, 4)]
+    # The tables' points are the same evaluations.
+    assert old["halfway_success"] == new["halfway_success"] and old["final_success"] == new["final_success"]
+    with np.load(tmp_path / "old" / "replay.npz") as a, np.load(tmp_path / "new" / "replay.npz") as b:
+        assert sorted(a.files) == sorted(b.files) and int(a["size"]) == 300
+        for k in a.files:
+            np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+    sa = torch.load(tmp_path / "old" / "agent_final.pt", weights_only=True)
+    sb = torch.load(tmp_path / "new" / "agent_final.pt", weights_only=True)
+    flat_a, flat_b = _tensors(sa), _tensors(sb)
+    assert flat_a.keys() == flat_b.keys() and flat_a
+    for k in flat_a:
+        assert torch.equal(flat_a[k], flat_b[k]), k
+
+
+def _tensors(d, prefix=""):
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out |= _tensors(v, f"{prefix}{k}.")
+        elif isinstance(v, torch.Tensor):
+            out[prefix + k] = v
+    return out
