@@ -16,7 +16,7 @@ real short runs of `viva-lerobot`'s runner with the same seed, alternating:
   recipe's evaluation schedule).
 
 Each short run is `--steps` env steps with training from `--start` on; the time is split, exclusively,
-into env step (the training env, less its rendering), render (the training env's images), value (the
+into env step (the training env, less its rendering), reset (the training env's resets), render (the training env's images), value (the
 frozen value online), updates (the agent's update calls), evaluation (everything inside an evaluation:
 its env steps, renders and actions) and rest (acting, the replay, the loop). The cost of the recipe's
 whole run per 1,000 env steps is then
@@ -26,7 +26,7 @@ whole run per 1,000 env steps is then
 with the recipe's budget steps_R, start_R and the number of evaluation episodes its schedule runs,
 episodes_R (measured per-episode cost; an evaluation episode of a trained maze policy that reaches the
 goal is shorter than the untrained one measured here, so the maze's evaluation figure is an upper bound).
-Setting up (the prior data, its values) is printed as `setup_s`, not in the per-1,000 figure.
+Setting up (the prior data, its values, JSRL's guide) is printed as `setup_s`, not in the per-1,000 figure.
 
 Prints one JSON line per (recipe, method) and a summary line with the ratios before / after and the CPU.
 """
@@ -59,7 +59,7 @@ LEGACY_SCHEDULE = {
     "cog": {"eval_every": 500, "eval_episodes": 5},
     "franka_hinge": {"eval_every": 500, "eval_episodes": 5},
 }
-SECTIONS = ("env_step", "render", "value", "updates", "evaluation")
+SECTIONS = ("env_step", "reset", "render", "value", "updates", "evaluation", "setup")
 
 
 def cpu_model() -> str:
@@ -86,7 +86,7 @@ def prepare(recipe: str, work: Path) -> dict:
     d = work / recipe
     d.mkdir(parents=True, exist_ok=True)
     tiny_train = ["--steps=2", "--log_every=1", "--save_every=2", "--eval.every=0", "--tracker=none",
-                  "--num_workers=0", "--torch_threads=1", "--progress=false"]
+                  "--num_workers=0", "--torch_threads=1"]
     prior, value = d / "prior", d / "value"
     if recipe == "maze":
         if not (prior / "meta" / "info.json").exists():
@@ -94,7 +94,7 @@ def prepare(recipe: str, work: Path) -> dict:
                                  "--source.episodes=12", f"--root={prior}", "--overwrite=true", "--progress=false"])
         if not (value / "final" / "config.json").exists():
             _run_cli("train", [f"--config_path={ROOT / 'recipes/icvf_pointmaze_corrupt.yaml'}", f"--dataset.root={prior}",
-                               f"--dataset.cache_dir={d / 'cache'}", f"--output_dir={value}", "--overwrite=true",
+                               f"--dataset.cache_dir={d / 'cache'}", f"--output_dir={value}",
                                *tiny_train])
         return {"dataset_root": prior, "value_dir": value / "final"}
     if recipe == "cog":
@@ -107,7 +107,7 @@ def prepare(recipe: str, work: Path) -> dict:
                                  "--source.scale=0.004", f"--root={task}", "--overwrite=true", "--progress=false"])
         if not (value / "final" / "config.json").exists():
             _run_cli("train", [f"--config_path={ROOT / 'recipes/icvf_cog_video_pretrain.yaml'}", f"--dataset.root={prior}",
-                               f"--dataset.cache_dir={d / 'cache'}", f"--output_dir={value}", "--overwrite=true",
+                               f"--dataset.cache_dir={d / 'cache'}", f"--output_dir={value}",
                                *tiny_train])
         return {"dataset_root": prior, "value_dir": value / "final", "goal_dataset": task}
     if recipe == "franka_hinge":
@@ -116,7 +116,7 @@ def prepare(recipe: str, work: Path) -> dict:
                                  "--source.shard_failures=6", f"--root={prior}", "--overwrite=true", "--progress=false"])
         if not (value / "final" / "config.json").exists():
             _run_cli("train", [f"--config_path={ROOT / 'recipes/icvf_franka_cpu.yaml'}", f"--dataset.root={prior}",
-                               f"--dataset.cache_dir={d / 'cache'}", f"--output_dir={value}", "--overwrite=true",
+                               f"--dataset.cache_dir={d / 'cache'}", f"--output_dir={value}",
                                *tiny_train])
         goal = d / "goal.npy"
         if not goal.exists():
@@ -182,6 +182,7 @@ def timed_run(cfg, sections: Sections) -> tuple[dict, float, float]:
             super().__init__(c)
             setup_s["s"] = time.perf_counter() - t
             sections.wrap(self.env, "step", "env_step")  # the training env only (evaluations are timed whole)
+            sections.wrap(self.env, "reset", "reset")
 
     runner.Setup = TimedSetup
     sections.wrap(roboverse_scene, "render", "render")
@@ -190,6 +191,8 @@ def timed_run(cfg, sections: Sections) -> tuple[dict, float, float]:
     sections.wrap(agent_mod.SACRLPD, "update", "updates")
     sections.wrap(runner, "evaluate", "evaluation")
     sections.wrap(runner, "multistart_eval", "evaluation")
+    sections.wrap(runner, "train_bc", "setup")  # JSRL's guide: made once a run, before the loop
+    sections.wrap(runner, "guide_horizon", "setup")
     try:
         t = time.perf_counter()
         with contextlib.redirect_stdout(sys.stderr):
@@ -237,8 +240,9 @@ def measure(recipe: str, method: str, mode: str, paths: dict, args, out_root: Pa
     eval_eps = sum(h.get("eval_episodes", cfg.eval_episodes) for h in result["history"])
     if method == "jsrl" and not cfg.jsrl.random:
         eval_eps *= 2
-    per_step = {k: tot[k] / steps for k in ("env_step", "render", "value")}
+    per_step = {k: tot[k] / steps for k in ("env_step", "reset", "render", "value")}
     rest = loop_s - sum(tot.values())
+    setup_s += tot["setup"]
     per_step["rest"] = rest / steps
     per_update = tot["updates"] / max(updates, 1)
     per_eval_episode = tot["evaluation"] / max(eval_eps, 1)

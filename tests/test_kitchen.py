@@ -298,3 +298,27 @@ def test_kitchen_value_benchmark_end_to_end(tmp_path):
         assert [len(v) for v in curves["video pre-trained + fine-tuned"]["values"]] == lengths
     assert (out / "runs" / "hinge_video_pretrained_finetuned" / "final" / "model.safetensors").exists()
     assert json.loads((out / "value_figures.json").read_text())["tasks"].keys() == {"hinge", "slide"}
+
+
+def test_leaving_out_geoms_outside_the_view_gives_the_same_images():
+    """KitchenRenderer culls geoms whose bounding sphere is wholly outside the fixed camera's frustum: the
+    images are bit-equal to drawing everything, over random arm poses of both tasks, and some geoms are left
+    out (the arm's base is never in view)."""
+    from viva_lerobot.envs.kitchen.render import KitchenRenderer
+
+    rng = np.random.default_rng(0)
+    for task in ("hinge", "slide"):
+        env = KitchenCabinetEnv(task, image_size=0)
+        full, culled = KitchenRenderer(env.model, 64, cull=False), KitchenRenderer(env.model, 64)
+        left_out = []
+        for ep in range(2):
+            env.reset(seed=ep)
+            for _ in range(25):
+                env.step(rng.uniform(-1, 1, 9))
+                a, b = full.render(env.data), culled.render(env.data)
+                np.testing.assert_array_equal(a, b)
+                left_out.append(len(culled._outside_view(env.data)))
+        assert min(left_out) >= 1, left_out
+        assert env.model.geom_group.max() < 5  # the groups are put back after each frame
+        full.close(), culled.close()
+        env.close()

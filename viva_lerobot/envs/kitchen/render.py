@@ -40,10 +40,14 @@ RENDER_NOTE = ("rendered with mujoco.Renderer (EGL/software) with the scene's sh
                "camera; FrankaKitchen's own renderer would draw 4096-px shadow maps and reflections")
 
 
+HIDDEN_GROUP = 5  # a geom group that mujoco.MjvOption's defaults do not draw
+
+
 class KitchenRenderer:
     """Renders `data` of `model` from a fixed camera to (H, W, 3) uint8."""
 
-    def __init__(self, model, height: int, width: int | None = None, camera: KitchenCamera | None = None):
+    def __init__(self, model, height: int, width: int | None = None, camera: KitchenCamera | None = None,
+                 cull: bool = True):
         import mujoco
 
         self._mujoco = mujoco
@@ -59,15 +63,61 @@ class KitchenRenderer:
         self._cam.azimuth = self.camera.azimuth
         self._cam.elevation = self.camera.elevation
         self._renderer = mujoco.Renderer(model, height=height, width=width)
+        self._model = model
+        # cull: leave out geoms wholly outside the view (the same image, less work; `_outside_view`).
+        self.cull = cull
+        self._frustum = None
+        # A margin on each bounding sphere; planes (radius 0: unbounded) and hidden groups are never culled.
+        self._radius = np.asarray(model.geom_rbound, np.float64) * 1.05 + 1e-3
+        self._cullable = (np.asarray(model.geom_type) != mujoco.mjtGeom.mjGEOM_PLANE) & (np.asarray(model.geom_rbound) > 0)
 
     def render(self, data) -> np.ndarray:
         flags = self._mujoco.mjtRndFlag
         r = self._renderer
-        r.update_scene(data, camera=self._cam)
+        hidden = self._outside_view(data) if self.cull else None
+        if hidden is not None and hidden.size:
+            # Geoms in a group the scene option does not draw are left out of the scene; the groups are put
+            # back at once (geom_group is a drawing attribute only: contacts use contype / conaffinity).
+            model = self._model
+            groups = model.geom_group[hidden].copy()
+            model.geom_group[hidden] = HIDDEN_GROUP
+            try:
+                r.update_scene(data, camera=self._cam)
+            finally:
+                model.geom_group[hidden] = groups
+        else:
+            r.update_scene(data, camera=self._cam)
         # update_scene resets the scene flags from the model's defaults: turn them off every frame.
         r.scene.flags[flags.mjRND_SHADOW] = 0
         r.scene.flags[flags.mjRND_REFLECTION] = 0
+        if self.cull and self._frustum is None:  # the fixed camera's frame, as MuJoCo computed it
+            self._set_frustum(r.scene.camera[0])
         return r.render()  # a fresh (H, W, 3) uint8 array
+
+    # --- leaving out what the camera cannot see -------------------------------------------------
+    # FrankaKitchen's meshes have ~140k triangles (the arm's links ~100k), and a software renderer
+    # transforms every vertex of every drawn geom before it clips, so a frame costs about the same at
+    # 64 px as at 128 px. A geom whose bounding sphere lies wholly outside the camera's view frustum
+    # draws no pixel (shadows and reflections are off), so leaving it out gives the same image, bit for
+    # bit (tests/test_kitchen.py renders both ways over random arm poses), at less cost.
+    def _set_frustum(self, cam) -> None:
+        pos, fwd, up = (np.asarray(v, np.float64) for v in (cam.pos, cam.forward, cam.up))
+        right = np.cross(fwd, up)
+        tan_v = cam.frustum_top / cam.frustum_near  # half-height per unit of depth
+        tan_h = tan_v * self.width / self.height  # frustum_width 0: MuJoCo takes the viewport's aspect
+        a_v, a_h = np.arctan(tan_v), np.arctan(tan_h)
+        self._frustum = (pos, np.stack([right, up, fwd]), np.sin(a_v), np.cos(a_v), np.sin(a_h), np.cos(a_h),
+                         float(cam.frustum_near))
+
+    def _outside_view(self, data) -> np.ndarray | None:
+        if self._frustum is None:
+            return None
+        pos, basis, sv, cv, sh, ch, near = self._frustum
+        x, y, z = basis @ (data.geom_xpos - pos).T  # camera frame: right, up, forward
+        r = self._radius
+        outside = ((z * sv - y * cv < -r) | (z * sv + y * cv < -r) | (z * sh - x * ch < -r) | (z * sh + x * ch < -r)
+                   | (z < near - r))
+        return np.flatnonzero(outside & self._cullable)
 
     def close(self) -> None:
         if self._renderer is not None:
