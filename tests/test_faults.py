@@ -814,3 +814,452 @@ def test_two_process_gloo_training_on_cpu_matches_one_process(tmp_path, pointmaz
     first, last_two, last_one = one[0]["loss_avg"], two[-1]["loss_avg"], one[-1]["loss_avg"]
     assert last_two < 0.5 * first and last_one < 0.5 * first
     assert abs(last_two - last_one) < 0.35 * last_one, (last_two, last_one)
+
+
+# --------------------------------------------------------------------------- the restricted unpickler
+# COG and Franka-kitchen files are pickles inside .npy files. viva_lerobot.data.safe_npy reads them
+# without numpy's own constructors; these tests check that real files read exactly as np.load reads
+# them, and fuzz the reader in child processes, so that a segfault is counted instead of ending pytest.
+
+
+def _cog_trajectories(n: int = 2, T: int = 3, seed: int = 0) -> list[dict]:
+    """Trajectories in COG's layout (what scripted_collect.py saves), with the numpy types it holds."""
+    rng = np.random.default_rng(seed)
+
+    def obs():
+        return {"image": rng.integers(0, 256, (48, 48, 3), dtype=np.uint8), "state": rng.normal(size=10),
+                "object_position": rng.normal(size=3).astype(np.float32)}
+
+    trajs = []
+    for _ in range(n):
+        o = [obs() for _ in range(T + 1)]
+        trajs.append({
+            "observations": o[:-1], "next_observations": o[1:],
+            "actions": [rng.uniform(-1, 1, 8).astype(np.float32) for _ in range(T)],
+            "rewards": [np.float64(t == T - 1) for t in range(T)], "terminals": [np.bool_(False)] * T,
+            "agent_infos": [{"done": False, "noise": np.float32(0.1)} for _ in range(T)],
+            "env_infos": [{"grasp_success_target": np.bool_(t == T - 1), "num_objs": np.int64(1),
+                           "target": np.str_("tray"), "height": np.float32(0.25)} for t in range(T)],
+        })
+    return trajs
+
+
+def _kitchen_dict(n: int = 6, seed: int = 0) -> dict:
+    """The method's Franka-kitchen file: one dict of arrays."""
+    rng = np.random.default_rng(seed)
+    dones = np.zeros(n, np.float32)
+    dones[n // 2 - 1::n // 2] = 1
+    return {"observations": {"image": rng.integers(0, 256, (n, 32, 32, 3), dtype=np.uint8),
+                             "state": rng.normal(size=(n, 59)).astype(np.float32)},
+            "actions": rng.uniform(-1, 1, (n, 9)).astype(np.float32), "rewards": np.zeros(n, np.float32),
+            "dones_float": dones, "timeouts": np.zeros(n, bool)}
+
+
+def _npy_bytes(obj, protocol: int | None = None) -> bytes:
+    """np.save's file of `obj` (protocol None: np.save itself; else the same header and this protocol)."""
+    import io
+
+    from numpy.lib import format as npy_format
+
+    buf = io.BytesIO()
+    if protocol is None:
+        np.save(buf, np.asarray(obj, dtype=object) if isinstance(obj, list) else obj, allow_pickle=True)
+        return buf.getvalue()
+    arr = np.empty(len(obj), dtype=object) if isinstance(obj, list) else np.empty((), dtype=object)
+    if isinstance(obj, list):
+        for i, v in enumerate(obj):
+            arr[i] = v
+    else:
+        arr[()] = obj
+    npy_format.write_array_header_1_0(buf, npy_format.header_data_from_array_1_0(arr))
+    import pickle
+
+    pickle.dump(arr, buf, protocol=protocol)
+    return buf.getvalue()
+
+
+def _payload_start(npy: bytes) -> int:
+    """Offset of the pickle in a version 1.0 .npy file: after the magic, version, length and header."""
+    return 10 + int.from_bytes(npy[8:10], "little")
+
+
+def _other_numpy_names(raw: bytes) -> bytes:
+    """The same pickle naming numpy 1.x's modules (numpy.core.*) if it names numpy 2.x's, or the reverse."""
+    import pickletools
+
+    start = _payload_start(raw)
+    # Protocol 4 frames hold their length: drop them (they are optional) before names change length.
+    frames = [pos for op, _, pos in pickletools.genops(raw[start:]) if op.name == "FRAME"]
+    for pos in reversed(frames):
+        raw = raw[:start + pos] + raw[start + pos + 9:]
+    new, old = b"numpy._core.", b"numpy.core."
+    src, dst = (new, old) if new in raw else (old, new)
+    out = bytearray()
+    i = 0
+    while (j := raw.find(src, i)) >= 0:
+        # protocols 4-5 write the module as SHORT_BINUNICODE (\x8c, one length byte) before it;
+        # protocols 0-3 as a text GLOBAL line (no length)
+        if j >= 2 and raw[j - 2] == 0x8C:
+            out += raw[i:j - 1] + bytes([raw[j - 1] + len(dst) - len(src)])
+        else:
+            out += raw[i:j]
+        out += dst
+        i = j + len(src)
+    return bytes(out + raw[i:])
+
+
+def _assert_same(a, b, where="root"):
+    """Equal values and the same types, dtypes, shapes and memory layouts, all the way down."""
+    assert type(a) is type(b), (where, type(a), type(b))
+    if isinstance(a, np.ndarray):
+        assert (a.dtype, a.shape) == (b.dtype, b.shape), (where, a.dtype, a.shape, b.dtype, b.shape)
+        assert (a.flags.c_contiguous, a.flags.f_contiguous) == (b.flags.c_contiguous, b.flags.f_contiguous), where
+        if a.dtype == object:
+            for i, (x, y) in enumerate(zip(a.flat, b.flat)):
+                _assert_same(x, y, f"{where}[{i}]")
+        else:
+            np.testing.assert_array_equal(a, b, err_msg=where)
+    elif isinstance(a, dict):
+        assert list(a) == list(b), (where, list(a), list(b))
+        for k in a:
+            _assert_same(a[k], b[k], f"{where}[{k!r}]")
+    elif isinstance(a, (list, tuple)):
+        assert len(a) == len(b), where
+        for i, (x, y) in enumerate(zip(a, b)):
+            _assert_same(x, y, f"{where}[{i}]")
+    else:
+        assert a == b or (a != a and b != b), (where, a, b)
+        if isinstance(a, np.generic):
+            assert a.dtype == b.dtype, where
+
+
+@pytest.mark.parametrize("protocol", [None, 0, 1, 2, 3, 4, 5])
+@pytest.mark.parametrize("names", ["as_written", "other_numpy"])
+def test_safe_npy_reads_cog_and_kitchen_files_as_np_load_does(tmp_path, protocol, names):
+    """A COG trajectory list and a kitchen dict, through every pickle protocol and both numpy
+    module namings (1.x numpy.core, 2.x numpy._core): load_npy gives what np.load(allow_pickle=True)
+    gives on these trusted files, with the same types, dtypes, shapes and layouts."""
+    import warnings
+
+    from viva_lerobot.data.safe_npy import load_npy
+
+    extra = {"fortran": np.asfortranarray(np.arange(12.0).reshape(3, 4)), "big_endian": np.arange(4, dtype=">i4"),
+             "strided": np.arange(24.0).reshape(2, 3, 4).transpose(1, 0, 2), "empty": np.zeros((0, 3), np.float32),
+             "zero_d": np.array(7, np.int16), "text": np.array(["ab", "c"]), "raw": np.array([b"xy"]),
+             "complex": np.array([1 + 2j], np.complex64), "tuple": (np.zeros(2), "x", 3), "bytes": b"\x00\x01",
+             "nested": [np.ones((2, 2), bool), {"deep": np.float16(1.5)}], "none": None}
+    trajs = _cog_trajectories()
+    trajs[1]["env_infos"][0]["extra"] = extra
+    for name, obj in (("pickplace_prior.npy", trajs), ("hinge_failures.npy", _kitchen_dict())):
+        raw = _npy_bytes(obj, protocol)
+        if names == "other_numpy":
+            raw = _other_numpy_names(raw)
+        p = tmp_path / name
+        p.write_bytes(raw)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", DeprecationWarning)  # numpy 2 reading numpy.core names
+            expected = np.load(p, allow_pickle=True)
+        _assert_same(expected, load_npy(p))
+
+
+def _pickle_of(reduce_value, protocol: int = 2) -> bytes:
+    """The pickle of an object whose __reduce__ is `reduce_value`: a crafted stream naming numpy's
+    real functions (the pickler writes their names, nothing is called)."""
+    import pickle
+
+    class Crafted:
+        def __reduce__(self):
+            return reduce_value
+
+    return pickle.dumps(Crafted(), protocol=protocol)
+
+
+def _in_npy(payload: bytes, shape=(1,), descr="|O") -> bytes:
+    import io
+
+    from numpy.lib import format as npy_format
+
+    buf = io.BytesIO()
+    npy_format.write_array_header_1_0(buf, {"descr": descr, "fortran_order": False, "shape": shape})
+    return buf.getvalue() + payload
+
+
+def _issue_reproducer() -> bytes:
+    """Issue 29's file: numpy.ndarray((1,), dtype('O'), b'AAAAAAAA'), an object array whose element
+    pointer is the file's bytes (np.load(allow_pickle=True) and the old loader: SIGSEGV)."""
+    import struct
+
+    def g(m, n):
+        return b"c" + m.encode() + b"\n" + n.encode() + b"\n"
+
+    def s(x):
+        return b"X" + struct.pack("<I", len(x)) + x.encode()
+
+    d_obj = g("numpy", "dtype") + s("O") + b"\x89\x88\x87R"
+    return _in_npy(b"\x80\x02" + g("numpy", "ndarray") + b"K\x01\x85" + d_obj + b"C\x08" + b"A" * 8 + b"\x87R.")
+
+
+def _crafted_npy_cases() -> dict[str, bytes]:
+    """Hand-made attacks on the loader: objects from bytes by every route numpy offers, structured
+    and sub-array dtypes holding objects, sizes that do not add up, states out of order."""
+    import pickle
+    import warnings
+
+    mod = np._core if hasattr(np, "_core") else np.core
+    rec, scalar, frombuf = mod.multiarray._reconstruct, mod.multiarray.scalar, mod.numeric._frombuffer
+    dt_o, ptrs = np.dtype(object), b"A" * 8
+    base = (np.ndarray, (0,), b"b")
+    struct_o = (np.dtype, ("V16", False, True), (3, "|", None, ("a", "b"), {"a": (dt_o, 0), "b": (np.dtype("f8"), 8)},
+                                                 16, 8, 63))
+    sub_o = (np.dtype, ("V16", False, True), (3, "|", (dt_o, (2,)), None, None, 16, 8, 63))
+
+    class Dt:
+        def __init__(self, r):
+            self.r = r
+
+        def __reduce__(self):
+            return self.r
+
+    cases = {"issue_reproducer": _issue_reproducer()}
+    for proto in (2, 4, 5):
+        p = f"_p{proto}"
+        cases["reconstruct_object_from_bytes" + p] = _in_npy(_pickle_of((rec, base, (1, (1,), dt_o, False, ptrs)), proto))
+        cases["reconstruct_object_0d_from_bytes" + p] = _in_npy(
+            _pickle_of((rec, base, (1, (), dt_o, False, ptrs)), proto), shape=())
+        cases["scalar_object" + p] = _in_npy(_pickle_of((scalar, (dt_o, ptrs)), proto))
+        cases["scalar_object_in_list" + p] = _in_npy(pickle.dumps(
+            [Dt((scalar, (dt_o, ptrs)))], protocol=proto))
+        cases["frombuffer_object" + p] = _in_npy(_pickle_of((frombuf, (ptrs, dt_o, (1,), "C")), proto))
+        cases["ndarray_call_object" + p] = _in_npy(_pickle_of((np.ndarray, ((1,), dt_o, ptrs)), proto))
+        cases["structured_with_object" + p] = _in_npy(_pickle_of((rec, base, (1, (1,), Dt(struct_o), False,
+                                                                            b"A" * 16)), proto))
+        cases["subarray_of_objects" + p] = _in_npy(_pickle_of((rec, base, (1, (1,), Dt(sub_o), False, b"A" * 16)),
+                                                              proto))
+        cases["structured_scalar" + p] = _in_npy(_pickle_of((scalar, (Dt(struct_o), b"A" * 16)), proto))
+        cases["frombuffer_structured" + p] = _in_npy(_pickle_of((frombuf, (b"A" * 16, Dt(struct_o), (1,), "C")),
+                                                                proto))
+        cases["huge_shape_few_bytes" + p] = _in_npy(_pickle_of((rec, base, (1, (2**40, 2**20), np.dtype("f8"), False,
+                                                                             b"\0" * 8)), proto))
+        cases["negative_shape" + p] = _in_npy(_pickle_of((rec, base, (1, (-1, -8), np.dtype("u1"), False, b"\0" * 8)),
+                                                         proto))
+        cases["object_shape_vs_list" + p] = _in_npy(_pickle_of((rec, base, (1, (2**40,), dt_o, False, [1])), proto))
+        cases["bool_byte_2" + p] = _in_npy(pickle.dumps([Dt((rec, base, (1, (2,), np.dtype(bool), False, b"\2\1")))],
+                                                        protocol=proto))
+        cases["text_not_unicode" + p] = _in_npy(pickle.dumps(
+            [Dt((rec, base, (1, (1,), np.dtype("U1"), False, b"\xff\xff\xff\xff")))], protocol=proto))
+        cases["datetime" + p] = _in_npy(pickle.dumps([np.zeros(2, "M8[s]")], protocol=proto))
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", PendingDeprecationWarning)
+            cases["matrix_subclass" + p] = _in_npy(pickle.dumps([np.matrix([[1.0]])], protocol=proto))
+        cases["masked_array" + p] = _in_npy(pickle.dumps([np.ma.masked_array([1.0], [True])], protocol=proto))
+        cases["code_execution" + p] = _in_npy(_pickle_of((os.system, ("true",)), proto))
+        cases["bytearray_of_a_size" + p] = _in_npy(_pickle_of((bytearray, (2**40,)), proto))
+        dtype_classes = [c for c in vars(np.dtypes).values() if isinstance(c, type) and issubclass(c, np.dtype)]
+        obj_class = next((c for c in dtype_classes if c.__name__ == "ObjectDType"), None)
+        if obj_class is not None:
+            cases["dtype_class_object" + p] = _in_npy(_pickle_of(
+                (rec, base, (1, (1,), Dt((obj_class, ("O8", False, True), (3, "|", None, None, None, -1, -1, 63))),
+                             False, ptrs)), proto))
+    # Streams no pickler writes: a dtype or an array used before (or without) its state, states given
+    # twice, out-of-band buffers, lengths past the end, nesting past any recursion limit.
+    g_dtype = b"cnumpy\ndtype\n"
+    g_rec = b"cnumpy.core.multiarray\n_reconstruct\n"
+    g_scalar = b"cnumpy.core.multiarray\nscalar\n"
+    f8 = g_dtype + b"X\x02\x00\x00\x00f8\x89\x88\x87R"
+    state = b"(K\x03X\x01\x00\x00\x00<NNNJ\xff\xff\xff\xffJ\xff\xff\xff\xffK\x00tb"
+    arr = g_rec + b"cnumpy\nndarray\nK\x00\x85C\x01b\x87R"
+    streams = {
+        "dtype_without_state_in_scalar": g_scalar + f8 + b"C\x08" + b"\0" * 8 + b"\x86R",
+        "dtype_state_twice": f8 + state + state,
+        "array_without_state": b"]" + arr + b"a",
+        "array_state_twice": arr + b"(K\x01K\x01\x85" + f8 + state + b"\x89C\x08" + b"\0" * 8 + b"tb"
+                             + b"(K\x01K\x01\x85" + f8 + state + b"\x89C\x08" + b"\0" * 8 + b"tb",
+        "array_memo_before_state": b"]" + arr + b"q\x01h\x01a" + b"(K\x01K\x01\x85" + f8 + state + b"\x89C\x08"
+                                   + b"\0" * 8 + b"tb0",
+        "bare_ndarray": b"cnumpy\nndarray\n",
+        "bare_dtype_function": g_dtype,
+        "recipe_as_dict_key": b"}" + f8 + state + b"K\x01s",
+        "recipe_in_set": b"\x80\x04\x8f(" + f8 + state + b"\x90",
+        "newobj_of_stand_in": b"\x80\x02" + g_dtype + b"X\x02\x00\x00\x00f8\x85\x81",
+        "out_of_band_buffer": b"\x80\x05\x97",
+        "binbytes8_past_the_end": b"\x80\x04\x8e" + (2**62).to_bytes(8, "little") + b"AAAA",
+        "binunicode8_past_the_end": b"\x80\x04\x8d" + (2**40).to_bytes(8, "little") + b"AAAA",
+        "deep_nesting": b"\x80\x02" + b"]" * 200_000 + b"a" * 199_999,
+        "deep_tuples": b"\x80\x02" + b")" + b"\x85" * 100_000,
+        "tuple_holding_itself": b"]q\x00h\x00" + f8 + state + b"\x86q\x01ah\x01",
+        "f8_with_fields": g_dtype + b"X\x02\x00\x00\x00f8\x89\x88\x87R(K\x03X\x01\x00\x00\x00<N(X\x01\x00\x00\x00at"
+                          b"}NJ\xff\xff\xff\xffJ\xff\xff\xff\xffK\x00tb",
+        "object_with_subarray": g_dtype + b"X\x02\x00\x00\x00O8\x89\x88\x87R(K\x03X\x01\x00\x00\x00|" + f8 + state
+                                + b"K\x02\x85\x86NNJ\xff\xff\xff\xffJ\xff\xff\xff\xffK?tb",
+    }
+    for name, body in streams.items():
+        cases[name] = _in_npy((body if body.startswith(b"\x80") else b"\x80\x02" + body) + b".")
+    # Headers that announce more than the file holds: refused before anything is allocated.
+    cases["header_huge_plain"] = _in_npy(b"\0" * 64, shape=(10**12,), descr="<f8")
+    cases["header_huge_object"] = _in_npy(pickle.dumps(np.empty(1, object), protocol=2), shape=(10**12,))
+    cases["header_structured_object"] = _in_npy(b"\0" * 64, shape=(1,), descr=[("a", "|O"), ("b", "<f8")])
+    cases["header_negative"] = _in_npy(b"\0" * 64, shape=(-8,), descr="|u1")
+    return cases
+
+
+def _mutations(valid: bytes, rng: np.random.Generator, n: int) -> list[bytes]:
+    """`n` damaged copies of a valid .npy file's pickle: flipped bytes, cuts, inserted opcodes, deleted
+    spans, other dtype strings and byte orders, other shape entries."""
+    import pickletools
+
+    start = _payload_start(valid)
+    opcodes = [op.code.encode("latin1") for op in pickletools.opcodes]
+    descrs = [b"O8", b"V8", b"M8", b"m8", b"U1", b"S1", b"f2", b"c8", b"i8", b"O4", b"a1", b"V0", b"S0", b"f3", b"T8"]
+    out = []
+    for i in range(n):
+        b = bytearray(valid)
+        kind = i % 8
+        if kind == 0:  # flipped bytes
+            for j in rng.integers(start, len(b), rng.integers(1, 9)):
+                b[j] = int(rng.integers(0, 256))
+        elif kind == 1:  # cut
+            b = b[:int(rng.integers(start, len(b)))]
+        elif kind == 2:  # inserted opcodes, with a few argument bytes
+            for _ in range(int(rng.integers(1, 4))):
+                j = int(rng.integers(start, len(b)))
+                b[j:j] = opcodes[int(rng.integers(len(opcodes)))] + rng.integers(0, 256, int(rng.integers(0, 5)),
+                                                                                  dtype=np.uint8).tobytes()
+        elif kind == 3:  # a deleted span
+            j = int(rng.integers(start, len(b)))
+            del b[j:j + int(rng.integers(1, 64))]
+        elif kind == 4:  # another dtype string (same length: the stream stays well-formed)
+            spots = [m for d in (b"u1", b"f8", b"f4", b"b1", b"O8", b"i8") for m in _find_all(b, b"\x00" + d)
+                     + _find_all(b, b"\x02" + d)]
+            for j in rng.choice(spots, min(len(spots), int(rng.integers(1, 4))), replace=False) if spots else []:
+                b[j + 1:j + 3] = descrs[int(rng.integers(len(descrs)))]
+        elif kind == 5:  # another byte order, or none
+            spots = _find_all(b, b"\x01\x00\x00\x00<") + _find_all(b, b"\x01\x00\x00\x00|") + \
+                _find_all(b, b"\x8c\x01<") + _find_all(b, b"\x8c\x01|")
+            for j in rng.choice(spots, min(len(spots), int(rng.integers(1, 3))), replace=False) if spots else []:
+                b[j + (4 if b[j] == 1 else 2)] = ord(rng.choice(list("<>|=!x")))
+        elif kind == 6:  # a shape entry (BININT1 48, 32, 3, ...) made huge, negative or zero
+            spots = [j for v in (48, 32, 3, 10, 59, 9, 6, 8) for j in _find_all(b, bytes([0x4B, v]))]
+            for j in rng.choice(spots, min(len(spots), int(rng.integers(1, 3))), replace=False) if spots else []:
+                new = [b"J\xff\xff\xff\x7f", b"J\xff\xff\xff\xff", b"K\x00", b"\x8a\x08" + (2**62).to_bytes(8, "little"),
+                       b"\x8a\x01\xff", b"K\x01"][int(rng.integers(6))]
+                b[j:j + 2] = new
+                break  # offsets after an insertion moved: one per case
+        else:  # random bytes after a valid start
+            cut = int(rng.integers(start, len(b)))
+            b = b[:cut] + rng.integers(0, 256, int(rng.integers(1, 200)), dtype=np.uint8).tobytes()
+        out.append(bytes(b))
+    return out
+
+
+def _find_all(b: bytes | bytearray, sub: bytes) -> list[int]:
+    out, i = [], 0
+    while (j := b.find(sub, i)) >= 0:
+        out.append(j)
+        i = j + 1
+    return out
+
+
+# The child: loads each path it is given (one a line on stdin) with load_npy, reads every byte of
+# what it loaded (a bad pointer or size would crash here if not before), and prints one JSON line
+# per file as soon as it is done, so a crash is pinned on the file being read.
+_FUZZ_CHILD = r"""
+import json, resource, sys
+resource.setrlimit(resource.RLIMIT_AS, (3 << 30, 3 << 30))  # a memory bomb is a MemoryError, not the host's OOM
+import numpy as np
+from viva_lerobot.errors import SourceError
+from viva_lerobot.data.safe_npy import load_npy
+
+def touch(v, depth=0):
+    if depth > 200:
+        return
+    if isinstance(v, np.ndarray):
+        if v.dtype == object:
+            for x in v.reshape(-1, order="A"):
+                touch(x, depth + 1)
+        else:
+            hash(v.tobytes()); repr(v)
+    elif isinstance(v, dict):
+        for k, x in v.items():
+            repr(k); touch(x, depth + 1)
+    elif isinstance(v, (list, tuple, set, frozenset)):
+        for x in v:
+            touch(x, depth + 1)
+    elif isinstance(v, (np.generic, str, bytes, bytearray, int, float, complex, slice, type(None))):
+        repr(v)
+    else:
+        raise TypeError(f"loaded an object of type {type(v).__name__}")
+
+for line in sys.stdin:
+    path = line.rstrip("\n")
+    try:
+        touch(load_npy(path))
+        out = "loaded"
+    except SourceError as e:
+        msg = str(e)
+        out = "clean" if msg.startswith(path) and "\n" not in msg else "other: SourceError: " + msg[:300]
+    except BaseException as e:
+        out = f"other: {type(e).__name__}: {str(e)[:300]}"
+    print(json.dumps([path, out]), flush=True)
+"""
+
+
+def _load_in_children(paths: list[Path], batch: int = 150) -> dict[str, str]:
+    """Outcome per path: loaded / clean / other: ... / crash: signal N. A batch runs in one child; when
+    the child dies, every file it had not reported is rerun alone, so the crash is pinned exactly."""
+    def run(chunk: list[Path]) -> tuple[dict[str, str], int]:
+        r = subprocess.run([PY, "-c", _FUZZ_CHILD], input="".join(f"{p}\n" for p in chunk), capture_output=True,
+                           text=True, env=_env(OPENBLAS_NUM_THREADS="1"), cwd=ROOT, timeout=300)
+        done = {}
+        for line in r.stdout.splitlines():
+            path, out = json.loads(line)
+            done[path] = out
+        return done, r.returncode
+
+    outcomes: dict[str, str] = {}
+    for i in range(0, len(paths), batch):
+        chunk = paths[i:i + batch]
+        done, rc = run(chunk)
+        outcomes.update(done)
+        if rc != 0:
+            for p in chunk:
+                if str(p) not in done:
+                    alone, rc1 = run([p])
+                    outcomes[str(p)] = alone.get(str(p), f"crash: {'signal ' + str(-rc1) if rc1 < 0 else f'exit {rc1}'}")
+    return outcomes
+
+
+def test_fuzz_safe_npy_in_child_processes(tmp_path):
+    """Random and mutated pickles of real COG and kitchen files, and the crafted attacks above: each
+    file is loaded, or a one-line SourceError naming it; never another exception, never a crash."""
+    rng = np.random.default_rng(29)
+    bases = {"cog_npsave": _npy_bytes(_cog_trajectories()), "cog_p2": _npy_bytes(_cog_trajectories(), 2),
+             "cog_p4": _npy_bytes(_cog_trajectories(), 4), "cog_p5": _npy_bytes(_cog_trajectories(), 5),
+             "kitchen_npsave": _npy_bytes(_kitchen_dict()), "kitchen_p5": _npy_bytes(_kitchen_dict(), 5)}
+    bases["cog_numpy_other_names"] = _other_numpy_names(bases["cog_npsave"])
+    cases = {f"crafted_{k}": v for k, v in _crafted_npy_cases().items()}
+    for name, valid in bases.items():
+        cases[f"{name}_valid"] = valid
+        for j, b in enumerate(_mutations(valid, rng, 160)):
+            cases[f"{name}_mut{j}"] = b
+    for j in range(40):
+        cases[f"random_{j}"] = bases["cog_npsave"][:int(rng.integers(10, 200))] + rng.integers(0, 256, int(rng.integers(1, 3000)),
+                                                                                  dtype=np.uint8).tobytes()
+    paths = []
+    for name, blob in cases.items():
+        p = tmp_path / f"{name}.npy"
+        p.write_bytes(blob)
+        paths.append(p)
+    t0 = time.monotonic()
+    outcomes = _load_in_children(paths)
+    by_name = {p.stem: outcomes[str(p)] for p in paths}
+    kinds = ["loaded", "clean", "other", "crash"]
+    counts = {k: sum(v.split(":")[0] == k for v in by_name.values()) for k in kinds}
+    crafted = {k: v for k, v in by_name.items() if k.startswith("crafted_")}
+    print(f"\nsafe_npy fuzz: {len(cases)} files ({len(crafted)} crafted attacks, {len(cases) - len(crafted)} random "
+          f"and mutated COG/kitchen pickles) in {time.monotonic() - t0:.0f} s: " +
+          ", ".join(f"{counts[k]} {k}" for k in kinds))
+    bad = {k: v for k, v in by_name.items() if v.split(":")[0] not in ("loaded", "clean")}
+    assert not bad, "\n".join(f"{k}: {v}" for k, v in bad.items())
+    assert all(by_name[f"{n}_valid"] == "loaded" for n in bases)
+    # Every crafted attack is refused (none of them is a file a converter could use).
+    assert all(v == "clean" for v in crafted.values()), {k: v for k, v in crafted.items() if v != "clean"}
