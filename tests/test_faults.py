@@ -527,6 +527,62 @@ def test_overwrite_replaces_only_a_dataset_or_an_empty_folder(tmp_path):
                            "not a folder")
 
 
+def _tree(folder: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+def test_overwrite_deletes_nothing_but_a_datasets_own_files(tmp_path):
+    """A meta/info.json does not make a folder a dataset to delete (issue 29): a junk info.json beside
+    someone's thesis, a real dataset with the user's notes in it or in its meta/, a folder with only
+    a junk info.json: each is refused, one line naming what is in the way, and left byte for byte."""
+    small = ["--source.type=pointmaze", "--source.episodes=2", "--source.episode_length=10", "--progress=false"]
+    junk = tmp_path / "junk"
+    (junk / "meta").mkdir(parents=True)
+    (junk / "meta" / "info.json").write_text('{"mine": 1}')
+    (junk / "thesis.txt").write_text("years of work")
+    dataset = tmp_path / "dataset"
+    assert _run("convert", *small, f"--root={dataset}").returncode == 0
+    notes_top, notes_meta, only_info = tmp_path / "notes_top", tmp_path / "notes_meta", tmp_path / "only_info"
+    shutil.copytree(dataset, notes_top)
+    (notes_top / "my_notes.txt").write_text("do not lose")
+    shutil.copytree(dataset, notes_meta)
+    (notes_meta / "meta" / "my_notes.txt").write_text("do not lose")
+    (only_info / "meta").mkdir(parents=True)
+    (only_info / "meta" / "info.json").write_text("not json")
+    for folder, needle in ((junk, "thesis.txt"), (notes_top, "my_notes.txt"), (notes_meta, "meta/my_notes.txt"),
+                           (only_info, "meta/info.json")):
+        before = _tree(folder)
+        r = _run("convert", *small, f"--root={folder}", "--overwrite=true", "--source.seed=7")
+        assert _is_clean_error(r, "viva-convert", needle), (folder.name, r.stderr[-2000:])
+        assert _tree(folder) == before, folder.name
+        assert not _leftovers(tmp_path, folder.name)
+    # A dataset and nothing else is still replaced.
+    r = _run("convert", *small, f"--root={dataset}", "--overwrite=true", "--source.seed=7")
+    assert r.returncode == 0, r.stderr[-2000:]
+
+
+def test_train_refuses_to_replace_a_finished_value_without_overwrite(tmp_path, pointmaze_small):
+    """viva-train into an output_dir holding final/ or metrics.json but no checkpoints (issue 29):
+    one line, nothing touched; --overwrite=true replaces them."""
+    out = tmp_path / "run"
+    (out / "final").mkdir(parents=True)
+    (out / "final" / "model.safetensors").write_bytes(b"a value someone trained for a week")
+    (out / "metrics.json").write_text('{"spearman": 0.9}')
+    before = _tree(out)
+    args = [f"--dataset.root={pointmaze_small}", f"--output_dir={out}", *TRAIN_ARGS, "--steps=4", "--save_every=4"]
+    r = _run("train", *args)
+    assert _is_clean_error(r, "viva-train", str(out)) and "--overwrite=true" in r.stderr, r.stderr[-2000:]
+    assert _tree(out) == before
+    (out / "final" / "model.safetensors").unlink()
+    (out / "final").rmdir()
+    r = _run("train", *args)  # metrics.json alone is a finished run too
+    assert _is_clean_error(r, "viva-train", "metrics.json"), r.stderr[-2000:]
+    r = _run("train", *args, "--overwrite=true")
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert (out / "final" / "config.json").is_file() and json.loads((out / "metrics.json").read_text()) != {
+        "spearman": 0.9}
+
+
 # --------------------------------------------------------------------------- video truncation
 
 

@@ -132,6 +132,46 @@ def is_lerobot_dataset(folder: Path) -> bool:
     return (Path(folder) / "meta" / "info.json").is_file()
 
 
+# What a LeRobot dataset folder consists of (lerobot's v3.0 and v2.1 layouts, and this toolkit's
+# card and meta/viva.json): top-level entry -> the file suffixes allowed anywhere below it.
+# `--overwrite=true` deletes the whole folder, so it may replace only a folder holding nothing else.
+_DATASET_LAYOUT = {"meta": (".json", ".jsonl", ".parquet"), "data": (".parquet",), "videos": (".mp4",),
+                   "images": (".png", ".jpg", ".jpeg")}
+_DATASET_TOP_FILES = ("README.md", ".gitattributes")
+
+
+def foreign_files(folder: Path, limit: int = 3) -> list[str]:
+    """Up to `limit` paths (relative to `folder`) that are not part of a LeRobot dataset: files
+    outside the layout above, files of other kinds inside it, links; and meta/info.json itself
+    when it is not lerobot's (a JSON object with a codebase_version)."""
+    folder = Path(folder)
+    found: list[str] = []
+    for top in sorted(folder.iterdir()):
+        if top.is_symlink() or (top.is_file() and top.name not in _DATASET_TOP_FILES):
+            found.append(top.name)
+        elif top.is_dir():
+            if top.name not in _DATASET_LAYOUT:
+                found.append(top.name + "/")
+            else:
+                for p in sorted(top.rglob("*")):
+                    if p.is_symlink() or (not p.is_dir() and p.suffix.lower() not in _DATASET_LAYOUT[top.name]):
+                        found.append(str(p.relative_to(folder)))
+                        break  # one per folder is enough to name
+        elif not top.is_file():  # a socket, a fifo, ...
+            found.append(top.name)
+        if len(found) >= limit:
+            return found
+    info = folder / "meta" / "info.json"
+    if info.is_file():
+        try:
+            ok = "codebase_version" in json.loads(info.read_text())
+        except (ValueError, TypeError, OSError, UnicodeDecodeError):
+            ok = False
+        if not ok:
+            found.append("meta/info.json (not a LeRobot dataset's)")
+    return found[:limit]
+
+
 def check_output_folder(root: Path, overwrite: bool) -> None:
     """Refuse to write over anything but a LeRobot dataset or an empty folder.
 
@@ -142,14 +182,19 @@ def check_output_folder(root: Path, overwrite: bool) -> None:
         raise VivaError(f"{root}: exists and is not a folder; choose another --root")
     if not overwrite:
         raise VivaError(f"{root}: output folder already exists (pass --overwrite=true to replace it)")
-    if is_lerobot_dataset(root):
+    _check_replaceable(root)
+
+
+def _check_replaceable(root: Path) -> None:
+    """An empty folder, or a LeRobot dataset and nothing else: what --overwrite=true may delete."""
+    if not any(root.iterdir()):
         return
-    entries = sorted(p.name for p in root.iterdir())
-    if entries:
-        shown = ", ".join(entries[:3]) + (f" and {len(entries) - 3} more" if len(entries) > 3 else "")
-        raise VivaError(f"{root}: --overwrite=true replaces only a LeRobot dataset (a folder with meta/info.json) "
-                        f"or an empty folder, and this one holds other files ({shown}); nothing was changed: "
-                        "choose another --root or move those files yourself")
+    foreign = foreign_files(root)
+    if foreign or not is_lerobot_dataset(root):
+        shown = ", ".join(foreign) if foreign else ", ".join(sorted(p.name for p in root.iterdir())[:3])
+        raise VivaError(f"{root}: --overwrite=true replaces only a LeRobot dataset (meta/, data/, videos/, images/, "
+                        f"README.md) or an empty folder, and this one holds other files ({shown}); nothing was "
+                        "changed: choose another --root or move those files yourself")
 
 
 def _pid_alive(pid: int) -> bool:
@@ -304,9 +349,14 @@ def _frame_value(x: np.ndarray, spec: dict):
 
 def _move_into_place(tmp: Path, root: Path, overwrite: bool) -> None:
     if root.exists():
-        if not overwrite or not (is_lerobot_dataset(root) or not any(root.iterdir())):
-            raise VivaError(f"{root}: a folder appeared there while converting, and it is not a dataset this "
-                            "conversion may replace; the conversion was discarded and that folder left as it is")
+        try:
+            if not overwrite:
+                raise VivaError("")
+            _check_replaceable(root)  # again: the folder may have changed while converting
+        except VivaError:
+            raise VivaError(f"{root}: a folder appeared there while converting, or files were added to it, and it "
+                            "is not a dataset this conversion may replace; the conversion was discarded and that "
+                            "folder left as it is") from None
         old = root.parent / f".{root.name}.old-{os.getpid()}"
         os.replace(root, old)
         os.replace(tmp, root)

@@ -248,6 +248,7 @@ class TrainConfig:
     seed: int = 0
     output_dir: str | None = None  # None: outputs/icvf/<date>_<time>
     resume: bool = False  # continue from output_dir/checkpoints/last
+    overwrite: bool = False  # replace a finished run's final/ and metrics.json in output_dir (no checkpoints)
     init_from: str | None = None  # a pretrained value (folder or hub id) to fine-tune
     reset_heads: bool = False  # with init_from: keep the encoder, re-initialise the value heads
     # auto (bf16 only where the CPU has AMX / AVX512-BF16 or the GPU has bf16) | no (float32) | bf16 | fp16 (GPU)

@@ -585,6 +585,12 @@ def train(cfg: TrainConfig, index: FrameIndex | None = None) -> dict:
     if not cfg.resume and (out / CHECKPOINTS_DIR).is_dir() and any((out / CHECKPOINTS_DIR).iterdir()):
         raise VivaError(f"{out} already holds checkpoints: pass --resume=true to continue that run, or choose "
                         "another --output_dir")
+    # A finished run without checkpoints (save_every past --steps, or checkpoints moved away): its final/
+    # and metrics.json would be replaced by this run's, so ask first, as the converters' --overwrite does.
+    finished = [n for n in (FINAL_DIR, METRICS_FILE) if (out / n).exists()]
+    if finished and not cfg.resume and not cfg.overwrite:
+        raise VivaError(f"{out} already holds a trained value ({', '.join(finished)}): pass --overwrite=true to "
+                        "replace it, or choose another --output_dir")
     resume_from, loaded = None, None
     if cfg.resume:
         if not (out / CHECKPOINTS_DIR).is_dir():
