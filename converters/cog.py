@@ -156,6 +156,8 @@ def schema_of(traj, path: Path, image_size: int = IMAGE_SIZE) -> CogSchema:
         raise SourceError(path, f"trajectory 0: env_infos[0] is a {type(infos).__name__}, expected a dict")
     dtypes = {}
     for name, v in infos.items():
+        if isinstance(v, (str, bytes)):  # a text note (np.str_ too), not a flag or a measurement: not kept
+            continue
         if not np.isscalar(v) and np.size(v) != 1:
             raise SourceError(path, f"trajectory 0: env_infos[0][{name!r}] is not a scalar (shape {np.shape(v)})")
         dtypes[str(name)] = "bool" if _is_flag(v) else "float32"
@@ -209,6 +211,8 @@ def image_hwc(img, size: int, flat_layout: str, where: str, path: str | Path) ->
         raise SourceError(path, f"{where}: image of dtype {hwc.dtype}, expected uint8 or floats in [0, 1]")
     hwc = hwc.astype(np.float64)
     if np.issubdtype(a.dtype, np.floating):
+        if not np.all(np.isfinite(hwc)):  # NaN compares false with everything: it would become a black pixel
+            raise SourceError(path, f"{where}: float image holding NaN or inf")
         if hwc.min() < 0 or hwc.max() > 1:
             raise SourceError(path, f"{where}: float image with values in [{hwc.min():.3g}, {hwc.max():.3g}], "
                                     "expected [0, 1]")
@@ -281,7 +285,10 @@ def trajectory_episode(traj, i: int, path: str | Path, schema: CogSchema, succes
 def _scalar(v, where: str, path: str | Path) -> float:
     if np.size(v) != 1:
         raise SourceError(path, f"{where} is not a scalar (shape {np.shape(v)})")
-    x = float(np.asarray(v).reshape(()))
+    try:
+        x = float(np.asarray(v).reshape(()))
+    except (TypeError, ValueError):  # a string, None, a dict, ...
+        raise SourceError(path, f"{where} is {str(v)[:40]!r} ({type(v).__name__}), not a number") from None
     if not np.isfinite(x):
         raise SourceError(path, f"{where} is {x}")
     return x

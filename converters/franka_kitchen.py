@@ -280,11 +280,16 @@ def read_method_npy(path: Path, task: str) -> Conversion:
     if images is not None:
         images = _array(path, "observations/image", images, None, ndim=4, n=n)
         if images.dtype != np.uint8:
-            if images.dtype.kind == "f" and np.nanmax(images) <= 1.0 + 1e-6:
-                images = np.clip(np.round(images * 255), 0, 255).astype(np.uint8)  # stored in [0, 1]
-            else:
+            if images.dtype.kind != "f":
                 raise SourceError(path, f"observations/image has dtype {images.dtype}: expected uint8 "
                                   "(or floats in [0, 1])")
+            if not np.all(np.isfinite(images)):
+                raise SourceError(path, "observations/image holds NaN or inf")
+            lo, hi = float(images.min()), float(images.max())
+            if lo < 0 or hi > 1.0 + 1e-6:  # not [0, 1] images: clipping would hide what they are
+                raise SourceError(path, f"observations/image floats span [{lo:.3g}, {hi:.3g}]: expected [0, 1] "
+                                  "(or uint8)")
+            images = np.clip(np.round(images * 255), 0, 255).astype(np.uint8)  # stored in [0, 1]
         if images.shape[-1] != 3 and images.shape[1] == 3:
             images = np.ascontiguousarray(images.transpose(0, 2, 3, 1))  # CHW -> HWC
         if images.shape[-1] != 3 or images.shape[1] != images.shape[2]:

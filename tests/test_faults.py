@@ -1319,3 +1319,60 @@ def test_fuzz_safe_npy_in_child_processes(tmp_path):
     assert all(by_name[f"{n}_valid"] == "loaded" for n in bases)
     # Every crafted attack is refused (none of them is a file a converter could use).
     assert all(v == "clean" for v in crafted.values()), {k: v for k, v in crafted.items() if v != "clean"}
+
+
+# --------------------------------------------------------------------------- NaN and out-of-range values
+
+
+def test_nan_goals_images_and_weights_are_one_line_errors(tmp_path, reference_run, pointmaze_small):
+    """Issue 29: NaN goal states (viva-rl's --goal.state, the reward model's goal_state), NaN float
+    images in a COG file, kitchen float images outside [0, 1], NaN weights given to viva-eval-value:
+    each is one line naming the flag or the file, where they used to run on (NaN rewards, black frames,
+    silent clipping, a Spearman of 0.0)."""
+    from lerobot.rewards import make_reward_model, make_reward_model_config
+    from safetensors.torch import load_file, save_file
+
+    import viva_lerobot.rewards  # noqa: F401  (registers viva_icvf with lerobot)
+
+    from viva_lerobot.icvf.model import ICVFValue
+    from viva_lerobot.rl.prior import GoalConfig, goal_observation
+
+    final = reference_run / "final"
+    dim = tuple(ICVFValue.from_pretrained(final).config.obs_shape)
+    nan_goal = [float("nan")] + [0.0] * (dim[0] - 1)
+    with pytest.raises(VivaError, match=r"--goal.state holds NaN"):
+        goal_observation(GoalConfig(state=nan_goal), "observation.state", dim, trained_on=[])
+    with pytest.raises(VivaError, match=r"goal_state holds NaN"):
+        make_reward_model(make_reward_model_config("viva_icvf", value_path=str(final), goal_state=nan_goal))
+    # NaN weights
+    bad = tmp_path / "nan_value"
+    shutil.copytree(final, bad)
+    weights = load_file(bad / "model.safetensors")
+    first = sorted(k for k, v in weights.items() if v.is_floating_point())[0]
+    weights[first].view(-1)[0] = float("nan")
+    save_file(weights, bad / "model.safetensors")
+    r = _run("eval_value", f"--model_dir={bad}", f"--dataset.root={pointmaze_small}", f"--output_dir={tmp_path / 'e'}")
+    assert _is_clean_error(r, "viva-eval-value", str(bad / "model.safetensors")) and "NaN" in r.stderr, r.stderr[-2000:]
+    assert not (tmp_path / "e").exists()
+    # A COG file whose float images hold a NaN
+    trajs = _cog_trajectories()
+    for o in trajs[1]["observations"]:
+        o["image"] = o["image"] / 255.0
+    trajs[1]["observations"][1]["image"][3, 4, 0] = np.nan
+    cog = tmp_path / "nan_images.npy"
+    cog.write_bytes(_npy_bytes(trajs))
+    r = _run("convert", "--source.type=cog", f"--source.path={cog}", "--source.task=t", f"--root={tmp_path / 'c'}",
+             "--progress=false")
+    assert _is_clean_error(r, "viva-convert", str(cog)) and "NaN" in r.stderr, r.stderr[-2000:]
+    assert not (tmp_path / "c").exists()
+    # Kitchen float images below 0 (or NaN): not clipped silently
+    for name, fill in (("negative", -0.2), ("nan", np.nan)):
+        d = _kitchen_dict()
+        d["observations"]["image"] = d["observations"]["image"] / 255.0
+        d["observations"]["image"][2, 0, 0, 0] = fill
+        src = tmp_path / f"kitchen_{name}.npy"
+        src.write_bytes(_npy_bytes(d))
+        r = _run("convert", "--source.type=franka_kitchen", "--source.task=hinge", f"--source.path={src}",
+                 f"--root={tmp_path / 'k'}", "--progress=false")
+        assert _is_clean_error(r, "viva-convert", str(src)) and "observations/image" in r.stderr, r.stderr[-2000:]
+        assert not (tmp_path / "k").exists()

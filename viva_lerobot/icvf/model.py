@@ -283,9 +283,12 @@ class ICVFValue(
                 raise VivaError(f"{path} has weights but no config.json, so it is not a saved value (a training "
                                 "checkpoint keeps model_config.json: load <output_dir>/final/ instead)")
             try:
-                json.loads((path / "config.json").read_text())
+                config = json.loads((path / "config.json").read_text())
             except (json.JSONDecodeError, UnicodeDecodeError) as e:
                 raise VivaError(f"{path / 'config.json'}: damaged ({e}); the value cannot be loaded") from e
+            if not isinstance(config, dict):
+                raise VivaError(f"{path / 'config.json'}: a JSON {type(config).__name__}, not the object of a value's "
+                                "settings; the value cannot be loaded")
             return super().from_pretrained(path, **kwargs)
         try:
             return super().from_pretrained(pretrained_model_name_or_path, **kwargs)
@@ -312,6 +315,12 @@ class ICVFValue(
                 raise VivaError(f"{weights}: cannot load the weights ({type(e).__name__}: "
                                 f"{' '.join(str(e).split())[:300]}); the file is damaged or belongs to another "
                                 "model") from e
+            # NaN or inf weights load without complaint and give NaN values (a rank correlation of 0.0,
+            # NaN rewards): the training never writes them, so such a file is damaged.
+            bad = [name for name, t in model.state_dict().items() if t.is_floating_point() and not torch.isfinite(t).all()]
+            if bad:
+                raise VivaError(f"{weights}: the weights hold NaN or inf ({', '.join(bad[:3])}"
+                                f"{' and more' if len(bad) > 3 else ''}); the file is damaged")
             from viva_lerobot.icvf.card import read_card_info
 
             model.card_info, model._card_dir = read_card_info(Path(model_id)), Path(model_id)

@@ -131,6 +131,8 @@ class VivaICVFRewardModel(PreTrainedRewardModel):
         goal = torch.as_tensor(goal, dtype=self.goal.dtype)
         if tuple(goal.shape) != self.obs_shape:
             raise VivaError(f"viva_icvf: a goal of shape {tuple(goal.shape)} for a value that reads {self.obs_shape}")
+        if goal.is_floating_point() and not bool(torch.isfinite(goal).all()):
+            raise VivaError("viva_icvf: the goal holds NaN or inf")
         self.goal.copy_(goal)
 
     def _save_pretrained(self, save_directory: Path) -> None:
@@ -214,6 +216,8 @@ def resolve_goal(config: VivaICVFConfig, value: ICVFValue, obs_key: str) -> Tens
         goal = torch.tensor(config.goal_state, dtype=torch.float32)
         if tuple(goal.shape) != shape:
             raise VivaError(f"viva_icvf: goal_state has {goal.numel()} values, the value reads {obs_key!r} of shape {shape}")
+        if not bool(torch.isfinite(goal).all()):  # every reward would be NaN
+            raise VivaError(f"viva_icvf: goal_state holds NaN or inf ({config.goal_state}); give finite numbers")
         return goal
     if config.goal_image is not None:
         if not value.is_image:

@@ -116,6 +116,8 @@ def goal_observation(goal: GoalConfig, value_key: str, shape: tuple[int, ...], *
         g = np.asarray(goal.state, np.float32)
         if g.shape != tuple(shape):
             raise VivaError(f"--goal.state has shape {g.shape}, the value reads {tuple(shape)}")
+        if not np.all(np.isfinite(g)):  # a NaN goal makes every reward NaN: the run would learn nothing
+            raise VivaError(f"--goal.state holds NaN or inf ({goal.state}); give finite numbers")
         return g
     if goal.file is not None:
         return _goal_from_file(Path(goal.file), shape)
@@ -163,4 +165,6 @@ def _goal_from_file(path: Path, shape: tuple[int, ...]) -> np.ndarray:
         g = np.asarray(g, np.float32)
     if g.shape != tuple(shape):
         raise VivaError(f"{path}: goal has shape {g.shape}, the value reads {tuple(shape)} (no resizing is done)")
+    if not np.all(np.isfinite(g)):
+        raise VivaError(f"{path}: the goal holds NaN or inf")
     return g
