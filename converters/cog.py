@@ -144,18 +144,18 @@ def schema_of(traj, path: Path, image_size: int = IMAGE_SIZE) -> CogSchema:
     if not obs:
         raise SourceError(path, "trajectory 0 has no steps")
     o0 = _obs_dict(obs[0], path, 0, 0, "observations")
-    state = np.asarray(o0["state"])
-    if state.ndim != 1:
-        raise SourceError(path, f"trajectory 0: observations[0]['state'] has shape {state.shape}, expected a vector")
-    action = np.asarray(traj["actions"][0])
-    if action.ndim != 1:
-        raise SourceError(path, f"trajectory 0: actions[0] has shape {action.shape}, expected a vector")
+    state = _vector_of(o0["state"], "observations[0]['state']", path)
+    action = _vector_of(traj["actions"][0], "actions[0]", path)
     extras = tuple(k for k in OBS_EXTRAS if all(isinstance(o, dict) and k in o for o in obs))
     infos = traj["env_infos"][0]
     if not isinstance(infos, dict):
         raise SourceError(path, f"trajectory 0: env_infos[0] is a {type(infos).__name__}, expected a dict")
     dtypes = {}
     for name, v in infos.items():
+        if not isinstance(name, str) or "/" in name or not name.strip():
+            # the name becomes the feature next.info.<name>: lerobot's paths and columns cannot hold a "/"
+            raise SourceError(path, f"trajectory 0: env_infos key {name!r} cannot name a feature (a non-empty "
+                                    "string without '/')")
         if isinstance(v, (str, bytes)):  # a text note (np.str_ too), not a flag or a measurement: not kept
             continue
         if not np.isscalar(v) and np.size(v) != 1:
@@ -166,6 +166,18 @@ def schema_of(traj, path: Path, image_size: int = IMAGE_SIZE) -> CogSchema:
 
 # --- one trajectory -> one episode ------------------------------------------------------------
 
+def _vector_of(v, where: str, path: str | Path) -> np.ndarray:
+    """Trajectory 0's vector that fixes a feature's width: numbers, one dimension, at least one value."""
+    try:
+        a = np.asarray(v, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise SourceError(path, f"trajectory 0: {where} is not a vector of numbers ({type(v).__name__} "
+                                f"{str(v)[:40]!r})") from None
+    if a.ndim != 1 or a.size == 0:
+        raise SourceError(path, f"trajectory 0: {where} has shape {a.shape}, expected a vector of at least one value")
+    return a
+
+
 def _check_keys(traj, path: str | Path, i: int) -> None:
     if not isinstance(traj, dict):
         raise SourceError(path, f"trajectory {i} is a {type(traj).__name__}, expected a dict")
@@ -173,7 +185,10 @@ def _check_keys(traj, path: str | Path, i: int) -> None:
     if missing:
         raise SourceError(path, f"trajectory {i} has no {', '.join(repr(k) for k in missing)} "
                                 f"(it has {sorted(map(str, traj))})")
-    lengths = {k: len(traj[k]) for k in TRAJECTORY_KEYS if hasattr(traj[k], "__len__")}
+    # Per-step entries are sequences indexed by step: a list (or an array, or a tuple); a dict or a
+    # string has a length too, but is not one.
+    lengths = {k: len(traj[k]) for k in TRAJECTORY_KEYS if isinstance(traj[k], (list, tuple, np.ndarray))
+               and not (isinstance(traj[k], np.ndarray) and traj[k].ndim == 0)}
     if len(lengths) < len(TRAJECTORY_KEYS):
         bad = [k for k in TRAJECTORY_KEYS if k not in lengths]
         raise SourceError(path, f"trajectory {i}: {bad} are not per-step lists")
@@ -223,9 +238,13 @@ def image_hwc(img, size: int, flat_layout: str, where: str, path: str | Path) ->
 
 
 def _vector(v, dim: int, where: str, path: str | Path) -> np.ndarray:
-    a = np.asarray(v, dtype=np.float64).reshape(-1) if np.size(v) == dim else None
-    if a is None:
-        raise SourceError(path, f"{where} has {np.size(v)} values, expected {dim}")
+    try:
+        a = np.asarray(v, dtype=np.float64).reshape(-1)
+    except (TypeError, ValueError):  # text, a ragged list, a dict, ...
+        raise SourceError(path, f"{where} is not a vector of numbers ({type(v).__name__} "
+                                f"{str(v)[:40]!r})") from None
+    if a.size != dim:
+        raise SourceError(path, f"{where} has {a.size} values, expected {dim}")
     return a
 
 
@@ -331,7 +350,10 @@ class CogSource(SourceConfig):
             raise SourceError(path, f"success flag {success_key!r} is not among the env_infos "
                                     f"{sorted(schema.info_dtypes)} (set --source.success_key)")
         prov = Provenance(converter="cog", source_files=[str(path)])
-        agent_infos = data[0].get("agent_infos") or [{}]
+        # agent_infos is not converted (the policy's notes), only its keys listed: whatever it holds
+        # (an array, an int, a list of non-dicts), it cannot stop a conversion.
+        agent_infos = data[0].get("agent_infos")
+        agent_infos = agent_infos if isinstance(agent_infos, (list, tuple)) and agent_infos else [{}]
         prov.extra["cog"] = {
             "trajectories": len(data), "success_key": success_key or "reward > 0",
             "env_infos": sorted(schema.info_dtypes),

@@ -262,12 +262,12 @@ def read_method_npy(path: Path, task: str) -> Conversion:
         raise SourceError(path, f"expected a dict of arrays, found {type(data).__name__}")
     missing = [k for k in ("observations", "actions", "dones_float") if k not in data]
     if missing:
-        raise SourceError(path, f"missing key(s) {missing}; it has {sorted(data)}")
+        raise SourceError(path, f"missing key(s) {missing}; it has {sorted(map(str, data))}")
     obs = data["observations"]
     if isinstance(obs, dict):
         states, images = obs.get("state"), obs.get("image")
         if states is None and images is None:
-            raise SourceError(path, f"observations has neither 'state' nor 'image'; it has {sorted(obs)}")
+            raise SourceError(path, f"observations has neither 'state' nor 'image'; it has {sorted(map(str, obs))}")
     else:
         states, images = obs, None
     actions = _array(path, "actions", data["actions"], np.float32, ndim=2)
@@ -339,6 +339,10 @@ def _array(path: Path, name: str, x, dtype, ndim: int, n: int | None = None) -> 
         a = a[:, 0]
     if a.ndim != ndim:
         raise SourceError(path, f"{name} has shape {a.shape}: expected {ndim} dimensions")
+    if a.dtype.kind not in "biuf":  # strings, objects: np.asarray keeps them as they are when dtype is None
+        raise SourceError(path, f"{name} has dtype {a.dtype}, not numbers")
+    if 0 in a.shape[1:]:
+        raise SourceError(path, f"{name} has shape {a.shape}: zero-length entries")
     if n is not None and len(a) != n:
         raise SourceError(path, f"{name} has {len(a)} entries but actions has {n}")
     if a.dtype.kind == "f" and not np.all(np.isfinite(a)):

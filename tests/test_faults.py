@@ -1376,3 +1376,56 @@ def test_nan_goals_images_and_weights_are_one_line_errors(tmp_path, reference_ru
                  f"--root={tmp_path / 'k'}", "--progress=false")
         assert _is_clean_error(r, "viva-convert", str(src)) and "observations/image" in r.stderr, r.stderr[-2000:]
         assert not (tmp_path / "k").exists()
+
+
+# --------------------------------------------------------------------------- COG and kitchen structures
+
+
+def test_cog_and_kitchen_structures_that_used_to_be_tracebacks(tmp_path):
+    """Issue 29, item 4: structures of COG and kitchen files that raised a traceback; now each
+    converts (agent_infos that are not a list of dicts: not converted anyway) or is one line naming
+    the file, with nothing written."""
+    def cog(change) -> list[dict]:
+        trajs = _cog_trajectories()
+        change(trajs[0])
+        return trajs
+
+    def ragged_state(t):
+        t["observations"][0]["state"] = [1.0, [2.0, 3.0]]
+
+    cases = {
+        "agent_infos_array": (cog(lambda t: t.update(agent_infos=np.zeros(3))), "converted"),
+        "agent_infos_int": (cog(lambda t: t.update(agent_infos=7)), "converted"),
+        "string_actions": (cog(lambda t: t.update(actions=["left"] * 3)), "actions[0]"),
+        "string_rewards": (cog(lambda t: t.update(rewards=["high"] * 3)), "reward"),
+        "observations_dict": (cog(lambda t: t.update(observations={"image": 1, "state": 2, "x": 3})),
+                              "not per-step lists"),
+        "ragged_state": (cog(ragged_state), "state"),
+        "info_key_with_slash": (cog(lambda t: [i.update({"a/b": np.bool_(True)}) for i in t["env_infos"]]), "'a/b'"),
+        "zero_length_state": (cog(lambda t: [o.update(state=np.zeros(0)) for o in t["observations"]]), "at least one"),
+    }
+    outcomes = {}
+    for name, (trajs, expect) in cases.items():
+        src = tmp_path / f"{name}.npy"
+        src.write_bytes(_npy_bytes(trajs))
+        out = tmp_path / f"out_{name}"
+        r = _run("convert", "--source.type=cog", f"--source.path={src}", "--source.task=t", f"--root={out}",
+                 "--progress=false")
+        if expect == "converted":
+            outcomes[name] = "converted" if r.returncode == 0 else r.stderr[-1500:]
+        else:
+            ok = _is_clean_error(r, "viva-convert", str(src)) and expect in r.stderr and not out.exists()
+            outcomes[name] = expect if ok else r.stderr[-1500:]
+    d = _kitchen_dict()
+    mixed = {**{k: v for k, v in d.items() if k != "dones_float"}, 3: "int key"}
+    for name, data, expect in (("kitchen_mixed_keys", mixed, "missing key(s) ['dones_float']"),
+                               ("kitchen_string_actions", {**d, "actions": np.array(["a"] * 6)}, "actions is not a numeric")):
+        src = tmp_path / f"{name}.npy"
+        src.write_bytes(_npy_bytes(data))
+        r = _run("convert", "--source.type=franka_kitchen", "--source.task=hinge", f"--source.path={src}",
+                 f"--root={tmp_path / name}", "--progress=false")
+        ok = _is_clean_error(r, "viva-convert", str(src)) and expect in r.stderr
+        outcomes[name] = expect if ok else r.stderr[-1500:]
+    wrong = {k: v for k, v in outcomes.items() if v not in ("converted", *(e for _, e in cases.values()),
+                                                              "missing key(s) ['dones_float']", "actions is not a numeric")}
+    assert not wrong, "\n\n".join(f"{k}: {v}" for k, v in wrong.items())
