@@ -262,12 +262,12 @@ def read_method_npy(path: Path, task: str) -> Conversion:
         raise SourceError(path, f"expected a dict of arrays, found {type(data).__name__}")
     missing = [k for k in ("observations", "actions", "dones_float") if k not in data]
     if missing:
-        raise SourceError(path, f"missing key(s) {missing}; it has {sorted(data)}")
+        raise SourceError(path, f"missing key(s) {missing}; it has {sorted(map(str, data))}")
     obs = data["observations"]
     if isinstance(obs, dict):
         states, images = obs.get("state"), obs.get("image")
         if states is None and images is None:
-            raise SourceError(path, f"observations has neither 'state' nor 'image'; it has {sorted(obs)}")
+            raise SourceError(path, f"observations has neither 'state' nor 'image'; it has {sorted(map(str, obs))}")
     else:
         states, images = obs, None
     actions = _array(path, "actions", data["actions"], np.float32, ndim=2)
@@ -280,11 +280,16 @@ def read_method_npy(path: Path, task: str) -> Conversion:
     if images is not None:
         images = _array(path, "observations/image", images, None, ndim=4, n=n)
         if images.dtype != np.uint8:
-            if images.dtype.kind == "f" and np.nanmax(images) <= 1.0 + 1e-6:
-                images = np.clip(np.round(images * 255), 0, 255).astype(np.uint8)  # stored in [0, 1]
-            else:
+            if images.dtype.kind != "f":
                 raise SourceError(path, f"observations/image has dtype {images.dtype}: expected uint8 "
                                   "(or floats in [0, 1])")
+            if not np.all(np.isfinite(images)):
+                raise SourceError(path, "observations/image holds NaN or inf")
+            lo, hi = float(images.min()), float(images.max())
+            if lo < 0 or hi > 1.0 + 1e-6:  # not [0, 1] images: clipping would hide what they are
+                raise SourceError(path, f"observations/image floats span [{lo:.3g}, {hi:.3g}]: expected [0, 1] "
+                                  "(or uint8)")
+            images = np.clip(np.round(images * 255), 0, 255).astype(np.uint8)  # stored in [0, 1]
         if images.shape[-1] != 3 and images.shape[1] == 3:
             images = np.ascontiguousarray(images.transpose(0, 2, 3, 1))  # CHW -> HWC
         if images.shape[-1] != 3 or images.shape[1] != images.shape[2]:
@@ -334,6 +339,10 @@ def _array(path: Path, name: str, x, dtype, ndim: int, n: int | None = None) -> 
         a = a[:, 0]
     if a.ndim != ndim:
         raise SourceError(path, f"{name} has shape {a.shape}: expected {ndim} dimensions")
+    if a.dtype.kind not in "biuf":  # strings, objects: np.asarray keeps them as they are when dtype is None
+        raise SourceError(path, f"{name} has dtype {a.dtype}, not numbers")
+    if 0 in a.shape[1:]:
+        raise SourceError(path, f"{name} has shape {a.shape}: zero-length entries")
     if n is not None and len(a) != n:
         raise SourceError(path, f"{name} has {len(a)} entries but actions has {n}")
     if a.dtype.kind == "f" and not np.all(np.isfinite(a)):
