@@ -4,6 +4,7 @@ and after the run-cost changes, in one process, with the time split into its par
     python benchmarks/rl_run_cost.py                                  # maze, cog, franka_hinge x viva, rlpd, jsrl
     python benchmarks/rl_run_cost.py --recipes cog --methods viva rlpd --steps 600
     python benchmarks/rl_run_cost.py --dry                            # a few steps of each: the code path only
+    python benchmarks/rl_run_cost.py --recipes cog --methods viva --device cuda   # on a GPU machine
 
 For each recipe the benchmark makes (once, cached under `--work_dir`) a small prior dataset with the
 recipe's own converter settings (fewer episodes) and a value with the recipe's architecture trained for
@@ -28,7 +29,8 @@ episodes_R (measured per-episode cost; an evaluation episode of a trained maze p
 goal is shorter than the untrained one measured here, so the maze's evaluation figure is an upper bound).
 Setting up (the prior data, its values, JSRL's guide) is printed as `setup_s`, not in the per-1,000 figure.
 
-Prints one JSON line per (recipe, method) and a summary line with the ratios before / after and the CPU.
+Prints one JSON line per short run and a summary line with, per (recipe, method), the median over
+`--rounds` alternating before/after pairs and their ratio, and the CPU.
 """
 
 from __future__ import annotations
@@ -69,6 +71,14 @@ def cpu_model() -> str:
     import platform
 
     return platform.processor() or "unknown"
+
+
+def device_name(device: str) -> str:
+    import torch
+
+    if device.startswith("cuda") and torch.cuda.is_available():
+        return torch.cuda.get_device_name(torch.device(device))
+    return "cpu"
 
 
 # ----------------------------------------------------------------------------- data and values
@@ -181,6 +191,9 @@ def timed_run(cfg, sections: Sections) -> tuple[dict, float, float]:
             t = time.perf_counter()
             super().__init__(c)
             setup_s["s"] = time.perf_counter() - t
+            # What Setup itself called (the prior data's values, the first resets) is set-up, not the loop.
+            sections.totals = dict.fromkeys(SECTIONS, 0.0)
+            sections.calls = dict.fromkeys(SECTIONS, 0)
             sections.wrap(self.env, "step", "env_step")  # the training env only (evaluations are timed whole)
             sections.wrap(self.env, "reset", "reset")
 
@@ -227,7 +240,8 @@ def measure(recipe: str, method: str, mode: str, paths: dict, args, out_root: Pa
                  f"--steps={args.steps}", f"--start_training={args.start}", f"--checkpoint_every={10 ** 9}",
                  f"--seed={args.seed}", f"--output_dir={out_root / f'{recipe}_{method}_{mode}'}", "--progress=false",
                  f"--torch_threads={args.threads}", f"--eval_every={10 ** 9}", f"--eval_episodes={args.eval_episodes}",
-                 "--curve_episodes=0", "--eval_from=0", f"--legacy_costs={'true' if mode == 'before' else 'false'}"]
+                 "--curve_episodes=0", "--eval_from=0", f"--legacy_costs={'true' if mode == 'before' else 'false'}",
+                 f"--device={args.device}"]
     if "goal_dataset" in paths:
         overrides += [f"--goal.dataset={paths['goal_dataset']}", "--goal.episode=0", "--goal.frame=-1"]
     if "goal_file" in paths:
@@ -271,13 +285,15 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--start", type=int, default=200, help="env steps before the first update")
     parser.add_argument("--eval_episodes", type=int, default=2, help="evaluation episodes at each of the two points")
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--rounds", type=int, default=2, help="before/after pairs per method (medians are reported)")
     parser.add_argument("--seed", type=int, default=100)
     parser.add_argument("--work_dir", type=Path, default=Path(os.environ.get("VIVA_CACHE", Path.home() / ".cache/viva-lerobot"))
                         / "bench-rl-run-cost")
+    parser.add_argument("--device", default="cpu", help="the agent's and the value's device (cuda on a GPU machine)")
     parser.add_argument("--dry", action="store_true", help="a few steps of each run: checks the code path, times nothing")
     args = parser.parse_args(argv)
     if args.dry:
-        args.steps, args.start, args.eval_episodes = 30, 10, 1
+        args.steps, args.start, args.eval_episodes, args.rounds = 30, 10, 1, 1
     os.environ.setdefault("MUJOCO_GL", "egl")
     import tempfile
 
@@ -289,17 +305,19 @@ def main(argv: list[str] | None = None) -> None:
         for recipe in args.recipes:
             paths = prepare(recipe, args.work_dir)
             for method in args.methods:
-                pair = {}
-                for mode in ("before", "after"):
-                    row = measure(recipe, method, mode, paths, args, Path(tmp))
-                    pair[mode] = row
-                    print(json.dumps(row), flush=True)
-                rows.append({"recipe": recipe, "method": method,
-                             "before_s_per_1000": pair["before"]["s_per_1000_steps"],
-                             "after_s_per_1000": pair["after"]["s_per_1000_steps"],
-                             "speedup": round(pair["before"]["s_per_1000_steps"]
-                                              / max(pair["after"]["s_per_1000_steps"], 1e-9), 2)})
-    print(json.dumps({"benchmark": "rl_run_cost", "cpu": cpu_model(), "threads": args.threads, "steps": args.steps,
+                got = {"before": [], "after": []}
+                for r in range(args.rounds):  # alternating order, so a changing load falls on both alike
+                    for mode in (("before", "after") if r % 2 == 0 else ("after", "before")):
+                        row = measure(recipe, method, mode, paths, args, Path(tmp) / f"round{r}")
+                        row["round"] = r
+                        got[mode].append(row["s_per_1000_steps"])
+                        print(json.dumps(row), flush=True)
+                before, after = float(np.median(got["before"])), float(np.median(got["after"]))
+                rows.append({"recipe": recipe, "method": method, "before_s_per_1000": round(before, 2),
+                             "after_s_per_1000": round(after, 2), "speedup": round(before / max(after, 1e-9), 2),
+                             "rounds": args.rounds})
+    print(json.dumps({"benchmark": "rl_run_cost", "cpu": cpu_model(), "device": device_name(args.device),
+                      "threads": args.threads, "steps": args.steps,
                       "dry": args.dry, "runs": rows}))
 
 

@@ -170,3 +170,19 @@ def _tensors(d, prefix=""):
         elif isinstance(v, torch.Tensor):
             out[prefix + k] = v
     return out
+
+
+def test_the_gpu_check_runs_dry_on_the_cpu():
+    """benchmarks/gpu_check.sh --dry: the GPU check's commands at tiny sizes on the CPU, so the script is known
+    to work before a GPU machine is at hand (its time there is short)."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    p = subprocess.run(["bash", str(root / "benchmarks" / "gpu_check.sh"), "--dry"], capture_output=True, text=True,
+                       timeout=600, env=dict(os.environ, PY=sys.executable, OMP_NUM_THREADS="1"), cwd=root)
+    assert p.returncode == 0, p.stderr[-3000:]
+    last = p.stdout.strip().splitlines()[-1]
+    assert '"failed": ""' in last and "rl_updates rl_updates_pixels rl_run_cost_cog" in last, last

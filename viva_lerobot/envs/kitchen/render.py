@@ -40,6 +40,22 @@ RENDER_NOTE = ("rendered with mujoco.Renderer (EGL/software) with the scene's sh
                "camera; FrankaKitchen's own renderer would draw 4096-px shadow maps and reflections")
 
 
+def _share_llvmpipe_threads() -> None:
+    """Give Mesa's software rasteriser (llvmpipe, EGL without a GPU) this process's share of the cores.
+
+    llvmpipe starts one rasteriser thread per core by default; beside other busy processes (a sweep's
+    runs, a trainer) those threads wait on each other, and a 64 px kitchen frame took 37 ms with them
+    against 19 ms with LP_NUM_THREADS=0 (rasterise in the calling thread) on a 2-core AMD EPYC with the
+    other core busy (benchmarks/kitchen_render.py). It must be set before the first GL context of the
+    process is made; a value the user set is kept."""
+    import os
+
+    import torch
+
+    share = torch.get_num_threads()
+    os.environ.setdefault("LP_NUM_THREADS", "0" if share <= 1 else str(share))
+
+
 HIDDEN_GROUP = 5  # a geom group that mujoco.MjvOption's defaults do not draw
 
 
@@ -51,6 +67,7 @@ class KitchenRenderer:
         import mujoco
 
         self._mujoco = mujoco
+        _share_llvmpipe_threads()
         width = height if width is None else width
         # Multisampling off before the context is made: it sizes the offscreen framebuffer.
         model.vis.quality.offsamples = 0
