@@ -42,9 +42,12 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-CASES = ("idle", "alone_share", "shared", "naive", "naive_passive")
+CASES = ("idle", "alone_share", "shared", "naive", "naive_passive", "toolkit_alone", "outside_torch_default",
+         "outside_toolkit")
 ALONE = ("idle", "alone_share")  # the cases without a competitor
 PASSIVE = {"OMP_WAIT_POLICY": "PASSIVE"}  # OpenMP threads sleep at a barrier instead of spinning
+OUTSIDE = {"OMP_WAIT_POLICY": None, "OMP_NUM_THREADS": None}  # a process with none of the toolkit's settings
+TOOLKIT = {"CONTENTION_TOOLKIT": "1", "OMP_WAIT_POLICY": None, "OMP_NUM_THREADS": None}  # the toolkit's own defaults
 
 
 def make_step():
@@ -83,9 +86,17 @@ def make_step():
 
 
 def worker(role: str, threads: int, seconds: float, warmup: int) -> None:
-    import torch
+    if os.environ.pop("CONTENTION_TOOLKIT", None):
+        # A toolkit command as a user starts it: the package is imported before torch, so its defaults
+        # (viva_lerobot.sysutil.cpu_defaults: the OpenMP wait policy, the thread count on a busy machine) apply.
+        import viva_lerobot  # noqa: F401
+        import torch
 
-    torch.set_num_threads(threads)
+        threads = torch.get_num_threads()
+    else:
+        import torch
+
+        torch.set_num_threads(threads)
     step = make_step()
     for _ in range(warmup):
         step()
@@ -103,17 +114,21 @@ def worker(role: str, threads: int, seconds: float, warmup: int) -> None:
 
 def spawn(role: str, threads: int, seconds: float, warmup: int, extra_env: dict) -> subprocess.Popen:
     env = dict(os.environ, OMP_NUM_THREADS=str(threads), PYTHONPATH=str(ROOT), **extra_env)
+    for k, v in extra_env.items():
+        if v is None:  # unset (a process with none of our settings)
+            env.pop(k, None)
     cmd = [sys.executable, __file__, f"--role={role}", f"--threads={threads}", f"--seconds={seconds}",
            f"--warmup={warmup}"]
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True, env=env, cwd=ROOT)
 
 
-def measure(threads: int, competitor_threads: int | None, extra_env: dict, seconds: float, warmup: int) -> dict:
+def measure(threads: int, competitor_threads: int | None, extra_env: dict, seconds: float, warmup: int,
+            competitor_env: dict | None = None) -> dict:
     busy = None
     load_before = round(os.getloadavg()[0], 2)
     try:
         if competitor_threads is not None:
-            busy = spawn("busy", competitor_threads, seconds, warmup, extra_env)
+            busy = spawn("busy", competitor_threads, seconds, warmup, extra_env if competitor_env is None else competitor_env)
             if busy.stdout.readline().strip() != "ready":
                 raise RuntimeError("the competing process did not start")
         proc = spawn("measure", threads, seconds, warmup, extra_env)
@@ -152,23 +167,35 @@ def main() -> None:
     if unknown:
         parser.error(f"unknown cases {sorted(unknown)}; choose from {', '.join(CASES)}")
     plan = {"idle": (cores, None, {}), "alone_share": (share, None, {}), "shared": (share, share, {}),
-            "naive": (cores, cores, {}), "naive_passive": (cores, cores, PASSIVE)}
+            "naive": (cores, cores, {}), "naive_passive": (cores, cores, PASSIVE),
+            # A toolkit command with its own defaults, alone and beside an outside torch process (all cores, torch's
+            # and OpenMP's defaults, none of ours); and, for comparison, a plain torch process beside the same one.
+            "toolkit_alone": (cores, None, TOOLKIT),
+            "outside_torch_default": (cores, cores, OUTSIDE, OUTSIDE),
+            "outside_toolkit": (cores, cores, TOOLKIT, OUTSIDE)}
     result: dict = {"cores": cores, "share_threads": share, **perf.cpu_report()}
     result.pop("torch_threads")  # the orchestrator's own, not the measured processes'
     runs: dict[str, dict] = {}
     order = cases + (["idle"] if "idle" in cases else [])  # idle first and last: the load may change
     for i, case in enumerate(order):
-        figures = measure(*plan[case], args.seconds, args.warmup)
+        threads, competitor, env, *competitor_env = plan[case]
+        figures = measure(threads, competitor, env, args.seconds, args.warmup, *competitor_env)
+        if case.startswith("outside") or case == "toolkit_alone":
+            figures["threads"] = "toolkit default" if env is TOOLKIT else threads
         print(f"  {case}: {figures['steps_per_s']} steps/s", file=sys.stderr, flush=True)
         runs[case if case not in runs else f"{case}_again"] = figures
     alone = {name: r["steps_per_s"] for name, r in runs.items() if name.removesuffix("_again") in ALONE}
+    if "toolkit_alone" in runs and "idle" in runs:  # the toolkit's defaults must not cost an idle machine
+        idle = (runs["idle"]["steps_per_s"] + runs["idle_again"]["steps_per_s"]) / 2
+        result["toolkit_alone_vs_idle"] = round(runs["toolkit_alone"]["steps_per_s"] / idle, 3)
     if alone:
         base = max(alone.values())
         result["alone_steps_per_s"] = base
         result["alone_best_of"] = max(alone, key=alone.get)
         if "idle" in runs:
             result["idle_steps_per_s"] = round((runs["idle"]["steps_per_s"] + runs["idle_again"]["steps_per_s"]) / 2, 2)
-        for case in ("alone_share", "shared", "naive", "naive_passive"):
+        for case in ("alone_share", "shared", "naive", "naive_passive", "toolkit_alone", "outside_torch_default",
+                     "outside_toolkit"):
             if case in runs:
                 result[f"{case}_steps_per_s"] = runs[case]["steps_per_s"]
                 result[f"{case}_ratio"] = round(runs[case]["steps_per_s"] / base, 3)

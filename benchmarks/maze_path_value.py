@@ -9,6 +9,9 @@ Prints one JSON line: V at each cell centre of the BFS path from the task's star
 path, and per agent run (its `checkpoint/agent.pt` or `agent_final.pt`) the final xy and the
 smallest BFS distance to the goal over 2 deterministic episodes, and V there (at rest): compare it with
 the path's values at the same BFS distance to see whether the value pulls the agent where it ends.
+Also greedy ascent of V over the cell graph (cell centres, at rest): the fraction of free cells from which
+it ends at the goal (`greedy_eval_goal`), the same for 20 random goals (`greedy_random_goals`), and the
+evaluation goal's false peaks (`false_peaks`, the (row, col) cells where it stops instead).
 """
 
 from __future__ import annotations
@@ -54,6 +57,13 @@ def main() -> None:
     v = state_values(value, g, states)
     out = {"path_cells": len(path), "path_values": np.round(v, 2).tolist(),
            "spearman_path": float(spearmanr(v, np.arange(len(v))).statistic), "runs": {}}
+    # Greedy ascent of V over the cell graph (diagnostics.greedy_ascent_metrics): from how many free cells an
+    # agent that climbs V reaches the goal, and where it stops instead (false peaks).
+    from viva_lerobot import diagnostics as D
+
+    frame = D.MazeFrame(grid, d4rl=False)
+    out.update(D.greedy_ascent_metrics(lambda s, gg: state_values(value, gg[0], s), prior.observations, frame,
+                                       goal_cell=goal_cell))
 
     env = FlatMazeEnv(cfg)
     for run in args.runs:

@@ -77,3 +77,28 @@ def test_eval_value_command_on_a_real_saved_value(tmp_path, pointmaze_small):
     assert (out / "value_heatmap.png").exists() and (out / "value_curves_ep1.png").exists()
     index = EpisodeIndex([pointmaze_small])
     assert m["episodes"]["0"]["length"] == int(index.ep_end[0] - index.ep_start[0])
+
+
+def test_greedy_ascent_finds_the_goal_only_without_false_peaks():
+    """Climbing V over the cell graph: the true (BFS) distance reaches the goal from every cell, for the
+    evaluation goal and for random goals; the straight-line distance, which ignores the walls, stops at
+    cells whose neighbours are all farther in a straight line (a false peak) in the large maze."""
+    grid = MazeGrid.from_name("large")
+    frame = D.MazeFrame(grid, d4rl=False)
+    rng = np.random.default_rng(0)
+    states = np.concatenate([D.sample_free_xy(grid, 200, rng), rng.normal(0, 1, (200, 2))], 1).astype(np.float32)
+    perfect = lambda s, g: -frame.distance(s[:, :2], g[:, :2])  # noqa: E731
+    euclid = lambda s, g: -np.linalg.norm(s[:, :2] - g[:, :2], axis=1)  # noqa: E731
+    good = D.greedy_ascent_metrics(perfect, states, frame)
+    assert good["greedy_eval_goal"] == 1.0 and good["greedy_random_goals"] == 1.0 and good["false_peaks"] == []
+    assert good["greedy_cells"] == len(grid.free_cells) and good["greedy_random_goal_count"] == 20
+    bad = D.greedy_ascent_metrics(euclid, states, frame)
+    assert bad["greedy_eval_goal"] < 1.0 and bad["false_peaks"], bad
+    for cell in bad["false_peaks"]:  # each is a local maximum of the straight-line value, not the goal
+        assert not grid.walls[cell[0], cell[1]] and cell != list(grid.eval_goal_cell)
+    # By hand, on the cells of a corridor: values rising to the goal at one end, with a bump at cell 2.
+    corridor = MazeGrid(name="corridor", walls=np.array([[1] * 7, [1, 0, 0, 0, 0, 0, 1], [1] * 7], bool), cell_size=1.0)
+    v = np.array([0.0, 1.0, 0.5, 0.7, 2.0])  # free cells (1,1)..(1,5); goal (1,5), a bump at (1,2)
+    end = D.greedy_ascent(corridor, v)
+    # cells 0-2 climb to the bump at cell 1 (cell 2's higher neighbour is cell 1: 1.0 > 0.7); 3-4 reach the goal
+    assert end.tolist() == [1, 1, 1, 4, 4]

@@ -107,6 +107,22 @@ def test_viva_reward_terms_match_hand_computation():
     torch.testing.assert_close(out, r - 1)
 
 
+def test_the_potential_of_a_terminal_state_is_zero():
+    """Potential-based shaping, Ng et al. 1999: F = gamma * Phi(s') * (1 - done) - Phi(s). At a true terminal
+    (mask 0) the bonus is -beta * V(s); elsewhere beta * (gamma * V(s') - V(s)); without masks, as before."""
+    from viva_lerobot.rl.reward import viva_reward
+
+    r = torch.tensor([0.0, 0.0, 1.0])
+    v, v_next = torch.tensor([-5.0, -3.0, -1.5]), torch.tensor([-4.0, -2.0, -0.5])
+    masks = torch.tensor([1.0, 1.0, 0.0])
+    out = viva_reward(r, -1.0, beta=2.0, form="potential", gamma=0.9, v=v, v_next=v_next, masks=masks)
+    torch.testing.assert_close(out, torch.tensor([-1 + 2 * (0.9 * -4 + 5), -1 + 2 * (0.9 * -2 + 3), 1 - 1 + 2 * 1.5]))
+    old = viva_reward(r, -1.0, beta=2.0, form="potential", gamma=0.9, v=v, v_next=v_next)
+    assert float(old[2]) == pytest.approx(1 - 1 + 2 * (0.9 * -0.5 + 1.5))
+    # The value form does not read masks.
+    torch.testing.assert_close(viva_reward(r, -1.0, 2.0, "value", 0.9, v, v_next, masks=masks), r - 1 + 2 * v)
+
+
 def test_stored_values_give_the_same_rewards_as_computing_them_per_batch():
     """The runner stores V(s, g), V(s', g) per transition (prior data at load, online at the env step);
     the shaped rewards of a 50/50 batch equal those of the value computed on the batch."""
@@ -167,6 +183,12 @@ def test_short_run_learns_an_easy_task(tmp_path):
     assert result["final_success"] >= base + 0.3, (result["final_success"], base)
     m = json.loads((tmp_path / "sac" / "metrics.json").read_text())
     assert m["steps"] == 2500 and [h["step"] for h in m["history"]] == list(range(500, 2501, 500))
+    # Each evaluation says where its episodes ended and what the critic thought along the first one.
+    last = m["history"][-1]
+    assert len(last["final_xy"]) == 10 and all(np.isfinite([last["q_start"], last["q_mean"], last["q_end"]]))
+    ends = np.linalg.norm(np.asarray(last["final_xy"]) - cfg.env.goal_xy(), axis=1)
+    # success ends within SUCCESS_RADIUS of the env's goal, which gymnasium-robotics jitters inside the goal cell
+    assert (ends <= 1.0).mean() >= last["success"] > 0
 
 
 @pytest.mark.slow

@@ -1,8 +1,10 @@
 """Value diagnostics: how well a frozen V(s, g) orders states by their true distance to a goal.
 
 - Mazes: Spearman rank correlation between V(s, g) and minus the BFS shortest-path distance over
-  random pairs, over the whole maze and for goals inside the region the corruption removed, and
-  a heatmap of V over the xy plane for one goal beside the true distance.
+  random pairs, over the whole maze and for goals inside the region the corruption removed; greedy
+  ascent of V over the cell graph (from how many cells an agent that climbs V reaches the goal, and
+  the false peaks where it stops instead); and a heatmap of V over the xy plane for one goal beside the
+  true distance.
 - Any dataset: V(s_t, g) along an episode for goals at its start, middle and end, and its rank
   correlation with minus the number of steps to the goal.
 """
@@ -93,7 +95,80 @@ def maze_value_metrics(value_fn, states: np.ndarray, frame: MazeFrame, removed: 
         v_r, d_r = pairs(sample_xy_near(grid, goal_gym, removed["radius"], num_pairs, rng))
         out["spearman_removed"] = spearman(v_r, -d_r)
         out["removed_region"] = {"goal": list(map(float, removed["goal"])), "radius": float(removed["radius"])}
+    out.update(greedy_ascent_metrics(value_fn, states, frame, seed=seed))
     return out
+
+
+def at_rest(base_state: np.ndarray) -> np.ndarray:
+    """A dataset state standing still: PointMaze states are (x, y, vx, vy), so the velocity is zeroed;
+    any other state (AntMaze's joints) is kept as it is, only its xy is ever replaced."""
+    s = np.array(base_state, dtype=np.float32, copy=True)
+    if s.shape[-1] == 4:
+        s[..., 2:] = 0.0
+    return s
+
+
+def cell_values(value_fn, base_state: np.ndarray, frame: MazeFrame, goal_cells: np.ndarray) -> np.ndarray:
+    """V(c, g) for every free cell c (rows, in `grid.free_cells` order) and goal cell g (columns), both at
+    their cell centres and at rest (`at_rest`)."""
+    grid = frame.grid
+    cells = grid.free_cells
+    rest = at_rest(base_state)
+    s = with_xy(np.repeat(rest[None], len(cells), 0), frame.from_gym(grid.cell_to_xy(cells)))
+    out = np.empty((len(cells), len(goal_cells)), np.float64)
+    for j, g in enumerate(np.asarray(goal_cells)):
+        goal = with_xy(rest[None], frame.from_gym(grid.cell_to_xy(g)[None]))
+        out[:, j] = np.asarray(value_fn(s, np.repeat(goal, len(cells), 0)), np.float64).reshape(-1)
+    return out
+
+
+def greedy_ascent(grid: MazeGrid, v: np.ndarray) -> np.ndarray:
+    """Where greedy ascent of `v` (one value per free cell) over the cell graph ends, from every free cell:
+    move to the 4-neighbour with the highest value while it is higher than here. (F,) free-cell ids."""
+    ids = grid._cell_id
+    h, w = grid.shape
+    nbrs = []
+    for i, j in grid.free_cells:
+        nbrs.append([ids[a, b] for a, b in ((i - 1, j), (i + 1, j), (i, j - 1), (i, j + 1))
+                     if 0 <= a < h and 0 <= b < w and ids[a, b] >= 0])
+    step = np.arange(len(v))
+    for c, nb in enumerate(nbrs):
+        if nb:
+            best = max(nb, key=lambda n: v[n])
+            if v[best] > v[c]:
+                step[c] = best
+    end = step.copy()
+    for _ in range(len(v)):  # strictly increasing values: no cycles, at most F moves
+        nxt = step[end]
+        if np.array_equal(nxt, end):
+            break
+        end = nxt
+    return end
+
+
+def greedy_ascent_metrics(value_fn, states: np.ndarray, frame: MazeFrame, goal_cell: np.ndarray | None = None,
+                          random_goals: int = 20, seed: int = 0) -> dict:
+    """Whether an agent that climbs V(., g) reaches g: the fraction of free cells from which greedy ascent of
+    V over the cell graph ends at the goal cell, for the evaluation goal (the paper's, `goal_cell`) and for
+    `random_goals` random goal cells, and the false peaks (local maxima other than the goal) of the evaluation
+    goal's V, as (row, col) cells. Cells and goals at their centres, at rest (`cell_values`)."""
+    grid = frame.grid
+    goal_cell = np.asarray(grid.eval_goal_cell if goal_cell is None else goal_cell)
+    rng = np.random.default_rng(seed)
+    base = states[rng.integers(len(states))]
+    others = grid.free_cells[rng.choice(len(grid.free_cells), size=min(random_goals, len(grid.free_cells)),
+                                        replace=False)]
+    V = cell_values(value_fn, base, frame, np.concatenate([goal_cell[None], others]))
+    ids = grid._cell_id
+    reached = []
+    for j, g in enumerate(np.concatenate([goal_cell[None], others])):
+        end = greedy_ascent(grid, V[:, j])
+        reached.append(float(np.mean(end == ids[g[0], g[1]])))
+    end = greedy_ascent(grid, V[:, 0])
+    peaks = sorted({int(e) for e in end} - {int(ids[goal_cell[0], goal_cell[1]])})
+    return {"greedy_eval_goal": reached[0], "greedy_random_goals": float(np.mean(reached[1:])) if others.size else None,
+            "false_peaks": [[int(x) for x in grid.free_cells[p]] for p in peaks],
+            "greedy_cells": int(len(grid.free_cells)), "greedy_random_goal_count": int(len(others))}
 
 
 def heatmap_arrays(value_fn, states: np.ndarray, frame: MazeFrame, goal_xy: np.ndarray, per_cell: int = 8,

@@ -481,7 +481,8 @@ def maze_spearman(model: ICVFValue, index: FrameIndex, obs_key: str, num_pairs: 
     states = index.get(obs_key, np.arange(index.num_frames))
     m = D.maze_value_metrics(lambda s, g: model.value(s, g).float().cpu().numpy(), states, frame,
                              extra.get("corruption"), num_pairs, seed)
-    return {f"eval_{k}": m[k] for k in ("spearman_all", "spearman_removed") if k in m}
+    return {f"eval_{k}": m[k] for k in ("spearman_all", "spearman_removed", "greedy_eval_goal", "greedy_random_goals")
+            if m.get(k) is not None}
 
 
 # --- training -----------------------------------------------------------------------------------

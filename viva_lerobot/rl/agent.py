@@ -200,6 +200,13 @@ class SACRLPD:
         return actions[0] if single else actions
 
     # ----------------------------------------------------------------------- one step of each loss
+    @torch.no_grad()
+    def q_values(self, obs: np.ndarray, actions: np.ndarray) -> np.ndarray:
+        """Q(s, a) of a batch of state observations and actions, averaged over the critic ensemble (N,)."""
+        o = torch.as_tensor(np.asarray(obs), dtype=torch.float32, device=self.device)
+        a = torch.as_tensor(np.asarray(actions), dtype=torch.float32, device=self.device)
+        return self.critic(self.critic_features(o), a, param_grads=False).float().mean(0).cpu().numpy()
+
     def draw_subset(self) -> torch.Tensor | None:
         """K distinct target heads for the min, drawn anew at every critic step (None: all heads)."""
         if self.cfg.critic_subset == self.cfg.num_critics:

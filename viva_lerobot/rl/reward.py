@@ -16,7 +16,7 @@ VALUE_OF = ("state", "next_state")
 
 def viva_reward(rewards: torch.Tensor, shift: float, beta: float = 0.0, form: str = "value",
                 gamma: float = 0.99, v: torch.Tensor | None = None, v_next: torch.Tensor | None = None,
-                scale: float = 1.0, value_of: str = "state") -> torch.Tensor:
+                scale: float = 1.0, value_of: str = "state", masks: torch.Tensor | None = None) -> torch.Tensor:
     """The one formula of the shaped reward: scale * (r + bonus) + shift, with
 
     - bonus = beta * V(s, g) ("value"; with value_of="next_state", beta * V(s', g)), the paper's form;
@@ -24,13 +24,20 @@ def viva_reward(rewards: torch.Tensor, shift: float, beta: float = 0.0, form: st
     - no bonus when no values are given (RLPD, SAC).
 
     The method's own AntMaze code is value form, value_of=next_state, beta 0.001, scale 10, shift -1:
-    (r + 0.001 * V(s', g)) * 10 - 1 (rlpd.md). With scale 1 this is r + shift + bonus."""
+    (r + 0.001 * V(s', g)) * 10 - 1 (rlpd.md). With scale 1 this is r + shift + bonus.
+
+    `masks` (0 at a true terminal, as the replay stores them): the potential of a terminal state is 0,
+    beta * (gamma * mask * V(s', g) - V(s, g)), which potential-based shaping needs to leave the task's
+    optimal policies unchanged (Ng et al. 1999); without masks V(s') is kept at terminals too."""
     if v is None:
         bonus = 0.0
     elif form == "value":
         bonus = beta * (v_next if value_of == "next_state" else v).to(rewards.dtype)
     else:
-        bonus = beta * (gamma * v_next.to(rewards.dtype) - v.to(rewards.dtype))
+        nxt = v_next.to(rewards.dtype)
+        if masks is not None:
+            nxt = nxt * masks.to(rewards.dtype).reshape(nxt.shape)
+        bonus = beta * (gamma * nxt - v.to(rewards.dtype))
     return (rewards + bonus) * scale + shift
 
 

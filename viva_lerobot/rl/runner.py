@@ -42,7 +42,7 @@ from viva_lerobot.rl.dreamer import DreamerConfig
 from viva_lerobot.rl.envs import EnvConfig, MazeEnvConfig, obs_kind_of
 from viva_lerobot.rl.jsrl import Curriculum, JSRLConfig, guide_horizon, train_bc
 from viva_lerobot.rl.prior import GoalConfig
-from viva_lerobot.rl.replay import NEXT_VALUES, REWARDS, VALUES, ReplayBuffer, sample_symmetric
+from viva_lerobot.rl.replay import MASKS, NEXT_VALUES, REWARDS, VALUES, ReplayBuffer, sample_symmetric
 from viva_lerobot.rl.reward import REWARD_FORMS, check_reward_form, viva_reward  # noqa: F401  (re-exported)
 from viva_lerobot.sysutil import release_free_memory
 
@@ -66,6 +66,9 @@ class RLConfig:
     value_of: str = "state"  # state | next_state: which V the value form adds (the method's code: next_state)
     reward_scale: float = 1.0  # the shaped reward is reward_scale * (r + bonus) + reward_shift
     reward_shift: float = -1.0  # added to every reward of the batch at update time (rlpd.md, antmaze)
+    # The potential form: a terminal state's potential is 0 (gamma * mask * V(s')), as potential-based shaping
+    # needs (rl/reward.py); false gives the form as it was before (V(s') kept at terminals).
+    terminal_potential: bool = True
     steps: int = 20000  # env steps
     start_training: int = 1000  # env steps of random actions before the first update
     # The evaluation schedule. The tables read two points, halfway (the last curve point at or before
@@ -186,24 +189,52 @@ def make_reward_fn(value, goal: np.ndarray | None, beta: float, form: str, gamma
 
 
 # ----------------------------------------------------------------------------- evaluation
-def run_episode(env, policy, seed: int, guide=None, guide_steps: int = 0) -> dict:
+def run_episode(env, policy, seed: int, guide=None, guide_steps: int = 0, record: bool = False) -> dict:
     """One episode; `guide` acts for the first `guide_steps` steps (JSRL's combined policy).
-    success: the task's flag at the episode's last step."""
+    success: the task's flag at the episode's last step. `record`: also the observations and actions."""
     obs, _ = env.reset(seed=seed)
     ret, t, info = 0.0, 0, {}
+    trajectory = []
     while True:
         actor = guide if guide is not None and t < guide_steps else policy
-        obs, r, term, trunc, info = env.step(actor(obs))
+        action = actor(obs)
+        if record:
+            trajectory.append((obs, action))
+        obs, r, term, trunc, info = env.step(action)
         ret += float(r)
         t += 1
         if term or trunc:
             break
-    return {"success": bool(info.get("success", term)), "return": ret, "length": t}
+    out = {"success": bool(info.get("success", term)), "return": ret, "length": t, "final_obs": obs}
+    if record:
+        out["trajectory"] = trajectory
+    return out
 
 
-def evaluate(policy, env, episodes: int, seed: int, guide=None, guide_steps: int = 0) -> dict:
-    runs = [run_episode(env, policy, seed + e, guide, guide_steps) for e in range(episodes)]
-    return {k: float(np.mean([r[k] for r in runs])) for k in ("success", "return", "length")}
+def evaluate(policy, env, episodes: int, seed: int, guide=None, guide_steps: int = 0, details: bool = False) -> dict:
+    """Mean success, return and length over `episodes` seeded episodes; `details`: also "runs", each
+    episode's final observation and (the first episode's) observations and actions."""
+    runs = [run_episode(env, policy, seed + e, guide, guide_steps, record=details and e == 0) for e in range(episodes)]
+    out = {k: float(np.mean([r[k] for r in runs])) for k in ("success", "return", "length")}
+    if details:
+        out["runs"] = runs
+    return out
+
+
+def eval_diagnostics(su: "Setup", agent, runs: list[dict]) -> dict:
+    """What decides whether the shaping guides the agent (logged with each evaluation): where its episodes end
+    (mazes: the final xy), V(s, g) there (viva), and the critic's Q along the first episode (start, mean, end)."""
+    out: dict = {}
+    finals = [r["final_obs"] for r in runs]
+    if isinstance(su.cfg.env, MazeEnvConfig):
+        out["final_xy"] = [[round(float(x), 2) for x in np.asarray(f["state"])[:2]] for f in finals]
+    if su.cfg.method == "viva":
+        out["value_at_end"] = round(float(np.mean([su.value_of(f) for f in finals])), 3)
+    traj = runs[0].get("trajectory") if runs else None
+    if traj and not agent.is_pixel:
+        q = agent.q_values(np.stack([su.policy_obs(o) for o, _ in traj]), np.stack([a for _, a in traj]))
+        out["q_start"], out["q_mean"], out["q_end"] = (round(float(x), 3) for x in (q[0], q.mean(), q[-1]))
+    return out
 
 
 def halfway_step(cfg: RLConfig) -> int:
@@ -532,14 +563,22 @@ def run(cfg: RLConfig) -> dict:
                 batch = sample_symmetric(replay, offline, n, cfg.agent.utd_ratio)
             else:
                 batch = replay.sample(n * cfg.agent.utd_ratio)
-            batch[REWARDS] = viva_reward(batch[REWARDS], cfg.reward_shift, cfg.beta, cfg.reward_form, cfg.agent.gamma,
-                                         batch.get(VALUES), batch.get(NEXT_VALUES), cfg.reward_scale, cfg.value_of)
-            metrics = agent.update(batch, return_metrics=step % 1000 == 0) or metrics
+            env_rewards = batch[REWARDS]
+            batch[REWARDS] = viva_reward(env_rewards, cfg.reward_shift, cfg.beta, cfg.reward_form, cfg.agent.gamma,
+                                         batch.get(VALUES), batch.get(NEXT_VALUES), cfg.reward_scale, cfg.value_of,
+                                         masks=batch[MASKS] if cfg.terminal_potential else None)
+            want = step % 1000 == 0
+            metrics = agent.update(batch, return_metrics=want) or metrics
+            if want and batch.get(VALUES) is not None:  # how much of the reward the value's term is
+                bonus = batch[REWARDS] - viva_reward(env_rewards, cfg.reward_shift, scale=cfg.reward_scale)
+                metrics["bonus_mean"] = float(bonus.mean())
+                metrics["shaping_share"] = float(bonus.abs().mean() / batch[REWARDS].abs().mean().clamp_min(1e-9))
             if step % TRIM_EVERY == 0:
                 release_free_memory()
         n_eval = eval_episodes_at(cfg, step)
         if n_eval:
-            ev = evaluate(learner, eval_env, n_eval, seed=10_000 + step)
+            ev = evaluate(learner, eval_env, n_eval, seed=10_000 + step, details=True)
+            ev.update(eval_diagnostics(su, agent, ev.pop("runs")))
             ev.update(step=step, eval_episodes=n_eval, episodes=episodes, train_successes=train_successes,
                       wall_s=round(time.time() - start_time, 1),
                       steps_per_s=round((step - start_step) / max(time.time() - start_time, 1e-9), 2), **metrics)
