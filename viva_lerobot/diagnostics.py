@@ -5,6 +5,9 @@
   a heatmap of V over the xy plane for one goal beside the true distance.
 - Any dataset: V(s_t, g) along an episode for goals at its start, middle and end, and its rank
   correlation with minus the number of steps to the goal.
+- The report card (`viva-report-card`): the value-order correlation of any per-frame score along
+  an episode (VOC, OpenGVL's / Robometer's) and the AUROC of the end-of-episode score between
+  successful and failed episodes.
 """
 
 from __future__ import annotations
@@ -153,7 +156,7 @@ def episode_curves(value_fn, obs: np.ndarray) -> dict:
         v = np.asarray(value_fn(obs, g), np.float64)
         out["curves"][name] = {"goal_index": int(k), "values": v.tolist()}
         out["spearman"][name] = spearman(v, -np.abs(np.arange(T) - k))
-    out["spearman_time"] = out["spearman"]["end"]
+    out["spearman_time"] = value_order_correlation(out["curves"]["end"]["values"])  # = spearman["end"]
     return out
 
 
@@ -183,3 +186,79 @@ def default_goal(extra: dict, frame: MazeFrame) -> np.ndarray:
     if "eval_goal" in extra:
         return np.asarray(extra["eval_goal"], np.float64)
     return frame.from_gym(eval_goal_xy(frame.grid))
+
+
+# ----------------------------------------------------------------------------- report card
+def value_order_correlation(values) -> float:
+    """VOC, as OpenGVL and Robometer report it: Spearman's rank correlation between the predicted
+    progress (here a value or reward) along one episode and the frame order, in [-1, 1]. It is the
+    `spearman_time` of `episode_curves` (the goal at the episode's end) for any per-frame score;
+    0 for an episode whose score does not vary (or is one frame long)."""
+    v = np.asarray(values, np.float64).reshape(-1)
+    return spearman(v, np.arange(len(v))) if len(v) > 1 and np.ptp(v) > 0 else 0.0
+
+
+def auroc(scores, labels) -> float:
+    """Area under the ROC curve of `scores` separating `labels` True (success) from False: the
+    probability that a random success scores higher than a random failure, ties counting one half
+    (the Mann-Whitney U statistic divided by n_success * n_failure). NaN without both classes."""
+    s = np.asarray(scores, np.float64).reshape(-1)
+    y = np.asarray(labels, bool).reshape(-1)
+    if len(s) != len(y):
+        raise ValueError(f"auroc: {len(s)} scores for {len(y)} labels")
+    pos, neg = s[y], s[~y]
+    if len(pos) == 0 or len(neg) == 0:
+        return float("nan")
+    greater = (pos[:, None] > neg[None, :]).sum()
+    ties = (pos[:, None] == neg[None, :]).sum()
+    return float((greater + 0.5 * ties) / (len(pos) * len(neg)))
+
+
+def roc_curve_points(scores, labels) -> tuple[np.ndarray, np.ndarray]:
+    """(false positive rate, true positive rate) at every threshold, from (0, 0) to (1, 1)."""
+    s = np.asarray(scores, np.float64).reshape(-1)
+    y = np.asarray(labels, bool).reshape(-1)
+    thresholds = np.concatenate([[np.inf], np.unique(s)[::-1]])
+    tpr = np.array([(s[y] >= t).mean() if y.any() else 0.0 for t in thresholds])
+    fpr = np.array([(s[~y] >= t).mean() if (~y).any() else 0.0 for t in thresholds])
+    return fpr, tpr
+
+
+def plot_report_card(path, episodes: dict, auc: float, title: str = "", score_name: str = "score"):
+    """The report card's figure: the score along each episode over normalised time (successes
+    green, failures red), and the ROC curve of the end-of-episode score.
+    `episodes`: {episode: {"scores": [...], "success": bool, "voc": float}}."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (ax, ax_roc) = plt.subplots(1, 2, figsize=(11, 4.2), gridspec_kw={"width_ratios": [1.6, 1]})
+    for label, color, name in ((True, "tab:green", "success"), (False, "tab:red", "failure")):
+        shown = False
+        for ep in episodes.values():
+            if ep["success"] is not label:
+                continue
+            v = np.asarray(ep["scores"], np.float64)
+            t = np.linspace(0.0, 1.0, len(v)) if len(v) > 1 else np.zeros(1)
+            ax.plot(t, v, color=color, alpha=0.6, lw=1, label=None if shown else name)
+            shown = True
+    vocs = [ep["voc"] for ep in episodes.values()]
+    ax.set_xlabel("episode time (0 = first frame, 1 = last)")
+    ax.set_ylabel(score_name)
+    ax.set_title(f"{len(episodes)} episodes, mean VOC {np.mean(vocs):.2f}" if vocs else "no episodes")
+    ax.legend(fontsize=8)
+    labels = [ep["success"] for ep in episodes.values()]
+    if any(labels) and not all(labels):
+        fpr, tpr = roc_curve_points([ep["scores"][-1] for ep in episodes.values()], labels)
+        ax_roc.plot(fpr, tpr, color="tab:blue", drawstyle="steps-post")
+        ax_roc.set_title(f"end-of-episode {score_name}: AUROC {auc:.2f}")
+    else:
+        ax_roc.set_title("AUROC needs successes and failures")
+    ax_roc.plot([0, 1], [0, 1], color="gray", lw=0.5, ls="--")
+    ax_roc.set_xlabel("false positive rate")
+    ax_roc.set_ylabel("true positive rate")
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

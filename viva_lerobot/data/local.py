@@ -90,12 +90,13 @@ def _local_only_class():
     return LocalLeRobotDataset
 
 
-def open_local_dataset(root: str | Path, repo_id: str | None = None):
-    """lerobot's LeRobotDataset for the local folder `root`, checked first and never downloaded."""
+def open_local_dataset(root: str | Path, repo_id: str | None = None, **kwargs):
+    """lerobot's LeRobotDataset for the local folder `root`, checked first and never downloaded
+    (`kwargs`: LeRobotDataset's, e.g. `episodes`, `delta_timestamps`)."""
     root = Path(root)
     check_local_dataset(root)
     try:
-        return _local_only_class()(repo_id or f"local/{root.name}", root=root)
+        return _local_only_class()(repo_id or f"local/{root.name}", root=root, **kwargs)
     except VivaError:
         raise
     except Exception as e:  # a damaged parquet, a metadata inconsistency: name the folder, keep it one line
