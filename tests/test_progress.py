@@ -329,3 +329,42 @@ def test_report_card_bad_settings_are_one_line(good_bad, good_bad_value, tmp_pat
     err = capsys.readouterr().err.strip()
     assert e.value.code == 2 and len(err.splitlines()) == 1 and err.startswith("viva-report-card: error:"), err
     assert words in err, err
+
+
+def test_an_image_value_on_a_camera_of_a_dataset_lerobot_wrote(foreign_dataset, tmp_path):
+    """An image value (4 steps of viva-train on the `front` camera): the goal as a dataset frame or as a
+    png of that frame gives the same progress file, and the report card's scores, read from LeRobot's
+    float (3, H, W) batches through viva_icvf's pre-processor, are V of the uint8 frames."""
+    from PIL import Image
+
+    from viva_lerobot.scripts.train import main
+
+    key = "observation.images.front"
+    out = tmp_path / "run"
+    main([f"--config_path={ROOT / 'recipes' / 'icvf_video_cpu.yaml'}", f"--dataset.root={foreign_dataset}",
+          f"--dataset.obs_key={key}", f"--dataset.cache_dir={tmp_path / 'cache'}", f"--output_dir={out}",
+          "--steps=4", "--log_every=2", "--save_every=4", "--eval.every=0", "--tracker=none", "--num_workers=0",
+          "--torch_threads=1", "--mixed_precision='no'", "--model.encoder.channels=[8,16]",
+          "--model.encoder.latent_dim=16", "--model.hidden_dims=[32,32]", "--optimizer.batch_size=8"])
+    value_dir = out / "final"
+    index = EpisodeIndex([foreign_dataset], keys=[key], progress=False)
+    goal = index.get(key, np.array([index.ep_end[1] - 1]))[0]
+    Image.fromarray(goal).save(tmp_path / "goal.png")
+    a, b = tmp_path / "a.parquet", tmp_path / "b.parquet"
+    P.main([f"--value.path={value_dir}", f"--dataset.root={foreign_dataset}", f"--goal.dataset={foreign_dataset}",
+            "--goal.episode=1", f"--output_path={a}"])
+    P.main([f"--value.path={value_dir}", f"--dataset.root={foreign_dataset}", f"--goal.file={tmp_path / 'goal.png'}",
+            f"--output_path={b}"])
+    pa, pb = pd.read_parquet(a), pd.read_parquet(b)
+    pd.testing.assert_frame_equal(pa, pb)
+    value = ICVFValue.from_pretrained(value_dir).eval()
+    v = [value.value(index.get(key, np.arange(s, t)), goal[None]).float().numpy()
+         for s, t in zip(index.ep_start, index.ep_end)]
+    for e, ve in enumerate(v):
+        p = pa[pa.episode_index == e]["progress_sparse"].to_numpy()
+        np.testing.assert_allclose(p, (ve - ve.min()) / (ve.max() - ve.min()), atol=1e-4)
+    card = _card([f"--value.path={value_dir}", f"--goal.file={tmp_path / 'goal.png'}", f"--dataset.root={foreign_dataset}",
+                  "--success_episodes=[1]"], tmp_path)
+    for e, ve in enumerate(v):
+        np.testing.assert_allclose(card["episodes"][str(e)]["scores"], ve, rtol=1e-4, atol=1e-5)
+    assert card["auroc_end"] == D.auroc([ve[-1] for ve in v], [False, True, False])
