@@ -170,11 +170,17 @@ def evaluate(cfg: EvalValueConfig) -> dict:
     (out_dir / "value_metrics.json").write_text(json.dumps(metrics, indent=2))
     part = index.parts[0]
     figures = [out_dir / "value_heatmap.png"] * (why_all is None) + [out_dir / f"value_curves_ep{e}.png" for e in curves]
-    _update_card(cfg.model_dir, f"dataset {part.repo_id}", {k: v for k, v in metrics.items() if k.startswith("spearman")},
+    card_keys = ("spearman", "greedy_eval_goal", "greedy_random_goals")
+    _update_card(cfg.model_dir, f"dataset {part.repo_id}",
+                 {k: v for k, v in metrics.items() if k.startswith(card_keys) and isinstance(v, (int, float))},
                  figures, not_computed,
                  evaluated_on={"repo_id": part.repo_id, "root": str(part.root), "fingerprint": part.fingerprint})
-    summary = {k: round(v, 3) for k, v in metrics.items() if k.startswith("spearman")}
+    summary = {k: round(v, 3) for k, v in metrics.items() if k.startswith(card_keys) and isinstance(v, (int, float))}
     print(f"value metrics -> {out_dir / 'value_metrics.json'}: {summary}")
+    if "false_peaks" in metrics:
+        print(f"  greedy ascent of V over the {metrics['greedy_cells']} cells: reaches the evaluation goal from "
+              f"{metrics['greedy_eval_goal']:.0%} of them, {metrics['greedy_random_goal_count']} random goals from "
+              f"{metrics['greedy_random_goals']:.0%}; false peaks at {metrics['false_peaks']}")
     for k, why in not_computed.items():
         print(f"  not computed: {k}: {why}")
     return metrics
