@@ -276,17 +276,30 @@ def test_vptr_reads_the_frozen_encoder_and_viva_stores_image_values(tmp_path, re
 
 
 def test_jsrl_curriculum_moves_on_the_combined_score():
-    cur = Curriculum(JSRLConfig(stages=4, tolerance=0.9), horizon=40, rng=np.random.default_rng(0))
+    cur = Curriculum(JSRLConfig(stages=4, tolerance=0.9, window=1), horizon=40, rng=np.random.default_rng(0))
     assert cur.h == 40
-    cur.on_eval(0.5)  # the first combined evaluation sets the best: it holds, h moves on
+    cur.on_eval(0.5)  # the first combined evaluation sets the best: h moves on
     assert cur.h == 30
     cur.on_eval(0.2)  # well below 0.9 x best: h stays
     assert cur.h == 30
-    cur.on_eval(0.48)  # >= 0.9 x 0.5
+    cur.on_eval(0.48)  # > 0.9 x 0.5
     assert cur.h == 20
     for _ in range(5):
         cur.on_eval(1.0)
     assert cur.h == 0 and cur.stage == 4
+
+
+def test_jsrl_curriculum_needs_a_real_score_and_averages_a_window():
+    """A guide that never succeeds (scores all 0, as on COG and Franka) no longer walks h down one stage per
+    evaluation: one move when the first window fills, then it waits. Moves read the window's mean."""
+    cur = Curriculum(JSRLConfig(stages=10, tolerance=0.9, window=3), horizon=50, rng=np.random.default_rng(0))
+    for _ in range(12):
+        cur.on_eval(0.0)
+    assert cur.stage == 1 and cur.h == 45
+    cur = Curriculum(JSRLConfig(stages=10, tolerance=0.9, window=3), horizon=50, rng=np.random.default_rng(0))
+    for score, stage in [(0.2, 0), (0.4, 0), (0.6, 1), (0.0, 1), (0.6, 2), (0.9, 3), (0.9, 4)]:
+        cur.on_eval(score)  # window means: -, -, 0.4 (the first: move), 0.33 (< 0.36), 0.4, 0.5, 0.8
+        assert cur.stage == stage, (score, cur.recent, cur.best)
 
 
 def test_jsrl_hands_over_to_a_learner_that_then_solves_the_task_alone(tmp_path, reach_prior):
@@ -295,7 +308,7 @@ def test_jsrl_hands_over_to_a_learner_that_then_solves_the_task_alone(tmp_path, 
     cfg = _cfg(tmp_path, "jsrl", method="jsrl", dataset_root=reach_prior, env=reach_env(policy_obs="state"),
                steps=1200, start_training=200, eval_every=200, eval_episodes=20)
     cfg.agent.batch_size = 128
-    cfg.jsrl = JSRLConfig(bc_steps=400, stages=3, tolerance=0.8)
+    cfg.jsrl = JSRLConfig(bc_steps=400, stages=3, tolerance=0.8, window=1)
     result = run(cfg)
     hist = result["history"]
     assert hist[0]["jsrl_h"] >= 1  # the guide's measured horizon

@@ -6,9 +6,13 @@ then the learner acts to the end; every transition goes to the learner's replay 
   (the median episode length of `horizon_episodes` rollouts: the time limit where it never
   succeeds), or given (`--jsrl.horizon`).
 - The curriculum: n stages h = H, H - H/n, ..., 0. After each evaluation of the COMBINED policy
-  (guide for h steps, then the learner), if its score is at least `tolerance` times the best
-  combined score so far, h moves one stage shorter. The random-switching variant (`random`) draws h
-  uniformly in [0, H] for each episode instead.
+  (guide for h steps, then the learner), the mean of its last `window` scores is compared with the
+  best such mean so far: once the window is full, h moves one stage shorter when the mean is above
+  `tolerance` times the best (strictly: a curriculum whose scores are all 0, a guide that never
+  succeeds, moves once, when its first window fills, and then waits for a real score). This is the
+  rule of Uchendu et al.'s code (a rolling mean over the last 5 evaluations, a move when it beats the
+  previous best less a tolerance; their tolerance t is this one's 1 - t). The random-switching variant
+  (`random`) draws h uniformly in [0, H] for each episode instead.
 - What the tables report is the learner alone (h = 0), as the paper does.
 """
 
@@ -27,7 +31,8 @@ class JSRLConfig:
     bc_hidden: tuple[int, ...] = (256, 256)
     bc_lr: float = 1e-3
     stages: int = 10  # n: the curriculum's number of steps from H down to 0
-    tolerance: float = 0.9  # move on when the combined score is >= tolerance * the best so far
+    tolerance: float = 0.9  # move on when the window's mean combined score is > tolerance * the best mean so far
+    window: int = 5  # evaluations of the combined policy averaged (the reference code's rolling_mean_n)
     random: bool = False  # draw h uniformly per episode instead of the curriculum
     horizon: int | None = None  # H; None: measured by rolling the guide out
     horizon_episodes: int = 5  # guide rollouts that measure H
@@ -122,7 +127,8 @@ class Curriculum:
     def __init__(self, cfg: JSRLConfig, horizon: int, rng: np.random.Generator):
         self.cfg, self.horizon, self.rng = cfg, int(horizon), rng
         self.stage = 0
-        self.best: float | None = None  # the best combined score so far
+        self.best: float | None = None  # the best windowed mean of the combined score so far
+        self.recent: list[float] = []  # the last `window` combined scores
 
     @property
     def h(self) -> int:
@@ -135,15 +141,19 @@ class Curriculum:
         """After an evaluation of the combined policy (guide for h steps, then the learner)."""
         if self.cfg.random or self.stage >= self.cfg.stages:
             return
-        best = combined_score if self.best is None else self.best
-        if combined_score >= self.cfg.tolerance * best:
+        self.recent = [*self.recent, float(combined_score)][-max(1, self.cfg.window):]
+        if len(self.recent) < max(1, self.cfg.window):
+            return
+        mean = float(np.mean(self.recent))
+        if self.best is None or mean > self.cfg.tolerance * self.best:
             self.stage += 1
-        self.best = max(best, combined_score)
+            self.best = mean if self.best is None else max(self.best, mean)
 
     def state(self) -> dict:
-        return {"stage": self.stage, "best": self.best, "horizon": self.horizon}
+        return {"stage": self.stage, "best": self.best, "horizon": self.horizon, "recent": self.recent}
 
     def load(self, state: dict) -> None:
         self.stage = int(state["stage"])
         self.best = None if state["best"] is None else float(state["best"])
         self.horizon = int(state.get("horizon", self.horizon))
+        self.recent = [float(x) for x in state.get("recent", [])]
