@@ -257,6 +257,11 @@ def test_vptr_reads_the_frozen_encoder_and_viva_stores_image_values(tmp_path, re
     assert result["method"] == "vptr" and len(result["history"]) == 1
     agent = torch.load(tmp_path / "vptr" / "agent_final.pt", weights_only=True)
     assert agent["obs_dim"] == 16  # the agent read the encoder's 16 features, not pixels
+    # With a state policy, V-PTR reads the same state as the other methods beside e(o): 2 + 16.
+    cfg = _cfg(tmp_path, "vptr_state", method="vptr", dataset_root=reach_prior, value_dir=value_dir, steps=200,
+               start_training=100, eval_every=200, eval_episodes=2, env=reach_env(policy_obs="state"))
+    run(cfg)
+    assert torch.load(tmp_path / "vptr_state" / "agent_final.pt", weights_only=True)["obs_dim"] == 18
     after = ICVFValue.from_pretrained(value_dir).state_dict()
     assert all(torch.equal(before[k], after[k]) for k in before)  # frozen: nothing wrote to the value
     # ViVa on images: the goal from a dataset frame kept out of training (here: a second copy).

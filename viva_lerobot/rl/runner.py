@@ -8,7 +8,8 @@ Methods (one code path, `--method`):
   episode, then the learner (Uchendu et al. 2023, `rl/jsrl.py`); the curriculum moves h one stage
   shorter when the combined policy's evaluation holds up; the reported evaluation is the learner alone;
 - `vptr`: V-PTR, the agent reads the frozen value's image encoder e(o) instead of learning its own
-  (features computed once per frame), with prior data and the extrinsic reward only;
+  (features computed once per frame; with a state policy, the same state keys as the other methods
+  beside e(o)), with prior data and the extrinsic reward only;
 - `dreamerv2`: the DreamerV2 baseline, sheeprl's implementation on the same task, budget and seed, no prior
   data (`rl/dreamer.py`; the optional extra `viva-lerobot[dreamer]`); the agent, prior and value settings
   are not used, `--dreamer.*` are.
@@ -410,10 +411,17 @@ class Setup:
                 raise VivaError(f"{cfg.dataset_root}: V-PTR's encoder reads {self.value.key}; the dataset has "
                                 f"{sorted(self.index.keys)}")
             feats = per_frame(self.value.features, self.index, self.value.key)
-            base, _ = load_prior(cfg.dataset_root, cfg.env, [F.OBS_STATE] if F.OBS_STATE in self.index.keys
-                                 else [self.value.key], cfg.agent.action_clip, cfg.seed, index=self.index)
+            # With a state policy V-PTR reads what every other method reads (the env's state keys) plus e(o);
+            # with an image policy, e(o) alone.
+            with_state = cfg.env.policy_obs == "state"
+            base_keys = None if with_state else ([F.OBS_STATE] if F.OBS_STATE in self.index.keys else [self.value.key])
+            base, _ = load_prior(cfg.dataset_root, cfg.env, base_keys, cfg.agent.action_clip, cfg.seed, index=self.index)
             rows = transition_rows(self.index)
-            self.offline = OfflineData(feats[rows], base.actions, base.rewards, feats[rows + 1], 1 - base.masks,
+            obs_now, obs_next = feats[rows], feats[rows + 1]
+            if with_state:
+                obs_now = np.concatenate([base.observations, obs_now], axis=1)
+                obs_next = np.concatenate([base.next_observations, obs_next], axis=1)
+            self.offline = OfflineData(obs_now, base.actions, base.rewards, obs_next, 1 - base.masks,
                                        action_clip=None, seed=cfg.seed)
         else:
             self.offline, _ = load_prior(cfg.dataset_root, cfg.env, None, cfg.agent.action_clip, cfg.seed,
@@ -446,9 +454,12 @@ class Setup:
     # --- observations ---
     def policy_obs(self, obs: dict) -> np.ndarray:
         """What the agent reads of an env observation."""
-        if self.cfg.method == "vptr":
-            return self.value.features(np.asarray(obs[self.value.kind])[None])[0]
         keys = self.cfg.env.policy_keys()
+        if self.cfg.method == "vptr":
+            e = self.value.features(np.asarray(obs[self.value.kind])[None])[0]
+            if self.cfg.env.policy_obs != "state":
+                return e
+            return np.concatenate([*(np.asarray(obs[k], np.float32).reshape(-1) for k in keys), e])
         if len(keys) == 1:
             x = obs[keys[0]]
             return x if self.cfg.env.policy_obs == "image" else np.asarray(x, np.float32)
