@@ -1429,3 +1429,113 @@ def test_cog_and_kitchen_structures_that_used_to_be_tracebacks(tmp_path):
     wrong = {k: v for k, v in outcomes.items() if v not in ("converted", *(e for _, e in cases.values()),
                                                               "missing key(s) ['dones_float']", "actions is not a numeric")}
     assert not wrong, "\n\n".join(f"{k}: {v}" for k, v in wrong.items())
+
+
+# --------------------------------------------------------------------------- JSON files, logs, schedules, paths
+
+
+def test_json_of_the_wrong_kind_is_one_line_naming_the_file(tmp_path, reference_run, pointmaze_small):
+    """Issue 29, item 4: a config.json that is a JSON list given to the reward model as pretrained_path,
+    a meta/info.json or meta/viva.json that is a list given to viva-merge-meta: one line naming the
+    file (they were AttributeError tracebacks), nothing written."""
+    from lerobot.rewards import make_reward_model, make_reward_model_config
+
+    import viva_lerobot.rewards  # noqa: F401  (registers viva_icvf with lerobot)
+
+    for name, text in (("list", "[1, 2]"), ("not_json", "{oops")):
+        bad = tmp_path / f"value_{name}"
+        shutil.copytree(reference_run / "final", bad)
+        (bad / "config.json").write_text(text)
+        with pytest.raises(VivaError, match=str(bad / "config.json")):
+            make_reward_model(make_reward_model_config("viva_icvf", pretrained_path=str(bad), device="cpu"))
+    merged, part = tmp_path / "merged", tmp_path / "part"
+    for rel in ("meta/info.json", "meta/viva.json"):
+        for d in (merged, part):
+            shutil.rmtree(d, ignore_errors=True)
+            shutil.copytree(pointmaze_small, d)
+        (part / rel).write_text("[1, 2]")
+        before = _tree(merged)
+        r = _run("merge_meta", f"--root={merged}", f"--parts=[{part}]")
+        assert _is_clean_error(r, "viva-merge-meta", str(part / rel)), (rel, r.stderr[-2000:])
+        assert _tree(merged) == before, rel
+
+
+def test_a_damaged_log_is_one_line_on_resume_and_nothing_is_written(tmp_path, reference_run, pointmaze_small):
+    """Issue 29, item 4: a log.jsonl that is not JSON lines in a viva-train or viva-rl output folder,
+    on --resume: one line naming it, and the folder is left as it was (viva-train died with a
+    JSONDecodeError after writing its config; viva-rl appended to the damaged log and ran on). A last
+    line cut short by a kill (no newline) is not damage: it is dropped."""
+    run = tmp_path / "train"
+    shutil.copytree(reference_run, run, symlinks=True)
+    (run / "log.jsonl").write_text((run / "log.jsonl").read_text() + "this is not json\n")
+    before = _tree(run)
+    r = _run("train", f"--dataset.root={pointmaze_small}", f"--output_dir={run}", *TRAIN_ARGS, "--resume=true",
+             "--steps=250")
+    assert _is_clean_error(r, "viva-train", str(run / "log.jsonl")), r.stderr[-2000:]
+    assert _tree(run) == before
+    rl = tmp_path / "rl"
+    rl.mkdir()
+    (rl / "log.jsonl").write_bytes(b'{"event": "start", "step": 0}\n\x89PNG garbage\n')
+    before = _tree(rl)
+    args = ["--method=sac", "--env.maze=umaze", "--env.episode_length=10", "--steps=20", "--start_training=10",
+            "--eval_every=20", "--eval_episodes=1", "--agent.num_critics=2", "--agent.hidden_dims=[16,16]",
+            "--agent.batch_size=8", f"--output_dir={rl}", "--progress=false", "--resume=true"]
+    r = _run("rl", *args)
+    assert _is_clean_error(r, "viva-rl", str(rl / "log.jsonl")), r.stderr[-2000:]
+    assert _tree(rl) == before
+    # A torn last line (a kill in the middle of a write) is dropped; the run resumes.
+    (rl / "log.jsonl").write_text('{"event": "start", "step": 0}\n{"success": 0.0, "st')
+    r = _run("rl", *args)
+    assert r.returncode == 0, r.stderr[-2000:]
+    records = [json.loads(line) for line in (rl / "log.jsonl").read_text().splitlines()]
+    assert [rec.get("event") for rec in records[:2]] == ["start", "start"] and records[-1]["step"] == 20
+
+
+@pytest.mark.parametrize("steps", ["0", "-5"])
+def test_rl_with_no_steps_is_one_line_and_writes_nothing(tmp_path, steps):
+    """Issue 29, item 4: viva-rl --steps=0 left config.yaml and log.jsonl behind; --steps=-5 too."""
+    out = tmp_path / "rl"
+    r = _run("rl", f"--steps={steps}", f"--output_dir={out}", "--progress=false")
+    assert _is_clean_error(r, "viva-rl", f"--steps must be a positive integer, got {steps}"), r.stderr[-2000:]
+    assert len([line for line in r.stderr.splitlines() if line.strip()]) == 1, r.stderr[-2000:]
+    assert not out.exists()
+
+
+def test_output_paths_that_cannot_be_written_are_one_line_before_anything_is_written(tmp_path, pointmaze_small):
+    """Issue 29, items 4 and 5: a --root or --output_dir with a name over 255 bytes, below a regular
+    file, in a folder nothing can be created in, or (a dataset root) with glob characters that lerobot
+    cannot read back: one line naming the flag, exit 2, nothing written (they were OSError tracebacks,
+    or, for "[", a dataset written and then refused)."""
+    small = ["--source.type=pointmaze", "--source.episodes=2", "--source.episode_length=10", "--progress=false"]
+    a_file = tmp_path / "a_file"
+    a_file.write_text("x")
+    long_name = tmp_path / ("n" * 300)
+    unwritable = Path("/proc/viva-no-such-dir")  # nothing can be created in /proc, not even by root
+    cases = {"long": (long_name / "ds", "300 bytes long"), "long_last": (long_name, "300 bytes long"),
+             "below_file": (a_file / "ds", f"{a_file} is a file"), "unwritable": (unwritable / "ds", "/proc"),
+             "glob": (tmp_path / "runs[1]" / "ds", "glob")}
+    for name, (root, needle) in cases.items():
+        r = _run("convert", *small, f"--root={root}")
+        assert _is_clean_error(r, "viva-convert", "--root=") and needle in r.stderr, (name, r.stderr[-2000:])
+    for name in ("long", "below_file", "unwritable"):
+        out, needle = cases[name]
+        r = _run("train", f"--dataset.root={pointmaze_small}", f"--output_dir={out}", *TRAIN_ARGS, "--steps=2")
+        assert _is_clean_error(r, "viva-train", "--output_dir=") and needle in r.stderr, (name, r.stderr[-2000:])
+        r = _run("rl", "--steps=2", f"--output_dir={out}")
+        assert _is_clean_error(r, "viva-rl", "--output_dir=") and needle in r.stderr, (name, r.stderr[-2000:])
+    assert set(os.listdir(tmp_path)) <= {"a_file", "viva-cache"}, os.listdir(tmp_path)
+    # A read-only folder: root ignores permission bits, so a read-only bind mount in a private mount
+    # namespace stands for it (where unshare is allowed; elsewhere the /proc case above stands alone).
+    ro, src = tmp_path / "ro", tmp_path / "ro_src"
+    ro.mkdir()
+    src.mkdir()
+    script = (f"mount --bind -o ro {src} {ro} && exec {PY} -m viva_lerobot.scripts.convert "
+              + " ".join(small) + f" --root={ro / 'ds'}")
+    probe = subprocess.run(["unshare", "-m", "sh", "-c", f"mount --bind -o ro {src} {ro}"], capture_output=True,
+                           check=False)
+    if probe.returncode != 0:
+        pytest.skip("no private mount namespace here for the read-only folder case")
+    r = subprocess.run(["unshare", "-m", "sh", "-c", script], capture_output=True, text=True, env=_env(), cwd=ROOT,
+                       timeout=120, check=False)
+    assert _is_clean_error(r, "viva-convert", f"nothing can be written in {ro}"), r.stderr[-2000:]
+    assert "Read-only file system" in r.stderr and not any(src.iterdir())

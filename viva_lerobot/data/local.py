@@ -43,6 +43,8 @@ def check_local_dataset(root: str | Path) -> dict:
         info = json.loads(info_path.read_text())
     except (json.JSONDecodeError, UnicodeDecodeError) as e:
         raise DamagedDataset(f"{info_path}: damaged dataset metadata ({e})") from e
+    if not isinstance(info, dict):
+        raise DamagedDataset(f"{info_path}: damaged dataset metadata (a JSON {type(info).__name__}, not an object)")
     missing = [p for p in ("meta/tasks.parquet",) if not (root / p).is_file()]
     episode_files = sorted((root / "meta" / "episodes").glob("*/*.parquet")) if (root / "meta" / "episodes").is_dir() else []
     if not episode_files:

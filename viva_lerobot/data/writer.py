@@ -31,6 +31,7 @@ import numpy as np
 from viva_lerobot import __version__
 from viva_lerobot.errors import SourceError, VivaError
 from viva_lerobot.features import LEROBOT_INDEX_KEYS
+from viva_lerobot.files import check_output_path
 from viva_lerobot.scripts.cli import command_line
 
 log = logging.getLogger(__name__)
@@ -175,7 +176,10 @@ def foreign_files(folder: Path, limit: int = 3) -> list[str]:
 def check_output_folder(root: Path, overwrite: bool) -> None:
     """Refuse to write over anything but a LeRobot dataset or an empty folder.
 
-    `--overwrite=true` replaces a dataset; it must never empty a folder of someone's other files."""
+    `--overwrite=true` replaces a dataset; it must never empty a folder of someone's other files. A root
+    that could not be written (names too long, below a file, a read-only folder) or read back (glob
+    characters) is refused here too, before anything is written."""
+    check_output_path(root, "--root", beside=True, no_glob=True)
     if not root.exists() and not root.is_symlink():
         return
     if not root.is_dir():
@@ -244,8 +248,8 @@ def write_dataset(
     `episodes` may be `ShardedEpisodes`: then shards are written by worker processes and
     aggregated (see `_write_sharded`).
     """
-    from lerobot.datasets.lerobot_dataset import LeRobotDataset
     from datasets.utils.logging import disable_progress_bar
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
     from tqdm.auto import tqdm
 
     disable_progress_bar()  # one bar per conversion, not one per saved episode
@@ -663,9 +667,13 @@ def read_viva_meta(root: str | Path) -> dict:
     if not p.exists():
         return {}
     try:
-        return json.loads(p.read_text())
+        meta = json.loads(p.read_text())
     except (json.JSONDecodeError, UnicodeDecodeError) as e:
         raise VivaError(f"{p}: damaged provenance file ({e}); reconvert the dataset or delete that file") from e
+    if not isinstance(meta, dict):
+        raise VivaError(f"{p}: damaged provenance file (a JSON {type(meta).__name__}, not an object); reconvert "
+                        "the dataset or delete that file")
+    return meta
 
 
 def push_to_hub(root: str | Path, repo_id: str, private: bool = False) -> None:

@@ -37,6 +37,7 @@ from tqdm import tqdm
 
 from viva_lerobot.errors import VivaError
 from viva_lerobot.features import OBS_STATE, is_image_key
+from viva_lerobot.files import check_output_path, read_jsonl
 from viva_lerobot.icvf.config import TrainConfig, model_config_from_dict, model_config_to_dict
 from viva_lerobot.icvf.loss import icvf_loss, polyak_update
 from viva_lerobot.icvf.model import ICVFValue
@@ -509,9 +510,9 @@ def _tracker_name(key: str) -> str:
 
 
 def _read_log(path: Path, up_to_step: int) -> list[str]:
-    if not path.exists():
-        return []
-    return [line for line in path.read_text().splitlines() if line and json.loads(line)["step"] <= up_to_step]
+    """The log's records up to a checkpoint's step, as lines (a damaged log is a VivaError naming it)."""
+    records = read_jsonl(path, "move it away (or delete its bad lines) to resume")
+    return [json.dumps(r) for r in records if isinstance(r.get("step"), int) and r["step"] <= up_to_step]
 
 
 def make_optimizer(model: torch.nn.Module, cfg: TrainConfig) -> torch.optim.Adam:
@@ -545,18 +546,15 @@ def update_step(accelerator, model, target: ICVFValue, optimizer, batch: dict[st
 
 def train(cfg: TrainConfig, index: FrameIndex | None = None) -> dict:
     """Train an ICVF value; returns the final metrics (also written to output_dir/metrics.json)."""
-    from accelerate import Accelerator
+    from accelerate import Accelerator, PartialState
     from accelerate.state import AcceleratorState
-    from accelerate.utils import set_seed
-
-    from accelerate import PartialState
+    from accelerate.utils import parse_flag_from_env, set_seed
 
     from viva_lerobot import precision as P
     from viva_lerobot.distributed import check_launch, threads_per_process
 
-    from accelerate.utils import parse_flag_from_env
-
     out = Path(cfg.output_dir)
+    check_output_path(out, "--output_dir")
     # The process state first (as Accelerator would make it: ACCELERATE_USE_CPU selects gloo on CPU), to
     # check the launch and choose threads and precision before the Accelerator exists.
     state = PartialState(cpu=parse_flag_from_env("ACCELERATE_USE_CPU"))
@@ -592,6 +590,7 @@ def train(cfg: TrainConfig, index: FrameIndex | None = None) -> dict:
         raise VivaError(f"{out} already holds a trained value ({', '.join(finished)}): pass --overwrite=true to "
                         "replace it, or choose another --output_dir")
     resume_from, loaded = None, None
+    kept_log: list[str] = []  # the log lines a resumed run keeps (read before anything is written)
     if cfg.resume:
         if not (out / CHECKPOINTS_DIR).is_dir():
             raise VivaError(f"--resume=true but {out / CHECKPOINTS_DIR} does not exist (nothing to resume)")
@@ -604,6 +603,7 @@ def train(cfg: TrainConfig, index: FrameIndex | None = None) -> dict:
             log.info("%s already finished at step %d; nothing to do (raise --steps to train further)", out, done_step)
             accelerator.end_training()
             return json.loads((out / METRICS_FILE).read_text())
+        kept_log = _read_log(out / LOG_FILE, done_step)
 
     # Data: the index (with --dataset.shard_by_rank, this process's share of the episodes), the observation,
     # the sampler.
@@ -656,7 +656,7 @@ def train(cfg: TrainConfig, index: FrameIndex | None = None) -> dict:
         out.mkdir(parents=True, exist_ok=True)
         with open(out / CONFIG_FILE, "w") as f:
             draccus.dump(cfg, f)
-        log_path.write_text("".join(line + "\n" for line in _read_log(log_path, start_step)))
+        log_path.write_text("".join(line + "\n" for line in kept_log))
     if cfg.tracker != "none":
         init_kwargs = {"wandb": {"dir": str(out)}} if cfg.tracker == "wandb" else {}
         accelerator.init_trackers("icvf", config=_flat(draccus.encode(cfg)), init_kwargs=init_kwargs)

@@ -17,6 +17,7 @@ from pathlib import Path
 from lerobot.configs.rewards import RewardModelConfig
 
 from viva_lerobot.errors import VivaError
+from viva_lerobot.files import read_json_object
 from viva_lerobot.rl.reward import check_reward_form
 
 CHOICE_NAME = "viva_icvf"
@@ -89,7 +90,7 @@ class VivaICVFConfig(RewardModelConfig):
         if self.value_config_json:
             return json.loads(self.value_config_json)
         if self.value_path and (Path(self.value_path) / "config.json").is_file():
-            return json.loads((Path(self.value_path) / "config.json").read_text())
+            return read_json_object(Path(self.value_path) / "config.json", "the value cannot be loaded")
         return None
 
     def validate_features(self) -> None:

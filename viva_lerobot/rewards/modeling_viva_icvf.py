@@ -31,6 +31,7 @@ from torch import Tensor
 
 from viva_lerobot.errors import VivaError
 from viva_lerobot.features import is_image_key
+from viva_lerobot.files import read_json_object
 from viva_lerobot.icvf.model import ICVFValue
 from viva_lerobot.rewards.configuration_viva_icvf import CHOICE_NAME, VivaICVFConfig
 from viva_lerobot.rewards.processor_viva_icvf import images_to_uint8
@@ -191,7 +192,7 @@ def _hub_kwargs(kwargs: dict) -> dict:
 def _is_value_folder(path: Path) -> bool:
     """A folder written by viva-train (ICVFValue.save_pretrained), not by a reward model's save."""
     cfg = path / "config.json"
-    return cfg.is_file() and json.loads(cfg.read_text()).get("type") != CHOICE_NAME
+    return cfg.is_file() and read_json_object(cfg, "neither a value nor a reward model can be loaded from it").get("type") != CHOICE_NAME
 
 
 def _build_value(config: VivaICVFConfig) -> ICVFValue:

@@ -37,6 +37,7 @@ import numpy as np
 import torch
 
 from viva_lerobot.errors import VivaError
+from viva_lerobot.files import check_output_path, read_jsonl
 from viva_lerobot.rl.agent import SACRLPD, SACRLPDConfig
 from viva_lerobot.rl.dreamer import DreamerConfig
 from viva_lerobot.rl.envs import EnvConfig, MazeEnvConfig, obs_kind_of
@@ -450,8 +451,11 @@ def run(cfg: RLConfig) -> dict:
         torch.set_num_threads(cfg.torch_threads)
     check_schedule(cfg)
     out = Path(cfg.output_dir)
+    check_output_path(out, "--output_dir")
     if (out / "metrics.json").exists() and not cfg.resume:
         raise VivaError(f"{out}: a finished run is already there (choose another --output_dir)")
+    # The log a resumed run appends to, read before anything is written (a damaged one is one line).
+    old_log = read_jsonl(out / "log.jsonl", "move it away to resume the run") if cfg.resume else []
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
     su = Setup(cfg)
@@ -495,6 +499,8 @@ def run(cfg: RLConfig) -> dict:
         agent = SACRLPD(agent_dim, su.act_dim, cfg.agent, device=cfg.device)
     log.info("viva-rl agent %s; %s observations %s%s", agent.precision.describe(), cfg.env.policy_obs, shape,
              " (DrQ-RLPD)" if agent.is_pixel else "")
+    if old_log:  # written again from its records: a last line cut short by a kill is dropped, not appended to
+        (out / "log.jsonl").write_text("".join(json.dumps(r) + "\n" for r in old_log))
     with (out / "log.jsonl").open("a") as f:
         f.write(json.dumps({"event": "start", "step": step, "method": cfg.method, "goal": su.goal_source}) + "\n")
 

@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from viva_lerobot.errors import VivaError
+from viva_lerobot.files import read_jsonl
 
 log = logging.getLogger(__name__)
 
@@ -150,11 +151,13 @@ def _status(cfg: SweepConfig, method: str, seed: int) -> str:
     """'viva seed 0: step 3500, success 0.10' from the run's log (its last evaluation)."""
     log_path = run_dir(cfg, method, seed) / "log.jsonl"
     last = None
-    if log_path.exists():
-        for line in log_path.read_text().splitlines():
-            rec = json.loads(line)
-            if "success" in rec:
-                last = rec
+    try:
+        records = read_jsonl(log_path)
+    except VivaError:  # a status line only: a damaged log does not stop the sweep
+        records = []
+    for rec in records:
+        if "success" in rec:
+            last = rec
     if last is None:
         return f"{method} seed {seed}: starting"
     return f"{method} seed {seed}: step {last['step']}, success {last['success']:.2f}"

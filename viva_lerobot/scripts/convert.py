@@ -14,7 +14,13 @@ import converters  # noqa: F401  (registers every --source.type)
 from converters.base import SourceConfig
 from converters.pointmaze import PointMazeSource
 from viva_lerobot.data.datatrove_engine import DatatroveConfig
-from viva_lerobot.data.writer import ShardedEpisodes, push_to_hub, read_viva_meta, write_dataset
+from viva_lerobot.data.writer import (
+    ShardedEpisodes,
+    check_output_folder,
+    push_to_hub,
+    read_viva_meta,
+    write_dataset,
+)
 from viva_lerobot.errors import VivaError
 from viva_lerobot.provenance import resolved_config
 from viva_lerobot.scripts import cli
@@ -51,6 +57,7 @@ def convert(cfg: ConvertConfig) -> Path:
     root = dataset_root(cfg.repo_id, cfg.root)
     if cfg.engine not in ENGINES:
         raise VivaError(f"--engine must be one of {ENGINES}, got {cfg.engine!r}")
+    check_output_folder(root, cfg.overwrite)  # before the source is read (again when writing)
     if cfg.engine == "datatrove":
         cfg.datatrove.check()
         if hasattr(cfg.source, "num_workers"):  # the plan's decode threads: the cores shared by the tasks at once
