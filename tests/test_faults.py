@@ -1539,3 +1539,26 @@ def test_output_paths_that_cannot_be_written_are_one_line_before_anything_is_wri
                        timeout=120, check=False)
     assert _is_clean_error(r, "viva-convert", f"nothing can be written in {ro}"), r.stderr[-2000:]
     assert "Read-only file system" in r.stderr and not any(src.iterdir())
+
+
+# --------------------------------------------------------------------------- issue 29, item 5
+
+
+def test_number_lists_parse_in_the_form_the_help_shows_and_in_the_bracket_form(capsys):
+    """--help shows `--agent.hidden_dims int [int, ...]`, but only '[32,32]' parsed (`32 32` was an
+    unrecognized argument, `32,32` "Couldn't parse ','"): every form parses now, and a flag that is
+    not a list of numbers is left alone."""
+    from viva_lerobot.rl.runner import RLConfig
+    from viva_lerobot.scripts import cli
+
+    with pytest.raises(SystemExit):
+        cli.parse("viva-rl", RLConfig, ["--help"])
+    assert "--agent.hidden_dims int [int, ...]" in capsys.readouterr().out
+    for form in (["--agent.hidden_dims", "16", "24"], ["--agent.hidden_dims=16,24"], ["--agent.hidden_dims=16 24"],
+                 ["--agent.hidden_dims=(16, 24)"], ["--agent.hidden_dims=[16,24]"]):
+        cfg = cli.parse("viva-rl", RLConfig, [*form, "--steps=7"])
+        assert tuple(cfg.agent.hidden_dims) == (16, 24) and cfg.steps == 7, form
+    cfg = cli.parse("viva-rl", RLConfig, ["--goal.state", "-1", "2.5", "--jsrl.bc_hidden=8"])
+    assert cfg.goal.state == [-1.0, 2.5] and tuple(cfg.jsrl.bc_hidden) == (8,)
+    r = _run("rl", "--agent.hidden_dims=a,b")
+    assert _is_clean_error(r, "viva-rl", "agent.hidden_dims"), r.stderr[-2000:]

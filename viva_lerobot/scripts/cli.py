@@ -4,6 +4,8 @@
   refuses, a recipe file that does not exist or does not parse) is one line,
   `<command>: error: ...`, and exit code 2, like argparse's own usage errors.
 - A VivaError while running (bad input, a missing file) is the same one line and exit 2.
+- A list or tuple of numbers (`--agent.hidden_dims`) is read in the form --help shows
+  (`--agent.hidden_dims 256 256`), as `256,256`, and as draccus's own `'[256,256]'`.
 - Ctrl-C and SIGTERM both stop the run through the same path (exit 130 / 143), so the
   `finally` and `except BaseException` clean-ups (temporary folders, writer threads) run for
   both. Only SIGKILL leaves debris; the next run cleans it (see writer.clean_stale_temporaries).
@@ -80,14 +82,80 @@ def _one_line(e: BaseException) -> str:
     return text if len(text) <= 600 else text[:600] + " ..."
 
 
+_NUMBER = re.compile(r"[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?")
+
+
+def _number_sequence_type(config_class: type, dotted: str) -> type | None:
+    """int or float when the flag `dotted` of `config_class` is a list or tuple of that type (through
+    nested dataclasses; a field of a choice registry, whose class the command line picks: None)."""
+    import dataclasses
+    import types
+    import typing
+
+    cls, parts = config_class, dotted.split(".")
+    for i, part in enumerate(parts):
+        if not dataclasses.is_dataclass(cls):
+            return None
+        try:
+            hint = typing.get_type_hints(cls).get(part)
+        except Exception:  # noqa: BLE001  (an annotation that does not resolve: leave the flag alone)
+            return None
+        if typing.get_origin(hint) in (typing.Union, types.UnionType):
+            args = [a for a in typing.get_args(hint) if a is not type(None)]
+            hint = args[0] if len(args) == 1 else None
+        if hint is None:
+            return None
+        if i < len(parts) - 1:
+            cls = hint
+            continue
+        if typing.get_origin(hint) in (list, tuple):
+            args = {a for a in typing.get_args(hint) if a is not Ellipsis}
+            if len(args) == 1 and args <= {int, float}:
+                return args.pop()
+    return None
+
+
+def _bracket_number_lists(config_class: type, argv: list[str]) -> list[str]:
+    """`--agent.hidden_dims 32 32` (what --help's `int [int, ...]` suggests), `--agent.hidden_dims=32,32`,
+    `=32 32`, `=(32,32)` and `=32` become `--agent.hidden_dims=[32,32]`, the form draccus reads, for
+    flags that are lists or tuples of numbers. Anything else is passed on as it was."""
+    out, i = [], 0
+    while i < len(argv):
+        arg = argv[i]
+        i += 1
+        if not arg.startswith("--"):
+            out.append(arg)
+            continue
+        flag, eq, value = arg[2:].partition("=")
+        if _number_sequence_type(config_class, flag) is None:
+            out.append(arg)
+            continue
+        if eq:
+            inner = value.strip()
+            if inner[:1] + inner[-1:] == "()":
+                inner = inner[1:-1]
+            items = [x for x in re.split(r"[\s,]+", inner) if x]
+            if inner[:1] != "[" and items and all(_NUMBER.fullmatch(x) for x in items):
+                arg = f"--{flag}=[{','.join(items)}]"
+            out.append(arg)
+            continue
+        items = []
+        while i < len(argv) and _NUMBER.fullmatch(argv[i].strip().rstrip(",")):
+            items.append(argv[i].strip().rstrip(","))
+            i += 1
+        out.append(f"--{flag}=[{','.join(items)}]" if items else arg)
+    return out
+
+
 def parse(name: str, config_class: type[T], argv: list[str] | None) -> T:
     """The config from the command line; a bad setting exits 2 with one line naming it."""
     captured = io.StringIO()
+    args = _bracket_number_lists(config_class, list(sys.argv[1:] if argv is None else argv))
     try:
         # argparse prints the whole usage (hundreds of lines for a nested config) before its error
         # line: keep only the error line. --help goes to stdout and is left alone.
         with contextlib.redirect_stderr(captured):
-            return draccus.parse(config_class=config_class, args=argv)
+            return draccus.parse(config_class=config_class, args=args)
     except SystemExit as e:
         if e.code in (0, None):
             raise
