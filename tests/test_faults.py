@@ -1351,6 +1351,7 @@ def test_nan_goals_images_and_weights_are_one_line_errors(tmp_path, reference_ru
     first = sorted(k for k, v in weights.items() if v.is_floating_point())[0]
     weights[first].view(-1)[0] = float("nan")
     save_file(weights, bad / "model.safetensors")
+    (bad / "checksums.json").unlink()  # as a value saved before checksums (else the checksum speaks first)
     r = _run("eval_value", f"--model_dir={bad}", f"--dataset.root={pointmaze_small}", f"--output_dir={tmp_path / 'e'}")
     assert _is_clean_error(r, "viva-eval-value", str(bad / "model.safetensors")) and "NaN" in r.stderr, r.stderr[-2000:]
     assert not (tmp_path / "e").exists()
@@ -1562,3 +1563,28 @@ def test_number_lists_parse_in_the_form_the_help_shows_and_in_the_bracket_form(c
     assert cfg.goal.state == [-1.0, 2.5] and tuple(cfg.jsrl.bc_hidden) == (8,)
     r = _run("rl", "--agent.hidden_dims=a,b")
     assert _is_clean_error(r, "viva-rl", "agent.hidden_dims"), r.stderr[-2000:]
+
+
+def test_a_flipped_byte_in_a_saved_value_is_one_line_naming_the_file(tmp_path, reference_run, pointmaze_small):
+    """Issue 29, item 5: final/model.safetensors had no checksum (the checkpoints have one), so a byte
+    flipped inside a tensor loaded silently as another value. save_pretrained writes checksums.json;
+    every local load checks it (viva-eval-value, --init_from, the reward model's value_path)."""
+    from viva_lerobot.icvf.model import ICVFValue
+
+    final = reference_run / "final"
+    assert json.loads((final / "checksums.json").read_text()).keys() == {"model.safetensors"}
+    bad = tmp_path / "value"
+    shutil.copytree(final, bad)
+    weights = bad / "model.safetensors"
+    blob = bytearray(weights.read_bytes())
+    blob[-5] ^= 0x01  # inside the last tensor's data: the file still parses and the values stay finite
+    weights.write_bytes(bytes(blob))
+    with pytest.raises(VivaError, match=rf"{weights}: damaged \(its sha256"):
+        ICVFValue.from_pretrained(bad)
+    r = _run("eval_value", f"--model_dir={bad}", f"--dataset.root={pointmaze_small}", f"--output_dir={tmp_path / 'e'}")
+    assert _is_clean_error(r, "viva-eval-value", str(weights)) and "sha256" in r.stderr, r.stderr[-2000:]
+    assert not (tmp_path / "e").exists()
+    # The intact copy still loads, and so does a value saved before checksums existed.
+    ICVFValue.from_pretrained(final)
+    (bad / "checksums.json").unlink()
+    ICVFValue.from_pretrained(bad)

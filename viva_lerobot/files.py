@@ -10,6 +10,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import tempfile
@@ -20,6 +21,15 @@ from viva_lerobot.errors import VivaError
 NAME_MAX = 255  # bytes of one file name (Linux, macOS and Windows file systems alike)
 PATH_MAX = 4096  # bytes of a whole path (Linux)
 GLOB_CHARS = "[]*?"
+
+
+def sha256_of(path: str | Path) -> str:
+    """The sha256 of a file's bytes, read in 1 MiB blocks."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
 
 
 def read_json_object(path: str | Path, what: str = "") -> dict:

@@ -5,7 +5,8 @@ weights stacked as (K, in, out) and runs as one batched matmul over the heads, s
 Python loop over heads.
 
 Saved in the hub's folder format (config.json + model.safetensors) through
-huggingface_hub's PyTorchModelHubMixin. The state normalisation (dataset mean and std) is a pair
+huggingface_hub's PyTorchModelHubMixin, with the weights' sha256 in checksums.json (checked when a
+local folder is loaded). The state normalisation (dataset mean and std) is a pair
 of buffers inside the model, so a loaded value needs nothing else.
 """
 
@@ -24,11 +25,27 @@ from torch import nn
 
 from viva_lerobot.errors import VivaError
 from viva_lerobot.features import is_image_key
+from viva_lerobot.files import read_json_object, sha256_of
 from viva_lerobot.icvf.config import ICVFModelConfig, model_config_from_dict, model_config_to_dict
 from viva_lerobot.icvf.encoders import GELU_APPROXIMATE, LAYER_NORM_EPS, make_encoder
 from viva_lerobot.ops import batched_matvec
 
 MIN_OBS_STD = 1e-3  # floor of the per-dimension std used to normalise state inputs
+WEIGHTS_FILE = "model.safetensors"
+CHECKSUMS_FILE = "checksums.json"  # {"model.safetensors": sha256}, written by save_pretrained
+
+
+def check_weights_checksum(folder: Path) -> None:
+    """VivaError naming the weights when their sha256 differs from the one save_pretrained wrote
+    (a folder without checksums.json, written before there were any, is not checked)."""
+    sums_path = Path(folder) / CHECKSUMS_FILE
+    if not sums_path.exists():
+        return
+    digest = read_json_object(sums_path, "the value's checksums cannot be read").get(WEIGHTS_FILE)
+    weights = Path(folder) / WEIGHTS_FILE
+    if isinstance(digest, str) and sha256_of(weights) != digest:
+        raise VivaError(f"{weights}: damaged (its sha256 differs from the one in {CHECKSUMS_FILE}, written with it); "
+                        "the value cannot be loaded")
 
 # --- batched ensemble layers ------------------------------------------------------------------
 
@@ -282,6 +299,10 @@ class ICVFValue(
 
     def _save_pretrained(self, save_directory: Path) -> None:
         super()._save_pretrained(save_directory)  # model.safetensors
+        # The weights' sha256, checked on every local load (as a training checkpoint's are on resume):
+        # a flipped byte inside a tensor still parses, and would load as a silently different value.
+        weights = Path(save_directory) / WEIGHTS_FILE
+        (Path(save_directory) / CHECKSUMS_FILE).write_text(json.dumps({WEIGHTS_FILE: sha256_of(weights)}, indent=2))
         if self.card_info is not None:
             from viva_lerobot.icvf.card import CARD_INFO_FILE, copy_figures
 
@@ -326,7 +347,8 @@ class ICVFValue(
             except Exception as e:  # a config.json that decodes but describes no valid model
                 raise VivaError(f"{Path(model_id) / 'config.json'}: not a valid value config "
                                 f"({type(e).__name__}: {e})") from e
-            weights = Path(model_id) / "model.safetensors"
+            weights = Path(model_id) / WEIGHTS_FILE
+            check_weights_checksum(Path(model_id))
             try:
                 load_model(model, str(weights), strict=strict, device=map_location)
             except Exception as e:  # SafetensorError (damaged bytes), RuntimeError (shapes or keys that differ)
