@@ -17,18 +17,14 @@ from converters.base import Conversion, MazeSourceFields, SourceConfig
 from viva_lerobot import features as F
 from viva_lerobot.data.writer import Episode, Provenance
 from viva_lerobot.errors import VivaError
-from viva_lerobot.mazes import SUCCESS_RADIUS, Corruption, MazeGrid, env_id, eval_goal_xy
+from viva_lerobot.mazes import SUCCESS_RADIUS, Corruption, MazeGrid, env_id, eval_goal_xy, make_maze_env
 
 # gymnasium-robotics PointEnv: one action per MuJoCo step of 0.01 s (frame_skip 1), so 100 Hz.
 POINTMAZE_FPS = 100
 
 
 def make_pointmaze_env(maze: str, max_episode_steps: int = 1_000_000, continuing_task: bool = True):
-    import gymnasium as gym
-    import gymnasium_robotics
-
-    gym.register_envs(gymnasium_robotics)
-    return gym.make(env_id(maze, "point"), continuing_task=continuing_task, max_episode_steps=max_episode_steps)
+    return make_maze_env(env_id(maze, "point"), continuing_task=continuing_task, max_episode_steps=max_episode_steps)
 
 
 def maze_features(state_dim: int, action_dim: int, state_names: list[str] | None = None) -> dict[str, dict]:

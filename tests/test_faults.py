@@ -1588,3 +1588,23 @@ def test_a_flipped_byte_in_a_saved_value_is_one_line_naming_the_file(tmp_path, r
     ICVFValue.from_pretrained(final)
     (bad / "checksums.json").unlink()
     ICVFValue.from_pretrained(bad)
+
+
+def test_maze_envs_leave_no_xml_in_the_temp_folder(tmp_path, monkeypatch):
+    """Issue 29, item 5: every maze env left an ant_maze<time>.xml in the temp folder (gymnasium-robotics'
+    Maze.make_maze writes it and never removes it): made and closed here, they leave none."""
+    import tempfile
+
+    from converters.pointmaze import make_pointmaze_env
+    from viva_lerobot.rl.envs import FlatMazeEnv, MazeEnvConfig
+
+    tmp = tmp_path / "tmp"
+    tmp.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp))
+    envs = [FlatMazeEnv(MazeEnvConfig(robot="point", maze="umaze")), FlatMazeEnv(MazeEnvConfig(robot="ant", maze="umaze")),
+            make_pointmaze_env("medium")]
+    for env in envs:
+        env.reset(seed=0)
+        env.step(env.action_space.sample())
+        env.close()
+    assert sorted(os.listdir(tmp)) == []

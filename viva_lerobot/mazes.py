@@ -46,6 +46,34 @@ def env_id(maze: str, robot: str = "point") -> str:
     raise MazeNameError(f"unknown robot {robot!r}: expected 'point' or 'ant'")
 
 
+def make_maze_env(env_id: str, **kwargs):
+    """gym.make of a gymnasium-robotics maze env, without the XML file it leaves behind.
+
+    gymnasium-robotics' `Maze.make_maze` (envs/maze/maze_v4.py, run by every maze env's __init__)
+    writes the maze's MuJoCo model to `<temp folder>/ant_maze<time.time()>.xml` and never removes it
+    (one file per env: dozens after a demo). MuJoCo has read it once the env exists, so it is
+    removed here."""
+    import gymnasium as gym
+    import gymnasium_robotics
+
+    gym.register_envs(gymnasium_robotics)
+    env = gym.make(env_id, **kwargs)
+    forget_maze_xml(env)
+    return env
+
+
+def forget_maze_xml(env) -> None:
+    """Remove the temporary maze XML of a made env (a no-op for any other env)."""
+    import os
+
+    xml = getattr(env.unwrapped, "tmp_xml_file_path", None)
+    if isinstance(xml, str) and os.path.basename(xml).startswith("ant_maze") and xml.endswith(".xml"):
+        try:
+            os.unlink(xml)
+        except FileNotFoundError:
+            pass
+
+
 def check_maze_name(maze: str) -> None:
     if maze not in MAZE_NAMES:
         raise MazeNameError(f"unknown maze {maze!r}: expected one of {', '.join(MAZE_NAMES)}")

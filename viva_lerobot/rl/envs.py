@@ -25,7 +25,7 @@ import numpy as np
 
 from viva_lerobot import features as F
 from viva_lerobot.errors import VivaError
-from viva_lerobot.mazes import SUCCESS_RADIUS, MazeGrid, env_id, maze_state
+from viva_lerobot.mazes import SUCCESS_RADIUS, MazeGrid, env_id, forget_maze_xml, make_maze_env, maze_state
 
 OBS_KINDS = ("state", "image")
 DATASET_KEY = {"state": F.OBS_STATE, "image": F.OBS_IMAGE}  # env observation key -> dataset feature
@@ -132,13 +132,10 @@ class FlatMazeEnv(gym.Wrapper):
     """A maze env with flat float32 states (mazes.maze_state) and a fixed start and goal."""
 
     def __init__(self, cfg: MazeEnvConfig):
-        import gymnasium_robotics
-
-        gym.register_envs(gymnasium_robotics)
         kwargs = {"continuing_task": False, "reset_target": False, "max_episode_steps": cfg.episode_length}
         if cfg.robot == "ant":
             kwargs["include_cfrc_ext_in_observation"] = False  # 27-dim observation, as in D4RL
-        super().__init__(gym.make(env_id(cfg.maze, cfg.robot), **kwargs))
+        super().__init__(make_maze_env(env_id(cfg.maze, cfg.robot), **kwargs))
         self.cfg = cfg
         self.start_cell, self.goal_cell = cfg.cells()
         obs_dim = maze_state(self.env.observation_space.sample(), cfg.robot).shape[0]
@@ -197,6 +194,7 @@ class GymEnvConfig(EnvConfig):
             env = gym.make(self.id, max_episode_steps=self.episode_length, **self.kwargs)
         except gym.error.Error as e:
             raise VivaError(f"--env.id={self.id}: {e}") from e
+        forget_maze_xml(env)  # a gymnasium-robotics maze given by its id
         env = SuccessFlag(env, self.success_key)
         space = env.observation_space
         if not isinstance(space, gym.spaces.Dict) or self.policy_obs not in space.spaces:
