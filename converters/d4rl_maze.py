@@ -28,6 +28,8 @@ def read_d4rl_arrays(path: Path) -> dict[str, np.ndarray]:
     """Read and validate a D4RL hdf5 file; every problem is a SourceError naming the file."""
     import h5py
 
+    if path.is_dir():  # h5py's own error for a folder is several lines about a failed read
+        raise SourceError(path, "is a folder, not a file (--source.path must be a D4RL .hdf5 file)")
     if not path.exists():
         raise SourceError(path, "file does not exist")
     if path.stat().st_size == 0:
@@ -35,7 +37,7 @@ def read_d4rl_arrays(path: Path) -> dict[str, np.ndarray]:
     try:
         f = h5py.File(path, "r")
     except OSError as e:
-        raise SourceError(path, f"not a readable hdf5 file (truncated or corrupt?): {e}") from e
+        raise SourceError(path, f"not a readable hdf5 file (truncated or corrupt?): {' '.join(str(e).split())}") from e
     with f:
         missing = [k for k in REQUIRED_KEYS if k not in f]
         if missing:

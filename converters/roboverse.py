@@ -23,6 +23,7 @@ The card records attempts, successes and the success rate.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterator
 from dataclasses import asdict, dataclass
 
@@ -94,11 +95,13 @@ class RoboverseSource(SourceConfig):
         episodes = self.episodes if self.episodes is not None else (d.trajectories if d else None)
         if episodes is None:
             raise VivaError("--source.episodes is required without --source.dataset")
-        n = max(1, round(episodes * self.scale))
-        if episodes <= 0 or self.scale <= 0:
+        if episodes <= 0 or not 0 < self.scale < math.inf:  # NaN fails both comparisons
             raise VivaError(f"--source.episodes ({episodes}) and --source.scale ({self.scale}) must be positive")
+        n = max(1, round(episodes * self.scale))
+        if self.steps is not None and self.steps <= 0:
+            raise VivaError(f"--source.steps must be positive, got {self.steps} (leave it out for the default)")
         steps = self.steps or (d.steps if d else task.horizon)
-        if steps <= 0 or self.noise < 0 or self.shard_episodes <= 0:
+        if steps <= 0 or not 0 <= self.noise < math.inf or self.shard_episodes <= 0:
             raise VivaError("--source.steps and --source.shard_episodes must be positive, --source.noise >= 0")
         keep = self.keep_failures if self.keep_failures is not None else (d.keep_failures if d else True)
         gen = Generation(env=bare, policy=policy, accept_key=self.accept_key or (d.accept_key if d else task.success_key),

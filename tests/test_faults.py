@@ -4,7 +4,11 @@
 - A bad setting of any command is one line and exit 2.
 - Fuzzed inputs for every source type that reads files (random bytes, truncations at several
   offsets, wrong shapes and types): each is either converted (the file was still complete) or one
-  clean line naming the file, exit 2, with nothing written; never anything else.
+  clean line naming the file, exit 2, with nothing written; never anything else. The same for
+  generator options (pointmaze, roboverse), goal files, the reward model's folders and damaged
+  files in viva-train / viva-rl output folders on --resume (resumed, or one line naming the file).
+- Wrong JSON kinds, damaged logs, over-long, unwritable or glob-holding output paths, number lists
+  in the form --help shows, a saved value's checksum, and maze envs' temporary XML files (issue 29).
 - Kills (SIGKILL at a random point, SIGTERM) of conversions and of training, then a rerun: the
   result equals an uninterrupted run, and no debris is left.
 - Damaged checkpoints, weights and datasets: one line naming the file; resume falls back to the
@@ -89,9 +93,11 @@ def _error_lines(stderr: str, command: str) -> list[str]:
 
 
 def _is_clean_error(r: subprocess.CompletedProcess, command: str, must_name: str | None) -> bool:
-    """Exit 2, exactly one `<command>: error:` line that names `must_name`, and no traceback."""
+    """Exit 2, exactly one `<command>: error:` line that names `must_name`, the last line (an error that
+    runs on over several lines is not one line), and no traceback."""
     errors = _error_lines(r.stderr, command)
-    return (r.returncode == 2 and len(errors) == 1 and "Traceback" not in r.stderr
+    lines = [line for line in r.stderr.splitlines() if line.strip()]
+    return (r.returncode == 2 and len(errors) == 1 and "Traceback" not in r.stderr and lines[-1] == errors[0]
             and (must_name is None or must_name in errors[0]))
 
 
@@ -411,7 +417,7 @@ def _report_fuzz_counts():
         converted = sum(v.count("converted") for v in FUZZ_RESULTS.values())
         per = ", ".join(f"{k} {len(v)}" for k, v in FUZZ_RESULTS.items())
         print(f"\nfuzz: {total} inputs ({per}): {clean} one-line errors naming the input with nothing written, "
-              f"{converted} still-complete files converted, {total - clean - converted} other outcomes")
+              f"{converted} still-usable inputs converted, loaded or resumed, {total - clean - converted} other outcomes")
 
 
 # --------------------------------------------------------------------------- kills and reruns
@@ -1608,3 +1614,162 @@ def test_maze_envs_leave_no_xml_in_the_temp_folder(tmp_path, monkeypatch):
         env.step(env.action_space.sample())
         env.close()
     assert sorted(os.listdir(tmp)) == []
+
+
+# --------------------------------------------------------------------------- fuzz: the newer commands and inputs
+
+
+def _few_bad_bytes(valid: bytes, rng: np.random.Generator) -> dict[str, bytes]:
+    """Four damaged copies of a small file: empty, random, cut in half, 16 bytes flipped."""
+    flipped = bytearray(valid)
+    for i in rng.integers(0, len(valid), 16):
+        flipped[i] ^= 0xFF
+    return {"empty": b"", "random_100": rng.integers(0, 256, 100, dtype=np.uint8).tobytes(),
+            "truncated_half": valid[:len(valid) // 2], "bytes_flipped": bytes(flipped)}
+
+
+def _fuzz_call(kind: str, fn, must_name: str) -> str:
+    """Call `fn`: 'clean' for a one-line VivaError naming `must_name`, 'converted' when it accepts the input
+    (it was still valid), else a description; counted in FUZZ_RESULTS."""
+    try:
+        fn()
+        outcome = "converted"
+    except VivaError as e:
+        text = str(e)
+        outcome = "clean" if must_name in text and "\n" not in text else f"VivaError not naming {must_name}: {text}"
+    except Exception as e:  # noqa: BLE001  (what the fuzz looks for)
+        outcome = f"{type(e).__name__}: {' '.join(str(e).split())[:300]}"
+    FUZZ_RESULTS.setdefault(kind, []).append(outcome)
+    return outcome
+
+
+def test_fuzz_cog_kitchen_and_d4rl_files(tmp_path):
+    """COG and Franka-kitchen .npy files (random bytes, cuts, flipped bytes, empty) and a folder given
+    as --source.path of the three file sources (h5py's error for one was several lines)."""
+    rng = np.random.default_rng(5)
+    results = {}
+    for kind, data, args in (("cog", _npy_bytes(_cog_trajectories()), ["--source.type=cog", "--source.task=t"]),
+                             ("franka_kitchen", _npy_bytes(_kitchen_dict()),
+                              ["--source.type=franka_kitchen", "--source.task=hinge"])):
+        src = tmp_path / f"{kind}.npy"
+        for name, blob in [*_bad_bytes(data, rng).items(), ("empty", b"")]:
+            src.write_bytes(blob)
+            results[f"{kind}_{name}"] = _fuzz_convert(kind, tmp_path, [*args, f"--source.path={src}"], str(src))
+        src.unlink()
+    folder = tmp_path / "a_folder"
+    folder.mkdir()
+    for kind, args in (("cog", ["--source.type=cog", "--source.task=t"]),
+                       ("franka_kitchen", ["--source.type=franka_kitchen", "--source.task=hinge"]),
+                       ("d4rl_maze", ["--source.type=d4rl_maze"])):
+        results[f"{kind}_folder"] = _fuzz_convert(kind, tmp_path, [*args, f"--source.path={folder}"], str(folder))
+    others = {k: v for k, v in results.items() if v not in ("clean", "converted")}
+    assert not others, others
+    for name in ("cog_random_20000", "franka_kitchen_random_20000", "cog_empty", "d4rl_maze_folder"):
+        assert results[name] == "clean", (name, results[name])
+
+
+def test_fuzz_roboverse_options(tmp_path):
+    """Bad options of the RoboVerse generator: one line naming the flag, before anything is generated
+    (a NaN --source.scale was a traceback, --source.steps=0 silently meant the default)."""
+    base = ["--source.type=roboverse", "--source.dataset=pickplace_prior", "--source.episodes=1"]
+    cases = {"unknown_env": ["--source.type=roboverse", "--source.env=NoSuch-v0", "--source.policy=grasp",
+                             "--source.episodes=1"],
+             "unknown_dataset": ["--source.type=roboverse", "--source.dataset=nosuch"],
+             "nothing_set": ["--source.type=roboverse"],
+             "negative_episodes": [*base, "--source.episodes=-3"], "zero_steps": [*base, "--source.steps=0"],
+             "negative_noise": [*base, "--source.noise=-1"], "nan_scale": [*base, "--source.scale=nan"],
+             "unknown_policy": [*base, "--source.policy=nosuch"], "unknown_accept_key": [*base, "--source.accept_key=x"],
+             "zero_shard_episodes": [*base, "--source.shard_episodes=0"]}
+    results = {name: _fuzz_convert("roboverse", tmp_path, args, "--source.") for name, args in cases.items()}
+    assert all(v == "clean" for v in results.values()), results
+
+
+def test_fuzz_goal_files_and_reward_models(tmp_path, reference_run):
+    """Goal files (.npy and .png) of viva-rl's --goal.file, and the reward model's folders (a value given
+    as pretrained_path, a saved viva_icvf reward model) with damaged config.json or weights: loaded,
+    or one line naming the file (damaged weights of a saved reward model were a SafetensorError)."""
+    import cv2
+    from lerobot.rewards import make_reward_model, make_reward_model_config
+
+    import viva_lerobot.rewards  # noqa: F401  (registers viva_icvf with lerobot)
+
+    from viva_lerobot.rl.prior import GoalConfig, goal_observation
+
+    rng = np.random.default_rng(6)
+    results = {}
+    buf = __import__("io").BytesIO()
+    np.save(buf, np.arange(4, dtype=np.float32))
+    png = cv2.imencode(".png", np.full((16, 16, 3), 90, np.uint8))[1].tobytes()
+    for suffix, valid, key, shape in ((".npy", buf.getvalue(), "observation.state", (4,)),
+                                      (".png", png, "observation.image", (16, 16, 3))):
+        for name, blob in _bad_bytes(valid, rng).items():
+            p = tmp_path / f"goal_{name}{suffix}"
+            p.write_bytes(blob)
+            results[f"goal{suffix}_{name}"] = _fuzz_call(
+                "goal_file", lambda p=p, key=key, shape=shape: goal_observation(GoalConfig(file=p), key, shape,
+                                                                                trained_on=[]), str(p))
+    final = reference_run / "final"
+    model = make_reward_model(make_reward_model_config("viva_icvf", value_path=str(final), goal_state=[0.0] * 4,
+                                                       device="cpu"))
+    saved = tmp_path / "reward_model"
+    model.save_pretrained(saved)
+    for what, folder in (("value", final), ("saved", saved)):
+        for file in ("config.json", "model.safetensors"):
+            for name, blob in _few_bad_bytes((folder / file).read_bytes(), rng).items():
+                d = tmp_path / f"rm_{what}_{file}_{name}"
+                shutil.copytree(folder, d)
+                (d / file).write_bytes(blob)
+                cfg = make_reward_model_config("viva_icvf", pretrained_path=str(d), device="cpu",
+                                               goal_state=[0.0] * 4 if what == "value" else None)
+                results[f"reward_{what}_{file}_{name}"] = _fuzz_call("reward_model", lambda c=cfg: make_reward_model(c),
+                                                                     str(d))
+    others = {k: v for k, v in results.items() if v not in ("clean", "converted")}
+    assert not others, others
+    assert results["reward_saved_model.safetensors_random_100"] == "clean"
+
+
+def test_fuzz_train_and_rl_output_folders(tmp_path, reference_run, pointmaze_small):
+    """Damaged files in a viva-train or viva-rl output folder on --resume (the log, metrics.json, a
+    checkpoint's state): resumed, or one line naming the file with the folder left as it was."""
+    rng = np.random.default_rng(7)
+    results = {}
+
+    def outcome(kind: str, command: str, r, folder: Path, before: dict, must: Path) -> str:
+        if r.returncode == 0:
+            out = "converted"
+        elif _is_clean_error(r, command, str(must)) and _tree(folder) == before:
+            out = "clean"
+        else:
+            out = f"exit {r.returncode}: {r.stderr[-1500:]}"
+        FUZZ_RESULTS.setdefault(kind, []).append(out)
+        return out
+
+    for rel in ("log.jsonl", "metrics.json", "checkpoints/000000240/state.json"):
+        for name, blob in _few_bad_bytes((reference_run / rel).read_bytes(), rng).items():
+            run = tmp_path / f"train_{rel.replace('/', '_')}_{name}"
+            shutil.copytree(reference_run, run, symlinks=True)
+            if rel != "metrics.json":  # an unfinished run, so that the resume reads the damaged file
+                shutil.rmtree(run / "final")
+                (run / "metrics.json").unlink()
+            (run / rel).write_bytes(blob)
+            before = _tree(run)
+            r = _run("train", f"--dataset.root={pointmaze_small}", f"--output_dir={run}", *TRAIN_ARGS, "--resume=true")
+            results[f"train_{rel}_{name}"] = outcome("train_output", "viva-train", r, run, before, run / rel)
+    rl_args = ["--method=sac", "--env.maze=umaze", "--env.episode_length=10", "--steps=20", "--start_training=10",
+               "--eval_every=20", "--eval_episodes=1", "--agent.num_critics=2", "--agent.hidden_dims=[16,16]",
+               "--agent.batch_size=8", "--progress=false"]
+    done = tmp_path / "rl_done"
+    assert _run("rl", *rl_args, f"--output_dir={done}").returncode == 0
+    for rel in ("log.jsonl", "metrics.json"):
+        for name, blob in _few_bad_bytes((done / rel).read_bytes(), rng).items():
+            out = tmp_path / f"rl_{rel}_{name}"
+            shutil.copytree(done, out)
+            if rel == "log.jsonl":
+                (out / "metrics.json").unlink()
+            (out / rel).write_bytes(blob)
+            before = _tree(out)
+            r = _run("rl", *rl_args, f"--output_dir={out}", "--resume=true")
+            results[f"rl_{rel}_{name}"] = outcome("rl_output", "viva-rl", r, out, before, out / rel)
+    others = {k: v for k, v in results.items() if v not in ("clean", "converted")}
+    assert not others, "\n\n".join(f"{k}: {v}" for k, v in others.items())
+    assert results["train_log.jsonl_random_100"] == "clean" and results["rl_metrics.json_random_100"] == "clean"

@@ -37,7 +37,7 @@ from tqdm import tqdm
 
 from viva_lerobot.errors import VivaError
 from viva_lerobot.features import OBS_STATE, is_image_key
-from viva_lerobot.files import check_output_path, read_jsonl
+from viva_lerobot.files import check_output_path, read_json_object, read_jsonl
 from viva_lerobot.icvf.config import TrainConfig, model_config_from_dict, model_config_to_dict
 from viva_lerobot.icvf.loss import icvf_loss, polyak_update
 from viva_lerobot.icvf.model import ICVFValue
@@ -602,7 +602,7 @@ def train(cfg: TrainConfig, index: FrameIndex | None = None) -> dict:
         if done_step == cfg.steps and (out / METRICS_FILE).exists() and (out / FINAL_DIR / "config.json").exists():
             log.info("%s already finished at step %d; nothing to do (raise --steps to train further)", out, done_step)
             accelerator.end_training()
-            return json.loads((out / METRICS_FILE).read_text())
+            return read_json_object(out / METRICS_FILE, "delete it and resume again to write it anew")
         kept_log = _read_log(out / LOG_FILE, done_step)
 
     # Data: the index (with --dataset.shard_by_rank, this process's share of the episodes), the observation,

@@ -176,7 +176,17 @@ class VivaICVFRewardModel(PreTrainedRewardModel):
             config.goal_in_weights = True
         config.value_path = None
         kwargs.setdefault("strict", True)
-        model = super().from_pretrained(pretrained_name_or_path, config=config, **kwargs)
+        try:
+            model = super().from_pretrained(pretrained_name_or_path, config=config, **kwargs)
+        except VivaError:
+            raise
+        except Exception as e:  # SafetensorError (damaged bytes), RuntimeError (keys or shapes that differ)
+            if not path.is_dir():
+                raise
+            weights = path / "model.safetensors"
+            raise VivaError(f"{weights}: cannot load the reward model's weights ({type(e).__name__}: "
+                            f"{' '.join(str(e).split())[:300]}); the file is damaged or belongs to another "
+                            "model") from e
         if override_goal:
             model.set_goal(resolve_goal(goal_source, model.value, model.obs_key))
             for name in GOAL_OPTIONS:

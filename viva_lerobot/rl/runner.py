@@ -37,7 +37,7 @@ import numpy as np
 import torch
 
 from viva_lerobot.errors import VivaError
-from viva_lerobot.files import check_output_path, read_jsonl
+from viva_lerobot.files import check_output_path, read_json_object, read_jsonl
 from viva_lerobot.rl.agent import SACRLPD, SACRLPDConfig
 from viva_lerobot.rl.dreamer import DreamerConfig
 from viva_lerobot.rl.envs import EnvConfig, MazeEnvConfig, obs_kind_of
@@ -456,6 +456,8 @@ def run(cfg: RLConfig) -> dict:
         raise VivaError(f"{out}: a finished run is already there (choose another --output_dir)")
     # The log a resumed run appends to, read before anything is written (a damaged one is one line).
     old_log = read_jsonl(out / "log.jsonl", "move it away to resume the run") if cfg.resume else []
+    finished = (read_json_object(out / "metrics.json", "delete it and resume again to finish the run anew")
+                if cfg.resume and (out / "metrics.json").exists() else None)
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
     su = Setup(cfg)
@@ -463,9 +465,9 @@ def run(cfg: RLConfig) -> dict:
     import draccus
 
     (out / "config.yaml").write_text(draccus.dump(cfg))
-    if (out / "metrics.json").exists():  # --resume of a finished run
+    if finished is not None:  # --resume of a finished run
         log.info("%s already finished; nothing to do", out)
-        return json.loads((out / "metrics.json").read_text())
+        return finished
     env, eval_env, offline = su.env, su.eval_env, su.offline
     shape = su.policy_shape()
     agent_dim = shape if len(shape) == 3 else shape[0]

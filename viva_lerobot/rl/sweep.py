@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from viva_lerobot.errors import VivaError
-from viva_lerobot.files import read_jsonl
+from viva_lerobot.files import read_json_object, read_jsonl
 
 log = logging.getLogger(__name__)
 
@@ -122,7 +122,7 @@ class _Runs:
 def _launch(cfg: SweepConfig, method: str, seed: int, threads: int, runs: _Runs | None = None) -> dict | None:
     out = run_dir(cfg, method, seed)
     if (out / "metrics.json").exists():
-        return json.loads((out / "metrics.json").read_text())
+        return read_json_object(out / "metrics.json", "a damaged result: delete it to run that seed again")
     out.mkdir(parents=True, exist_ok=True)
     cmd = run_command(cfg, method, seed, threads)
     env = dict(os.environ, OMP_NUM_THREADS=str(threads))
@@ -144,7 +144,7 @@ def _launch(cfg: SweepConfig, method: str, seed: int, threads: int, runs: _Runs 
     if rc != 0:
         raise VivaError(f"{method} seed {seed} failed (exit {rc}); see {out / 'stdout.log'}")
     print(f"  done: {method} seed {seed} in {time.time() - t0:.0f} s", flush=True)
-    return json.loads((out / "metrics.json").read_text())
+    return read_json_object(out / "metrics.json", "a damaged result: delete it to run that seed again")
 
 
 def _status(cfg: SweepConfig, method: str, seed: int) -> str:
@@ -282,7 +282,8 @@ def finished_runs(cfg: SweepConfig) -> dict[str, list[dict]]:
     """Every method's finished runs among cfg.seeds (methods with none are left out, and said)."""
     results = {}
     for m in cfg.methods:
-        runs = [json.loads(p.read_text()) for s in cfg.seeds if (p := run_dir(cfg, m, s) / "metrics.json").exists()]
+        runs = [read_json_object(p, "a damaged result: delete it to run that seed again") for s in cfg.seeds
+                if (p := run_dir(cfg, m, s) / "metrics.json").exists()]
         if runs:
             results[m] = runs
         else:
