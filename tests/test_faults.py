@@ -1339,7 +1339,6 @@ def test_nan_goals_images_and_weights_are_one_line_errors(tmp_path, reference_ru
     from safetensors.torch import load_file, save_file
 
     import viva_lerobot.rewards  # noqa: F401  (registers viva_icvf with lerobot)
-
     from viva_lerobot.icvf.model import ICVFValue
     from viva_lerobot.rl.prior import GoalConfig, goal_observation
 
@@ -1692,7 +1691,6 @@ def test_fuzz_goal_files_and_reward_models(tmp_path, reference_run):
     from lerobot.rewards import make_reward_model, make_reward_model_config
 
     import viva_lerobot.rewards  # noqa: F401  (registers viva_icvf with lerobot)
-
     from viva_lerobot.rl.prior import GoalConfig, goal_observation
 
     rng = np.random.default_rng(6)
