@@ -4,7 +4,11 @@
 - A bad setting of any command is one line and exit 2.
 - Fuzzed inputs for every source type that reads files (random bytes, truncations at several
   offsets, wrong shapes and types): each is either converted (the file was still complete) or one
-  clean line naming the file, exit 2, with nothing written; never anything else.
+  clean line naming the file, exit 2, with nothing written; never anything else. The same for
+  generator options (pointmaze, roboverse), goal files, the reward model's folders and damaged
+  files in viva-train / viva-rl output folders on --resume (resumed, or one line naming the file).
+- Wrong JSON kinds, damaged logs, over-long, unwritable or glob-holding output paths, number lists
+  in the form --help shows, a saved value's checksum, and maze envs' temporary XML files (issue 29).
 - Kills (SIGKILL at a random point, SIGTERM) of conversions and of training, then a rerun: the
   result equals an uninterrupted run, and no debris is left.
 - Damaged checkpoints, weights and datasets: one line naming the file; resume falls back to the
@@ -89,9 +93,11 @@ def _error_lines(stderr: str, command: str) -> list[str]:
 
 
 def _is_clean_error(r: subprocess.CompletedProcess, command: str, must_name: str | None) -> bool:
-    """Exit 2, exactly one `<command>: error:` line that names `must_name`, and no traceback."""
+    """Exit 2, exactly one `<command>: error:` line that names `must_name`, the last line (an error that
+    runs on over several lines is not one line), and no traceback."""
     errors = _error_lines(r.stderr, command)
-    return (r.returncode == 2 and len(errors) == 1 and "Traceback" not in r.stderr
+    lines = [line for line in r.stderr.splitlines() if line.strip()]
+    return (r.returncode == 2 and len(errors) == 1 and "Traceback" not in r.stderr and lines[-1] == errors[0]
             and (must_name is None or must_name in errors[0]))
 
 
@@ -411,7 +417,7 @@ def _report_fuzz_counts():
         converted = sum(v.count("converted") for v in FUZZ_RESULTS.values())
         per = ", ".join(f"{k} {len(v)}" for k, v in FUZZ_RESULTS.items())
         print(f"\nfuzz: {total} inputs ({per}): {clean} one-line errors naming the input with nothing written, "
-              f"{converted} still-complete files converted, {total - clean - converted} other outcomes")
+              f"{converted} still-usable inputs converted, loaded or resumed, {total - clean - converted} other outcomes")
 
 
 # --------------------------------------------------------------------------- kills and reruns
@@ -1333,7 +1339,6 @@ def test_nan_goals_images_and_weights_are_one_line_errors(tmp_path, reference_ru
     from safetensors.torch import load_file, save_file
 
     import viva_lerobot.rewards  # noqa: F401  (registers viva_icvf with lerobot)
-
     from viva_lerobot.icvf.model import ICVFValue
     from viva_lerobot.rl.prior import GoalConfig, goal_observation
 
@@ -1351,6 +1356,7 @@ def test_nan_goals_images_and_weights_are_one_line_errors(tmp_path, reference_ru
     first = sorted(k for k, v in weights.items() if v.is_floating_point())[0]
     weights[first].view(-1)[0] = float("nan")
     save_file(weights, bad / "model.safetensors")
+    (bad / "checksums.json").unlink()  # as a value saved before checksums (else the checksum speaks first)
     r = _run("eval_value", f"--model_dir={bad}", f"--dataset.root={pointmaze_small}", f"--output_dir={tmp_path / 'e'}")
     assert _is_clean_error(r, "viva-eval-value", str(bad / "model.safetensors")) and "NaN" in r.stderr, r.stderr[-2000:]
     assert not (tmp_path / "e").exists()
@@ -1429,3 +1435,339 @@ def test_cog_and_kitchen_structures_that_used_to_be_tracebacks(tmp_path):
     wrong = {k: v for k, v in outcomes.items() if v not in ("converted", *(e for _, e in cases.values()),
                                                               "missing key(s) ['dones_float']", "actions is not a numeric")}
     assert not wrong, "\n\n".join(f"{k}: {v}" for k, v in wrong.items())
+
+
+# --------------------------------------------------------------------------- JSON files, logs, schedules, paths
+
+
+def test_json_of_the_wrong_kind_is_one_line_naming_the_file(tmp_path, reference_run, pointmaze_small):
+    """Issue 29, item 4: a config.json that is a JSON list given to the reward model as pretrained_path,
+    a meta/info.json or meta/viva.json that is a list given to viva-merge-meta: one line naming the
+    file (they were AttributeError tracebacks), nothing written."""
+    from lerobot.rewards import make_reward_model, make_reward_model_config
+
+    import viva_lerobot.rewards  # noqa: F401  (registers viva_icvf with lerobot)
+
+    for name, text in (("list", "[1, 2]"), ("not_json", "{oops")):
+        bad = tmp_path / f"value_{name}"
+        shutil.copytree(reference_run / "final", bad)
+        (bad / "config.json").write_text(text)
+        with pytest.raises(VivaError, match=str(bad / "config.json")):
+            make_reward_model(make_reward_model_config("viva_icvf", pretrained_path=str(bad), device="cpu"))
+    merged, part = tmp_path / "merged", tmp_path / "part"
+    for rel in ("meta/info.json", "meta/viva.json"):
+        for d in (merged, part):
+            shutil.rmtree(d, ignore_errors=True)
+            shutil.copytree(pointmaze_small, d)
+        (part / rel).write_text("[1, 2]")
+        before = _tree(merged)
+        r = _run("merge_meta", f"--root={merged}", f"--parts=[{part}]")
+        assert _is_clean_error(r, "viva-merge-meta", str(part / rel)), (rel, r.stderr[-2000:])
+        assert _tree(merged) == before, rel
+
+
+def test_a_damaged_log_is_one_line_on_resume_and_nothing_is_written(tmp_path, reference_run, pointmaze_small):
+    """Issue 29, item 4: a log.jsonl that is not JSON lines in a viva-train or viva-rl output folder,
+    on --resume: one line naming it, and the folder is left as it was (viva-train died with a
+    JSONDecodeError after writing its config; viva-rl appended to the damaged log and ran on). A last
+    line cut short by a kill (no newline) is not damage: it is dropped."""
+    run = tmp_path / "train"
+    shutil.copytree(reference_run, run, symlinks=True)
+    (run / "log.jsonl").write_text((run / "log.jsonl").read_text() + "this is not json\n")
+    before = _tree(run)
+    r = _run("train", f"--dataset.root={pointmaze_small}", f"--output_dir={run}", *TRAIN_ARGS, "--resume=true",
+             "--steps=250")
+    assert _is_clean_error(r, "viva-train", str(run / "log.jsonl")), r.stderr[-2000:]
+    assert _tree(run) == before
+    rl = tmp_path / "rl"
+    rl.mkdir()
+    (rl / "log.jsonl").write_bytes(b'{"event": "start", "step": 0}\n\x89PNG garbage\n')
+    before = _tree(rl)
+    args = ["--method=sac", "--env.maze=umaze", "--env.episode_length=10", "--steps=20", "--start_training=10",
+            "--eval_every=20", "--eval_episodes=1", "--agent.num_critics=2", "--agent.hidden_dims=[16,16]",
+            "--agent.batch_size=8", f"--output_dir={rl}", "--progress=false", "--resume=true"]
+    r = _run("rl", *args)
+    assert _is_clean_error(r, "viva-rl", str(rl / "log.jsonl")), r.stderr[-2000:]
+    assert _tree(rl) == before
+    # A torn last line (a kill in the middle of a write) is dropped; the run resumes.
+    (rl / "log.jsonl").write_text('{"event": "start", "step": 0}\n{"success": 0.0, "st')
+    r = _run("rl", *args)
+    assert r.returncode == 0, r.stderr[-2000:]
+    records = [json.loads(line) for line in (rl / "log.jsonl").read_text().splitlines()]
+    assert [rec.get("event") for rec in records[:2]] == ["start", "start"] and records[-1]["step"] == 20
+
+
+@pytest.mark.parametrize("steps", ["0", "-5"])
+def test_rl_with_no_steps_is_one_line_and_writes_nothing(tmp_path, steps):
+    """Issue 29, item 4: viva-rl --steps=0 left config.yaml and log.jsonl behind; --steps=-5 too."""
+    out = tmp_path / "rl"
+    r = _run("rl", f"--steps={steps}", f"--output_dir={out}", "--progress=false")
+    assert _is_clean_error(r, "viva-rl", f"--steps must be a positive integer, got {steps}"), r.stderr[-2000:]
+    assert len([line for line in r.stderr.splitlines() if line.strip()]) == 1, r.stderr[-2000:]
+    assert not out.exists()
+
+
+def test_output_paths_that_cannot_be_written_are_one_line_before_anything_is_written(tmp_path, pointmaze_small):
+    """Issue 29, items 4 and 5: a --root or --output_dir with a name over 255 bytes, below a regular
+    file, in a folder nothing can be created in, or (a dataset root) with glob characters that lerobot
+    cannot read back: one line naming the flag, exit 2, nothing written (they were OSError tracebacks,
+    or, for "[", a dataset written and then refused)."""
+    small = ["--source.type=pointmaze", "--source.episodes=2", "--source.episode_length=10", "--progress=false"]
+    a_file = tmp_path / "a_file"
+    a_file.write_text("x")
+    long_name = tmp_path / ("n" * 300)
+    unwritable = Path("/proc/viva-no-such-dir")  # nothing can be created in /proc, not even by root
+    cases = {"long": (long_name / "ds", "300 bytes long"), "long_last": (long_name, "300 bytes long"),
+             "below_file": (a_file / "ds", f"{a_file} is a file"), "unwritable": (unwritable / "ds", "/proc"),
+             "glob": (tmp_path / "runs[1]" / "ds", "glob")}
+    for name, (root, needle) in cases.items():
+        r = _run("convert", *small, f"--root={root}")
+        assert _is_clean_error(r, "viva-convert", "--root=") and needle in r.stderr, (name, r.stderr[-2000:])
+    for name in ("long", "below_file", "unwritable"):
+        out, needle = cases[name]
+        r = _run("train", f"--dataset.root={pointmaze_small}", f"--output_dir={out}", *TRAIN_ARGS, "--steps=2")
+        assert _is_clean_error(r, "viva-train", "--output_dir=") and needle in r.stderr, (name, r.stderr[-2000:])
+        r = _run("rl", "--steps=2", f"--output_dir={out}")
+        assert _is_clean_error(r, "viva-rl", "--output_dir=") and needle in r.stderr, (name, r.stderr[-2000:])
+    assert set(os.listdir(tmp_path)) <= {"a_file", "viva-cache"}, os.listdir(tmp_path)
+    # A read-only folder: root ignores permission bits, so a read-only bind mount in a private mount
+    # namespace stands for it (where unshare is allowed; elsewhere the /proc case above stands alone).
+    ro, src = tmp_path / "ro", tmp_path / "ro_src"
+    ro.mkdir()
+    src.mkdir()
+    script = (f"mount --bind -o ro {src} {ro} && exec {PY} -m viva_lerobot.scripts.convert "
+              + " ".join(small) + f" --root={ro / 'ds'}")
+    probe = subprocess.run(["unshare", "-m", "sh", "-c", f"mount --bind -o ro {src} {ro}"], capture_output=True,
+                           check=False)
+    if probe.returncode != 0:
+        pytest.skip("no private mount namespace here for the read-only folder case")
+    r = subprocess.run(["unshare", "-m", "sh", "-c", script], capture_output=True, text=True, env=_env(), cwd=ROOT,
+                       timeout=120, check=False)
+    assert _is_clean_error(r, "viva-convert", f"nothing can be written in {ro}"), r.stderr[-2000:]
+    assert "Read-only file system" in r.stderr and not any(src.iterdir())
+
+
+# --------------------------------------------------------------------------- issue 29, item 5
+
+
+def test_number_lists_parse_in_the_form_the_help_shows_and_in_the_bracket_form(capsys):
+    """--help shows `--agent.hidden_dims int [int, ...]`, but only '[32,32]' parsed (`32 32` was an
+    unrecognized argument, `32,32` "Couldn't parse ','"): every form parses now, and a flag that is
+    not a list of numbers is left alone."""
+    from viva_lerobot.rl.runner import RLConfig
+    from viva_lerobot.scripts import cli
+
+    with pytest.raises(SystemExit):
+        cli.parse("viva-rl", RLConfig, ["--help"])
+    assert "--agent.hidden_dims int [int, ...]" in capsys.readouterr().out
+    for form in (["--agent.hidden_dims", "16", "24"], ["--agent.hidden_dims=16,24"], ["--agent.hidden_dims=16 24"],
+                 ["--agent.hidden_dims=(16, 24)"], ["--agent.hidden_dims=[16,24]"]):
+        cfg = cli.parse("viva-rl", RLConfig, [*form, "--steps=7"])
+        assert tuple(cfg.agent.hidden_dims) == (16, 24) and cfg.steps == 7, form
+    cfg = cli.parse("viva-rl", RLConfig, ["--goal.state", "-1", "2.5", "--jsrl.bc_hidden=8"])
+    assert cfg.goal.state == [-1.0, 2.5] and tuple(cfg.jsrl.bc_hidden) == (8,)
+    r = _run("rl", "--agent.hidden_dims=a,b")
+    assert _is_clean_error(r, "viva-rl", "agent.hidden_dims"), r.stderr[-2000:]
+
+
+def test_a_flipped_byte_in_a_saved_value_is_one_line_naming_the_file(tmp_path, reference_run, pointmaze_small):
+    """Issue 29, item 5: final/model.safetensors had no checksum (the checkpoints have one), so a byte
+    flipped inside a tensor loaded silently as another value. save_pretrained writes checksums.json;
+    every local load checks it (viva-eval-value, --init_from, the reward model's value_path)."""
+    from viva_lerobot.icvf.model import ICVFValue
+
+    final = reference_run / "final"
+    assert json.loads((final / "checksums.json").read_text()).keys() == {"model.safetensors"}
+    bad = tmp_path / "value"
+    shutil.copytree(final, bad)
+    weights = bad / "model.safetensors"
+    blob = bytearray(weights.read_bytes())
+    blob[-5] ^= 0x01  # inside the last tensor's data: the file still parses and the values stay finite
+    weights.write_bytes(bytes(blob))
+    with pytest.raises(VivaError, match=rf"{weights}: damaged \(its sha256"):
+        ICVFValue.from_pretrained(bad)
+    r = _run("eval_value", f"--model_dir={bad}", f"--dataset.root={pointmaze_small}", f"--output_dir={tmp_path / 'e'}")
+    assert _is_clean_error(r, "viva-eval-value", str(weights)) and "sha256" in r.stderr, r.stderr[-2000:]
+    assert not (tmp_path / "e").exists()
+    # The intact copy still loads, and so does a value saved before checksums existed.
+    ICVFValue.from_pretrained(final)
+    (bad / "checksums.json").unlink()
+    ICVFValue.from_pretrained(bad)
+
+
+def test_maze_envs_leave_no_xml_in_the_temp_folder(tmp_path, monkeypatch):
+    """Issue 29, item 5: every maze env left an ant_maze<time>.xml in the temp folder (gymnasium-robotics'
+    Maze.make_maze writes it and never removes it): made and closed here, they leave none."""
+    import tempfile
+
+    from converters.pointmaze import make_pointmaze_env
+    from viva_lerobot.rl.envs import FlatMazeEnv, MazeEnvConfig
+
+    tmp = tmp_path / "tmp"
+    tmp.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp))
+    envs = [FlatMazeEnv(MazeEnvConfig(robot="point", maze="umaze")), FlatMazeEnv(MazeEnvConfig(robot="ant", maze="umaze")),
+            make_pointmaze_env("medium")]
+    for env in envs:
+        env.reset(seed=0)
+        env.step(env.action_space.sample())
+        env.close()
+    assert sorted(os.listdir(tmp)) == []
+
+
+# --------------------------------------------------------------------------- fuzz: the newer commands and inputs
+
+
+def _few_bad_bytes(valid: bytes, rng: np.random.Generator) -> dict[str, bytes]:
+    """Four damaged copies of a small file: empty, random, cut in half, 16 bytes flipped."""
+    flipped = bytearray(valid)
+    for i in rng.integers(0, len(valid), 16):
+        flipped[i] ^= 0xFF
+    return {"empty": b"", "random_100": rng.integers(0, 256, 100, dtype=np.uint8).tobytes(),
+            "truncated_half": valid[:len(valid) // 2], "bytes_flipped": bytes(flipped)}
+
+
+def _fuzz_call(kind: str, fn, must_name: str) -> str:
+    """Call `fn`: 'clean' for a one-line VivaError naming `must_name`, 'converted' when it accepts the input
+    (it was still valid), else a description; counted in FUZZ_RESULTS."""
+    try:
+        fn()
+        outcome = "converted"
+    except VivaError as e:
+        text = str(e)
+        outcome = "clean" if must_name in text and "\n" not in text else f"VivaError not naming {must_name}: {text}"
+    except Exception as e:  # noqa: BLE001  (what the fuzz looks for)
+        outcome = f"{type(e).__name__}: {' '.join(str(e).split())[:300]}"
+    FUZZ_RESULTS.setdefault(kind, []).append(outcome)
+    return outcome
+
+
+def test_fuzz_cog_kitchen_and_d4rl_files(tmp_path):
+    """COG and Franka-kitchen .npy files (random bytes, cuts, flipped bytes, empty) and a folder given
+    as --source.path of the three file sources (h5py's error for one was several lines)."""
+    rng = np.random.default_rng(5)
+    results = {}
+    for kind, data, args in (("cog", _npy_bytes(_cog_trajectories()), ["--source.type=cog", "--source.task=t"]),
+                             ("franka_kitchen", _npy_bytes(_kitchen_dict()),
+                              ["--source.type=franka_kitchen", "--source.task=hinge"])):
+        src = tmp_path / f"{kind}.npy"
+        for name, blob in [*_bad_bytes(data, rng).items(), ("empty", b"")]:
+            src.write_bytes(blob)
+            results[f"{kind}_{name}"] = _fuzz_convert(kind, tmp_path, [*args, f"--source.path={src}"], str(src))
+        src.unlink()
+    folder = tmp_path / "a_folder"
+    folder.mkdir()
+    for kind, args in (("cog", ["--source.type=cog", "--source.task=t"]),
+                       ("franka_kitchen", ["--source.type=franka_kitchen", "--source.task=hinge"]),
+                       ("d4rl_maze", ["--source.type=d4rl_maze"])):
+        results[f"{kind}_folder"] = _fuzz_convert(kind, tmp_path, [*args, f"--source.path={folder}"], str(folder))
+    others = {k: v for k, v in results.items() if v not in ("clean", "converted")}
+    assert not others, others
+    for name in ("cog_random_20000", "franka_kitchen_random_20000", "cog_empty", "d4rl_maze_folder"):
+        assert results[name] == "clean", (name, results[name])
+
+
+def test_fuzz_roboverse_options(tmp_path):
+    """Bad options of the RoboVerse generator: one line naming the flag, before anything is generated
+    (a NaN --source.scale was a traceback, --source.steps=0 silently meant the default)."""
+    base = ["--source.type=roboverse", "--source.dataset=pickplace_prior", "--source.episodes=1"]
+    cases = {"unknown_env": ["--source.type=roboverse", "--source.env=NoSuch-v0", "--source.policy=grasp",
+                             "--source.episodes=1"],
+             "unknown_dataset": ["--source.type=roboverse", "--source.dataset=nosuch"],
+             "nothing_set": ["--source.type=roboverse"],
+             "negative_episodes": [*base, "--source.episodes=-3"], "zero_steps": [*base, "--source.steps=0"],
+             "negative_noise": [*base, "--source.noise=-1"], "nan_scale": [*base, "--source.scale=nan"],
+             "unknown_policy": [*base, "--source.policy=nosuch"], "unknown_accept_key": [*base, "--source.accept_key=x"],
+             "zero_shard_episodes": [*base, "--source.shard_episodes=0"]}
+    results = {name: _fuzz_convert("roboverse", tmp_path, args, "--source.") for name, args in cases.items()}
+    assert all(v == "clean" for v in results.values()), results
+
+
+def test_fuzz_goal_files_and_reward_models(tmp_path, reference_run):
+    """Goal files (.npy and .png) of viva-rl's --goal.file, and the reward model's folders (a value given
+    as pretrained_path, a saved viva_icvf reward model) with damaged config.json or weights: loaded,
+    or one line naming the file (damaged weights of a saved reward model were a SafetensorError)."""
+    import cv2
+    from lerobot.rewards import make_reward_model, make_reward_model_config
+
+    import viva_lerobot.rewards  # noqa: F401  (registers viva_icvf with lerobot)
+    from viva_lerobot.rl.prior import GoalConfig, goal_observation
+
+    rng = np.random.default_rng(6)
+    results = {}
+    buf = __import__("io").BytesIO()
+    np.save(buf, np.arange(4, dtype=np.float32))
+    png = cv2.imencode(".png", np.full((16, 16, 3), 90, np.uint8))[1].tobytes()
+    for suffix, valid, key, shape in ((".npy", buf.getvalue(), "observation.state", (4,)),
+                                      (".png", png, "observation.image", (16, 16, 3))):
+        for name, blob in _bad_bytes(valid, rng).items():
+            p = tmp_path / f"goal_{name}{suffix}"
+            p.write_bytes(blob)
+            results[f"goal{suffix}_{name}"] = _fuzz_call(
+                "goal_file", lambda p=p, key=key, shape=shape: goal_observation(GoalConfig(file=p), key, shape,
+                                                                                trained_on=[]), str(p))
+    final = reference_run / "final"
+    model = make_reward_model(make_reward_model_config("viva_icvf", value_path=str(final), goal_state=[0.0] * 4,
+                                                       device="cpu"))
+    saved = tmp_path / "reward_model"
+    model.save_pretrained(saved)
+    for what, folder in (("value", final), ("saved", saved)):
+        for file in ("config.json", "model.safetensors"):
+            for name, blob in _few_bad_bytes((folder / file).read_bytes(), rng).items():
+                d = tmp_path / f"rm_{what}_{file}_{name}"
+                shutil.copytree(folder, d)
+                (d / file).write_bytes(blob)
+                cfg = make_reward_model_config("viva_icvf", pretrained_path=str(d), device="cpu",
+                                               goal_state=[0.0] * 4 if what == "value" else None)
+                results[f"reward_{what}_{file}_{name}"] = _fuzz_call("reward_model", lambda c=cfg: make_reward_model(c),
+                                                                     str(d))
+    others = {k: v for k, v in results.items() if v not in ("clean", "converted")}
+    assert not others, others
+    assert results["reward_saved_model.safetensors_random_100"] == "clean"
+
+
+def test_fuzz_train_and_rl_output_folders(tmp_path, reference_run, pointmaze_small):
+    """Damaged files in a viva-train or viva-rl output folder on --resume (the log, metrics.json, a
+    checkpoint's state): resumed, or one line naming the file with the folder left as it was."""
+    rng = np.random.default_rng(7)
+    results = {}
+
+    def outcome(kind: str, command: str, r, folder: Path, before: dict, must: Path) -> str:
+        if r.returncode == 0:
+            out = "converted"
+        elif _is_clean_error(r, command, str(must)) and _tree(folder) == before:
+            out = "clean"
+        else:
+            out = f"exit {r.returncode}: {r.stderr[-1500:]}"
+        FUZZ_RESULTS.setdefault(kind, []).append(out)
+        return out
+
+    for rel in ("log.jsonl", "metrics.json", "checkpoints/000000240/state.json"):
+        for name, blob in _few_bad_bytes((reference_run / rel).read_bytes(), rng).items():
+            run = tmp_path / f"train_{rel.replace('/', '_')}_{name}"
+            shutil.copytree(reference_run, run, symlinks=True)
+            if rel != "metrics.json":  # an unfinished run, so that the resume reads the damaged file
+                shutil.rmtree(run / "final")
+                (run / "metrics.json").unlink()
+            (run / rel).write_bytes(blob)
+            before = _tree(run)
+            r = _run("train", f"--dataset.root={pointmaze_small}", f"--output_dir={run}", *TRAIN_ARGS, "--resume=true")
+            results[f"train_{rel}_{name}"] = outcome("train_output", "viva-train", r, run, before, run / rel)
+    rl_args = ["--method=sac", "--env.maze=umaze", "--env.episode_length=10", "--steps=20", "--start_training=10",
+               "--eval_every=20", "--eval_episodes=1", "--agent.num_critics=2", "--agent.hidden_dims=[16,16]",
+               "--agent.batch_size=8", "--progress=false"]
+    done = tmp_path / "rl_done"
+    assert _run("rl", *rl_args, f"--output_dir={done}").returncode == 0
+    for rel in ("log.jsonl", "metrics.json"):
+        for name, blob in _few_bad_bytes((done / rel).read_bytes(), rng).items():
+            out = tmp_path / f"rl_{rel}_{name}"
+            shutil.copytree(done, out)
+            if rel == "log.jsonl":
+                (out / "metrics.json").unlink()
+            (out / rel).write_bytes(blob)
+            before = _tree(out)
+            r = _run("rl", *rl_args, f"--output_dir={out}", "--resume=true")
+            results[f"rl_{rel}_{name}"] = outcome("rl_output", "viva-rl", r, out, before, out / rel)
+    others = {k: v for k, v in results.items() if v not in ("clean", "converted")}
+    assert not others, "\n\n".join(f"{k}: {v}" for k, v in others.items())
+    assert results["train_log.jsonl_random_100"] == "clean" and results["rl_metrics.json_random_100"] == "clean"

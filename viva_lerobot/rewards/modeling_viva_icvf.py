@@ -31,6 +31,7 @@ from torch import Tensor
 
 from viva_lerobot.errors import VivaError
 from viva_lerobot.features import is_image_key
+from viva_lerobot.files import read_json_object
 from viva_lerobot.icvf.model import ICVFValue
 from viva_lerobot.rewards.configuration_viva_icvf import CHOICE_NAME, VivaICVFConfig
 from viva_lerobot.rewards.processor_viva_icvf import images_to_uint8
@@ -175,7 +176,17 @@ class VivaICVFRewardModel(PreTrainedRewardModel):
             config.goal_in_weights = True
         config.value_path = None
         kwargs.setdefault("strict", True)
-        model = super().from_pretrained(pretrained_name_or_path, config=config, **kwargs)
+        try:
+            model = super().from_pretrained(pretrained_name_or_path, config=config, **kwargs)
+        except VivaError:
+            raise
+        except Exception as e:  # SafetensorError (damaged bytes), RuntimeError (keys or shapes that differ)
+            if not path.is_dir():
+                raise
+            weights = path / "model.safetensors"
+            raise VivaError(f"{weights}: cannot load the reward model's weights ({type(e).__name__}: "
+                            f"{' '.join(str(e).split())[:300]}); the file is damaged or belongs to another "
+                            "model") from e
         if override_goal:
             model.set_goal(resolve_goal(goal_source, model.value, model.obs_key))
             for name in GOAL_OPTIONS:
@@ -191,7 +202,7 @@ def _hub_kwargs(kwargs: dict) -> dict:
 def _is_value_folder(path: Path) -> bool:
     """A folder written by viva-train (ICVFValue.save_pretrained), not by a reward model's save."""
     cfg = path / "config.json"
-    return cfg.is_file() and json.loads(cfg.read_text()).get("type") != CHOICE_NAME
+    return cfg.is_file() and read_json_object(cfg, "neither a value nor a reward model can be loaded from it").get("type") != CHOICE_NAME
 
 
 def _build_value(config: VivaICVFConfig) -> ICVFValue:

@@ -38,6 +38,7 @@ import numpy as np
 import torch
 
 from viva_lerobot.errors import VivaError
+from viva_lerobot.files import check_output_path, read_json_object, read_jsonl
 from viva_lerobot.rl.agent import SACRLPD, SACRLPDConfig
 from viva_lerobot.rl.dreamer import DreamerConfig
 from viva_lerobot.rl.envs import EnvConfig, MazeEnvConfig, obs_kind_of
@@ -492,8 +493,13 @@ def run(cfg: RLConfig) -> dict:
         torch.set_num_threads(cfg.torch_threads)
     check_schedule(cfg)
     out = Path(cfg.output_dir)
+    check_output_path(out, "--output_dir")
     if (out / "metrics.json").exists() and not cfg.resume:
         raise VivaError(f"{out}: a finished run is already there (choose another --output_dir)")
+    # The log a resumed run appends to, read before anything is written (a damaged one is one line).
+    old_log = read_jsonl(out / "log.jsonl", "move it away to resume the run") if cfg.resume else []
+    finished = (read_json_object(out / "metrics.json", "delete it and resume again to finish the run anew")
+                if cfg.resume and (out / "metrics.json").exists() else None)
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
     su = Setup(cfg)
@@ -501,9 +507,9 @@ def run(cfg: RLConfig) -> dict:
     import draccus
 
     (out / "config.yaml").write_text(draccus.dump(cfg))
-    if (out / "metrics.json").exists():  # --resume of a finished run
+    if finished is not None:  # --resume of a finished run
         log.info("%s already finished; nothing to do", out)
-        return json.loads((out / "metrics.json").read_text())
+        return finished
     env, eval_env, offline = su.env, su.eval_env, su.offline
     shape = su.policy_shape()
     agent_dim = shape if len(shape) == 3 else shape[0]
@@ -537,6 +543,8 @@ def run(cfg: RLConfig) -> dict:
         agent = SACRLPD(agent_dim, su.act_dim, cfg.agent, device=cfg.device)
     log.info("viva-rl agent %s; %s observations %s%s", agent.precision.describe(), cfg.env.policy_obs, shape,
              " (DrQ-RLPD)" if agent.is_pixel else "")
+    if old_log:  # written again from its records: a last line cut short by a kill is dropped, not appended to
+        (out / "log.jsonl").write_text("".join(json.dumps(r) + "\n" for r in old_log))
     with (out / "log.jsonl").open("a") as f:
         f.write(json.dumps({"event": "start", "step": step, "method": cfg.method, "goal": su.goal_source}) + "\n")
 
