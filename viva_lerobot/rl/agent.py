@@ -359,6 +359,14 @@ class SACRLPD:
         agent.load_state_dict(state)
         return agent
 
+    @classmethod
+    def from_pretrained(cls, path, device: str | torch.device = "cpu") -> SACRLPD:
+        """The agent viva-rl saved in the hub's folder format (`<output_dir>/agent_final`, or a hub repo id);
+        its networks and temperature (the optimiser state is in the run's checkpoints only). rl/export.py."""
+        from viva_lerobot.rl.export import SACRLPDPolicy
+
+        return SACRLPDPolicy.from_pretrained(path, device=device).agent
+
 
 def _adam(params, lr: float) -> torch.optim.Adam:
     """Adam with the fused kernel where this torch has it for the device, else the foreach one."""

@@ -40,6 +40,7 @@ from viva_lerobot.errors import VivaError
 from viva_lerobot.rl.agent import SACRLPD, SACRLPDConfig
 from viva_lerobot.rl.dreamer import DreamerConfig
 from viva_lerobot.rl.envs import EnvConfig, MazeEnvConfig, obs_kind_of
+from viva_lerobot.rl.export import OnlineRecorder, env_fps, save_agent
 from viva_lerobot.rl.jsrl import Curriculum, JSRLConfig, guide_horizon, train_bc
 from viva_lerobot.rl.prior import GoalConfig
 from viva_lerobot.rl.replay import MASKS, NEXT_VALUES, REWARDS, VALUES, ReplayBuffer, sample_symmetric
@@ -96,7 +97,9 @@ class RLConfig:
     # benchmarks/rl_run_cost.py only: the costs before they were cut (every env renders at every step,
     # the goal is encoded again with every state); the training transitions are the same either way.
     legacy_costs: bool = False
-    keep_replay: bool = False  # also write the final replay buffer (replay.npz) beside agent_final.pt
+    keep_replay: bool = False  # also write the final replay buffer (replay.npz) beside agent_final/
+    # Also write every finished training episode as a LeRobot dataset, <output_dir>/online_dataset (rl/export.py).
+    record_dataset: bool = False
 
 
 # ----------------------------------------------------------------------------- the frozen value
@@ -524,6 +527,7 @@ def run(cfg: RLConfig) -> dict:
         log.info("resumed %s at env step %d", out, step)
     else:
         agent = SACRLPD(agent_dim, su.act_dim, cfg.agent, device=cfg.device)
+    recorder = OnlineRecorder(out, cfg, keep=episodes) if cfg.record_dataset else None
     log.info("viva-rl agent %s; %s observations %s%s", agent.precision.describe(), cfg.env.policy_obs, shape,
              " (DrQ-RLPD)" if agent.is_pixel else "")
     with (out / "log.jsonl").open("a") as f:
@@ -548,7 +552,9 @@ def run(cfg: RLConfig) -> dict:
         raw_next, r, term, trunc, info = env.step(action)
         next_obs, next_v = su.policy_obs(raw_next), su.value_of(raw_next)
         replay.insert(obs, action, r, next_obs, term, obs_v, next_v)  # mask zero on true terminals only
-        obs, obs_v, ep_t = next_obs, next_v, ep_t + 1
+        if recorder is not None:
+            recorder.step(raw, action, r, term, trunc, info, obs_v, next_v)
+        raw, obs, obs_v, ep_t = raw_next, next_obs, next_v, ep_t + 1
         step += 1
         if term or trunc:
             episodes += 1
@@ -606,10 +612,12 @@ def run(cfg: RLConfig) -> dict:
     bar.close()
     multi = multistart_eval(cfg, learner) if cfg.final_eval_starts and isinstance(cfg.env, MazeEnvConfig) else None
     metric = cfg.env.metric
+    save_agent(out, agent, cfg, history[-1], su.goal_source)  # <output_dir>/agent_final/ (hub folder format)
+    if recorder is not None:
+        recorder.write(fps=env_fps(env), progress=cfg.progress)
     result = write_run_metrics(out, cfg, history, time.time() - start_time, agent.precision.label, su.goal_source,
                                **({"final_multistart_success": multi["success"], "multistart": multi["cells"]}
                                   if multi else {}))
-    torch.save(agent.state_dict(), out / "agent_final.pt")
     if cfg.keep_replay:
         np.savez(out / "replay.npz", **replay.state_arrays())
     shutil.rmtree(out / "checkpoint", ignore_errors=True)

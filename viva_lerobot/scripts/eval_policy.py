@@ -1,0 +1,66 @@
+"""`viva-eval-policy`: evaluate an agent saved by `viva-rl` alone, as the run's final evaluation did.
+
+    viva-eval-policy --policy.path=outputs/rl/viva0/agent_final [--eval_episodes=N] [--seed=S] [--output_dir=D]
+
+`--policy.path` is a folder in the hub's format (`<output_dir>/agent_final`) or a hub repo id. The task,
+what the agent reads and the evaluation schedule come from the run's config saved with the agent:
+by default `eval_episodes` deterministic episodes seeded from 10_000 + steps, the run's own final
+evaluation, so the numbers are the run's (`metrics.json`: final_success, final_return). Prints one line
+and, with `--output_dir`, writes `eval_metrics.json` there.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from viva_lerobot.errors import VivaError
+from viva_lerobot.scripts import cli
+
+
+@dataclass
+class PolicyPathConfig:
+    path: str | None = None  # a folder written by viva-rl (<output_dir>/agent_final) or a hub repo id
+
+
+@dataclass
+class EvalPolicyConfig:
+    policy: PolicyPathConfig = field(default_factory=PolicyPathConfig)
+    eval_episodes: int | None = None  # default: the run's eval_episodes
+    seed: int | None = None  # the first episode's seed; default: 10_000 + the run's steps (its final evaluation)
+    final_eval_starts: int | None = None  # mazes: start cells spread over the maze; default: the run's
+    output_dir: Path | None = None  # eval_metrics.json there (default: only printed)
+    device: str = "cpu"
+
+
+def evaluate_saved(cfg: EvalPolicyConfig) -> dict:
+    from viva_lerobot.rl.export import SACRLPDPolicy, evaluate_policy
+
+    if cfg.policy.path is None:
+        raise VivaError("--policy.path is required (a viva-rl run's <output_dir>/agent_final, or a hub repo id)")
+    if cfg.eval_episodes is not None and cfg.eval_episodes < 1:
+        raise VivaError(f"--eval_episodes must be a positive integer, got {cfg.eval_episodes}")
+    policy = SACRLPDPolicy.from_pretrained(cfg.policy.path, device=cfg.device)
+    result = {"policy": str(cfg.policy.path),
+              **evaluate_policy(policy, cfg.eval_episodes, cfg.seed, cfg.device, cfg.final_eval_starts)}
+    line = (f"{result['method']} agent {cfg.policy.path}: success {result['success']:.3f}, return "
+            f"{result['return']:.3f}, length {result['length']:.1f} ({result['episodes']} episodes from seed "
+            f"{result['seed']})")
+    if "multistart_success" in result:
+        line += f"; from {len(result['multistart'])} start cells: success {result['multistart_success']:.3f}"
+    if cfg.output_dir is not None:
+        out = Path(cfg.output_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "eval_metrics.json").write_text(json.dumps(result, indent=2))
+        line += f" -> {out / 'eval_metrics.json'}"
+    print(line)
+    return result
+
+
+def main(argv: list[str] | None = None) -> None:
+    cli.run("viva-eval-policy", EvalPolicyConfig, evaluate_saved, argv)
+
+
+if __name__ == "__main__":
+    main()
