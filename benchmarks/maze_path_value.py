@@ -6,7 +6,7 @@ agent's deterministic episodes end. Diagnostics for the RL recipe (figures in th
 
 Prints one JSON line: V at each cell centre of the BFS path from the task's start to its goal
 (at rest, goal state as the RL runner builds it), its rank correlation with the position on the
-path, and per agent run (its `checkpoint/agent.pt` or `agent_final.pt`) the final xy and the
+path, and per agent run (its `checkpoint/agent.pt`, `agent_final/` or, from older runs, `agent_final.pt`) the final xy and the
 smallest BFS distance to the goal over 2 deterministic episodes, and V there (at rest): compare it with
 the path's values at the same BFS distance to see whether the value pulls the agent where it ends.
 Also greedy ascent of V over the cell graph (cell centres, at rest): the fraction of free cells from which
@@ -68,9 +68,11 @@ def main() -> None:
     env = FlatMazeEnv(cfg)
     for run in args.runs:
         ck = Path(run) / "checkpoint" / "agent.pt"
-        ck = ck if ck.exists() else Path(run) / "agent_final.pt"
-        blob = torch.load(ck, weights_only=True)
-        agent = SACRLPD.from_state_dict(blob.get("agent", blob))
+        if not ck.exists() and (Path(run) / "agent_final").is_dir():  # a finished run (hub folder format)
+            agent = SACRLPD.from_pretrained(Path(run) / "agent_final")
+        else:  # a run in progress, or a finished one from before agent_final/ (a torch.save pickle)
+            blob = torch.load(ck if ck.exists() else Path(run) / "agent_final.pt", weights_only=True)
+            agent = SACRLPD.from_state_dict(blob.get("agent", blob))
         episodes = []
         for e in range(2):
             o, _ = env.reset(seed=10 + e)

@@ -255,8 +255,8 @@ def test_vptr_reads_the_frozen_encoder_and_viva_stores_image_values(tmp_path, re
                start_training=100, eval_every=300, eval_episodes=4)
     result = run(cfg)
     assert result["method"] == "vptr" and len(result["history"]) == 1
-    agent = torch.load(tmp_path / "vptr" / "agent_final.pt", weights_only=True)
-    assert agent["obs_dim"] == 16  # the agent read the encoder's 16 features, not pixels
+    agent = json.loads((tmp_path / "vptr" / "agent_final" / "config.json").read_text())
+    assert agent["obs_shape"] == [16]  # the agent read the encoder's 16 features, not pixels
     after = ICVFValue.from_pretrained(value_dir).state_dict()
     assert all(torch.equal(before[k], after[k]) for k in before)  # frozen: nothing wrote to the value
     # ViVa on images: the goal from a dataset frame kept out of training (here: a second copy).

@@ -154,22 +154,12 @@ def test_the_cost_changes_leave_the_training_transitions_and_updates_unchanged(t
         assert sorted(a.files) == sorted(b.files) and int(a["size"]) == 300
         for k in a.files:
             np.testing.assert_array_equal(a[k], b[k], err_msg=k)
-    sa = torch.load(tmp_path / "old" / "agent_final.pt", weights_only=True)
-    sb = torch.load(tmp_path / "new" / "agent_final.pt", weights_only=True)
-    flat_a, flat_b = _tensors(sa), _tensors(sb)
+    from safetensors.torch import load_file
+
+    flat_a, flat_b = (load_file(tmp_path / run / "agent_final" / "model.safetensors") for run in ("old", "new"))
     assert flat_a.keys() == flat_b.keys() and flat_a
     for k in flat_a:
         assert torch.equal(flat_a[k], flat_b[k]), k
-
-
-def _tensors(d, prefix=""):
-    out = {}
-    for k, v in d.items():
-        if isinstance(v, dict):
-            out |= _tensors(v, f"{prefix}{k}.")
-        elif isinstance(v, torch.Tensor):
-            out[prefix + k] = v
-    return out
 
 
 def test_the_gpu_check_runs_dry_on_the_cpu():
