@@ -241,3 +241,22 @@ def test_loading_what_is_not_a_saved_agent_is_one_clear_error(tmp_path):
         SACRLPDPolicy.from_pretrained(tmp_path / "old")
     with pytest.raises(VivaError, match="cannot load a viva-rl agent from 'nobody/none'"):
         SACRLPDPolicy.from_pretrained("nobody/none")
+
+
+def test_a_maze_run_records_its_states_and_evaluates_again_alone(tmp_path):
+    """PointMaze (MuJoCo): the env's fps in the dataset, and the same final evaluation from the saved agent."""
+    from viva_lerobot.rl.envs import MazeEnvConfig
+
+    env = MazeEnvConfig(robot="point", maze="umaze", episode_length=100, start_cell=[1, 1], goal_cell=[1, 2])
+    cfg = _cfg(tmp_path / "maze", env=env, steps=300, start_training=200, eval_every=300, eval_episodes=2,
+               reward_shift=-1.0)
+    result = run(cfg)
+    ds, cols = _read(tmp_path / "maze" / export.DATASET_DIR)
+    with np.load(tmp_path / "maze" / "replay.npz") as z:
+        states = z["observations"]
+    assert ds.num_episodes == result["history"][-1]["episodes"] >= 2
+    np.testing.assert_array_equal(cols[F.OBS_STATE], states[:ds.num_frames])
+    assert ds.fps == 100  # one MuJoCo step of 0.01 s a frame, as in the converters' PointMaze datasets
+    ev = export.evaluate_policy(SACRLPDPolicy.from_pretrained(tmp_path / "maze" / export.AGENT_DIR))
+    final = result["history"][-1]
+    assert (ev["success"], ev["return"], ev["length"]) == (final["success"], final["return"], final["length"])

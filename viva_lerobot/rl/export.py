@@ -416,7 +416,14 @@ class OnlineRecorder:
 
 
 def env_fps(env) -> int:
-    fps = (getattr(env.unwrapped, "metadata", None) or {}).get("render_fps")
+    """Env steps per second: 1 / the simulator's step (MuJoCo's dt; the mazes' robot env holds it, as the
+    converters' maze data have it: PointMaze 100, AntMaze 20), else the env's render_fps, else DEFAULT_FPS."""
+    u = env.unwrapped
+    for sim in (u, getattr(u, "point_env", None), getattr(u, "ant_env", None)):
+        dt = getattr(sim, "dt", None)
+        if isinstance(dt, (int, float)) and dt > 0:
+            return max(1, round(1 / dt))
+    fps = (getattr(u, "metadata", None) or {}).get("render_fps")
     return int(fps) if fps else DEFAULT_FPS
 
 

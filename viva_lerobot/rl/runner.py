@@ -21,6 +21,9 @@ what it was trained on (`observation.state` or `observation.image`); the goal of
 Checkpoints (agent, replay buffer, RNG and loop state) are written atomically every
 `checkpoint_every` env steps; `--resume=true` continues from the last one (the interrupted
 episode is restarted: a simulator's state is not checkpointed).
+
+The final agent is `<output_dir>/agent_final/` in the hub's folder format; `--record_dataset=true` also
+writes the finished training episodes as a LeRobot dataset, `<output_dir>/online_dataset` (rl/export.py).
 """
 
 from __future__ import annotations
