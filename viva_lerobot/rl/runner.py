@@ -236,8 +236,8 @@ def eval_diagnostics(su: "Setup", agent, runs: list[dict]) -> dict:
     finals = [r["final_obs"] for r in runs]
     if isinstance(su.cfg.env, MazeEnvConfig):
         out["final_xy"] = [[round(float(x), 2) for x in np.asarray(f["state"])[:2]] for f in finals]
-    if su.cfg.method == "viva":
-        out["value_at_end"] = round(float(np.mean([su.value_of(f) for f in finals])), 3)
+    if su.cfg.method == "viva" and all(su.value.kind in f for f in finals):  # (an image value: only where
+        out["value_at_end"] = round(float(np.mean([su.value_of(f) for f in finals])), 3)  # the eval env renders)
     traj = runs[0].get("trajectory") if runs else None
     if traj and not agent.is_pixel:
         q = agent.q_values(np.stack([su.policy_obs(o) for o, _ in traj]), np.stack([a for _, a in traj]))
