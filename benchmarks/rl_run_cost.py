@@ -30,7 +30,10 @@ goal is shorter than the untrained one measured here, so the maze's evaluation f
 Setting up (the prior data, its values, JSRL's guide) is printed as `setup_s`, not in the per-1,000 figure.
 
 Prints one JSON line per short run and a summary line with, per (recipe, method), the median over
-`--rounds` alternating before/after pairs and their ratio, and the CPU.
+`--rounds` alternating before/after pairs and their ratio, and the CPU; `speedup_same_updates` counts
+the two modes' pooled update time in both (they make the same updates: on a loaded machine their
+measured difference is noise, and it is most of a maze run). `--from_jsonl FILE` prints the summary of
+an earlier run's lines.
 """
 
 from __future__ import annotations
@@ -277,6 +280,23 @@ def measure(recipe: str, method: str, mode: str, paths: dict, args, out_root: Pa
     }
 
 
+def summarise(recipe: str, method: str, rows: list[dict]) -> dict:
+    """Before / after medians over the rounds, and the same with the updates pooled: both modes make the
+    same update calls on the same shapes (the training is bit-equal, tests/test_run_cost.py), so their
+    measured difference is the machine's noise; `speedup_same_updates` counts the pooled mean in both."""
+    by = {m: [r for r in rows if r["mode"] == m] for m in ("before", "after")}
+    med = {m: float(np.median([r["s_per_1000_steps"] for r in by[m]])) for m in by}
+    upd = {m: float(np.median([r["parts_s_per_1000"]["updates"] for r in by[m]])) for m in by}
+    pooled = (upd["before"] + upd["after"]) / 2
+    same = {m: med[m] - upd[m] + pooled for m in by}
+    return {"recipe": recipe, "method": method, "before_s_per_1000": round(med["before"], 2),
+            "after_s_per_1000": round(med["after"], 2), "speedup": round(med["before"] / max(med["after"], 1e-9), 2),
+            "updates_s_per_1000": round(pooled, 2),
+            "before_same_updates": round(same["before"], 2), "after_same_updates": round(same["after"], 2),
+            "speedup_same_updates": round(same["before"] / max(same["after"], 1e-9), 2),
+            "rounds": len(by["before"])}
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--recipes", nargs="+", default=list(RECIPES), choices=list(RECIPES))
@@ -286,6 +306,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--eval_episodes", type=int, default=2, help="evaluation episodes at each of the two points")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--rounds", type=int, default=2, help="before/after pairs per method (medians are reported)")
+    parser.add_argument("--from_jsonl", type=Path, default=None, help="summarise the per-run lines an earlier run printed")
     parser.add_argument("--seed", type=int, default=100)
     parser.add_argument("--work_dir", type=Path, default=Path(os.environ.get("VIVA_CACHE", Path.home() / ".cache/viva-lerobot"))
                         / "bench-rl-run-cost")
@@ -300,22 +321,27 @@ def main(argv: list[str] | None = None) -> None:
     import torch
 
     torch.set_num_threads(args.threads)
-    rows = []
+    rows, got_rows = [], {}
+    if args.from_jsonl:  # the summary of an earlier run's lines
+        for line in Path(args.from_jsonl).read_text().splitlines():
+            row = json.loads(line)
+            if "mode" in row:
+                got_rows.setdefault((row["recipe"], row["method"]), []).append(row)
+        rows = [summarise(r, m, v) for (r, m), v in got_rows.items()]
+        print(json.dumps({"benchmark": "rl_run_cost", "from": str(args.from_jsonl), "cpu": cpu_model(), "runs": rows}))
+        return
     with tempfile.TemporaryDirectory(prefix="rl_run_cost-") as tmp:
         for recipe in args.recipes:
             paths = prepare(recipe, args.work_dir)
             for method in args.methods:
-                got = {"before": [], "after": []}
+                got_rows[(recipe, method)] = []
                 for r in range(args.rounds):  # alternating order, so a changing load falls on both alike
                     for mode in (("before", "after") if r % 2 == 0 else ("after", "before")):
                         row = measure(recipe, method, mode, paths, args, Path(tmp) / f"round{r}")
                         row["round"] = r
-                        got[mode].append(row["s_per_1000_steps"])
+                        got_rows[(recipe, method)].append(row)
                         print(json.dumps(row), flush=True)
-                before, after = float(np.median(got["before"])), float(np.median(got["after"]))
-                rows.append({"recipe": recipe, "method": method, "before_s_per_1000": round(before, 2),
-                             "after_s_per_1000": round(after, 2), "speedup": round(before / max(after, 1e-9), 2),
-                             "rounds": args.rounds})
+                rows.append(summarise(recipe, method, got_rows[(recipe, method)]))
     print(json.dumps({"benchmark": "rl_run_cost", "cpu": cpu_model(), "device": device_name(args.device),
                       "threads": args.threads, "steps": args.steps,
                       "dry": args.dry, "runs": rows}))
