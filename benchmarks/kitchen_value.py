@@ -94,7 +94,7 @@ class Bench:
         return int(images["size"]), images["camera"]
 
     def video_data(self, size: int) -> Path:
-        from converters.video_folder import VideoFolderSource
+        from viva_lerobot.converters.video_folder import VideoFolderSource
         from viva_lerobot.scripts.convert import ConvertConfig, convert
 
         root = self.work / "data" / f"videos_{size}px_{self.cfg.video_fps}fps"

@@ -102,7 +102,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory(prefix="viva-scale-") as tmp:
         conv = conversion_benchmark(BenchConfig(repeat=args.repeat, fps=SAMPLED_FPS, size=128, workers=1))
         # conversion_benchmark removes its output: convert again for the cache measurement.
-        from converters.video_folder import VideoFolderSource
+        from viva_lerobot.converters.video_folder import VideoFolderSource
         from viva_lerobot.scripts.convert import ConvertConfig, convert
 
         import contextlib

@@ -53,7 +53,7 @@ def trainer_steps_per_s(videos: Path = VIDEOS, overrides: list[str] | None = Non
     random crops): `recipes/icvf_video_cpu.yaml` as written, plus `overrides` (`--a.b=c`), on the
     shared videos converted at the recipe's 64x64; the mean rate of the windows after the first.
     None where the videos are absent."""
-    from converters.video_folder import VideoFolderSource
+    from viva_lerobot.converters.video_folder import VideoFolderSource
     from viva_lerobot.icvf.config import TrainConfig
     from viva_lerobot.icvf.trainer import LOG_FILE, train
     from viva_lerobot.scripts.convert import ConvertConfig, convert
@@ -79,8 +79,8 @@ def trainer_steps_per_s(videos: Path = VIDEOS, overrides: list[str] | None = Non
 
 
 def conversion_benchmark(cfg: BenchConfig) -> dict:
-    from converters.video_common import available_cores
-    from converters.video_folder import VideoFolderSource
+    from viva_lerobot.converters.video_common import available_cores
+    from viva_lerobot.converters.video_folder import VideoFolderSource
     from viva_lerobot.scripts.convert import ConvertConfig, convert
 
     sources = sorted(Path(cfg.videos).rglob("*.mp4"))

@@ -82,7 +82,7 @@ class Bench:
     # --- data -------------------------------------------------------------------------------
     def dataset(self, name: str) -> Path:
         """The LeRobot dataset of 'generic' (both generic videos) or of one robot demo, converted once."""
-        from converters.video_folder import VideoFolderSource
+        from viva_lerobot.converters.video_folder import VideoFolderSource
         from viva_lerobot.scripts.convert import ConvertConfig, convert
 
         if name in self.roots:

@@ -1,6 +1,16 @@
-"""One module per data source; importing this package registers every `--source.type`."""
+"""One module per data source; importing this package registers every `--source.type`.
 
-from converters import d4rl_maze, minari_maze, pointmaze  # noqa: F401
-from converters import ego4d, video_folder  # noqa: F401
-from converters import franka_kitchen  # noqa: F401
-from converters import cog, roboverse  # noqa: F401
+Installed as `viva_lerobot.converters` (pyproject.toml's package-dir; from a clone: viva_lerobot/__init__.py)."""
+
+from viva_lerobot.converters import (
+    cog,
+    d4rl_maze,
+    ego4d,
+    franka_kitchen,
+    minari_maze,
+    pointmaze,
+    roboverse,
+    video_folder,
+)
+
+__all__ = ["cog", "d4rl_maze", "ego4d", "franka_kitchen", "minari_maze", "pointmaze", "roboverse", "video_folder"]

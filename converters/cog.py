@@ -36,8 +36,8 @@ from pathlib import Path
 
 import numpy as np
 
-from converters.base import Conversion, SourceConfig
 from viva_lerobot import features as F
+from viva_lerobot.converters.base import Conversion, SourceConfig
 from viva_lerobot.data.safe_npy import load_npy
 from viva_lerobot.data.writer import Episode, Provenance
 from viva_lerobot.errors import SourceError, VivaError

@@ -9,7 +9,7 @@ Selection, in this order: `uids` (clip or video uids; each must be listed and do
 `scenarios` (a clip is kept when its video has one of them), then `max_hours` (clips in the
 metadata's order until the next one would pass the cap). Without `uids`, clips listed but not
 downloaded are left out and counted. Each episode's task is its video's scenarios, joined by
-"; ". Sampling, preprocessing, episodes and shards: see `converters.video_common`.
+"; ". Sampling, preprocessing, episodes and shards: see `viva_lerobot.converters.video_common`.
 """
 
 from __future__ import annotations
@@ -19,8 +19,8 @@ import logging
 from dataclasses import dataclass
 from pathlib import Path
 
-from converters.base import Conversion, SourceConfig, require_folder
-from converters.video_common import Clip, VideoSourceFields, video_conversion
+from viva_lerobot.converters.base import Conversion, SourceConfig, require_folder
+from viva_lerobot.converters.video_common import Clip, VideoSourceFields, video_conversion
 from viva_lerobot.errors import SourceError, VivaError
 
 NO_SCENARIO_TASK = "ego4d video"

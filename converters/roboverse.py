@@ -5,14 +5,14 @@ attempts of a scripted policy with N(0, noise) action noise (clipped to +-0.9), 
 `steps` steps or until the policy is done; an attempt is kept when its accept flag holds at its
 last step, or always with `keep_failures` (scripted_collect's `--save-all`), until `episodes`
 are kept. Each kept attempt is written exactly as `--source.type=cog` writes a trajectory of a
-saved file (`converters.cog.trajectory_episode`: T + 1 frames, the same features), so generated
+saved file (`viva_lerobot.converters.cog.trajectory_episode`: T + 1 frames, the same features), so generated
 and downloaded COG data mix in one training run.
 
     viva-convert --source.type=roboverse --source.dataset=pickplace_prior --source.scale=0.05 --root=R
     viva-convert --source.type=roboverse --source.env=Widow250PickTray-v0 --source.policy=pickplace \\
         --source.episodes=200 --source.accept_key=place_success_target --root=R
 
-`--source.dataset` takes a COG file's settings (`converters.cog.COG_DATASETS`: env, policy, accept
+`--source.dataset` takes a COG file's settings (`viva_lerobot.converters.cog.COG_DATASETS`: env, policy, accept
 key, steps, size, task); any field given on the command line overrides it, and `--source.scale`
 multiplies the size (the recipes `recipes/data_cog_*.yaml` use a fraction of the paper's sizes that
 generates in minutes on a CPU). Attempts run in worker processes, `shard_episodes` kept
@@ -29,9 +29,16 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from converters.base import Conversion, SourceConfig
-from converters.cog import COG_DATASETS, COG_FPS, ROBOT_TYPE, CogSchema, cog_features, trajectory_episode
 from viva_lerobot import __version__
+from viva_lerobot.converters.base import Conversion, SourceConfig
+from viva_lerobot.converters.cog import (
+    COG_DATASETS,
+    COG_FPS,
+    ROBOT_TYPE,
+    CogSchema,
+    cog_features,
+    trajectory_episode,
+)
 from viva_lerobot.data.writer import Episode, Provenance, Shard, ShardedEpisodes, shard_name
 from viva_lerobot.distributed import available_cores
 from viva_lerobot.errors import VivaError
@@ -57,7 +64,7 @@ class Generation:
 @SourceConfig.register_subclass("roboverse")
 @dataclass
 class RoboverseSource(SourceConfig):
-    dataset: str | None = None  # a COG file's settings (converters.cog.COG_DATASETS), e.g. pickplace_prior
+    dataset: str | None = None  # a COG file's settings (viva_lerobot.converters.cog.COG_DATASETS), e.g. pickplace_prior
     env: str | None = None  # a viva_lerobot.envs.roboverse id, e.g. Widow250PickTray-v0
     policy: str | None = None  # a scripted policy (viva_lerobot.envs.roboverse.policies.POLICIES)
     episodes: int | None = None  # trajectories to keep (scripted_collect -n), before `scale`

@@ -5,7 +5,7 @@ left out), in sorted order; each file's task is the name of the folder it sits i
 own name for files directly in it). Or a CSV manifest (`--source.manifest`) with columns
 `file` (relative to the root, which defaults to the manifest's folder) and `task`, which then
 decides the files, their order and their tasks. Sampling, preprocessing, episodes and
-shards: see `converters.video_common`.
+shards: see `viva_lerobot.converters.video_common`.
 """
 
 from __future__ import annotations
@@ -14,8 +14,8 @@ import csv
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from converters.base import Conversion, SourceConfig, require_folder
-from converters.video_common import (
+from viva_lerobot.converters.base import Conversion, SourceConfig, require_folder
+from viva_lerobot.converters.video_common import (
     VIDEO_EXTENSIONS,
     Clip,
     VideoSourceFields,

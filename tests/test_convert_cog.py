@@ -264,7 +264,7 @@ def test_generation_in_process(tmp_path):
 @pytest.mark.slow
 def test_generation_in_worker_processes(tmp_path):
     """Two shards written by two worker processes; each shard's episodes follow from its own seed."""
-    from converters.roboverse import GenerationShard, RoboverseSource, env_schema
+    from viva_lerobot.converters.roboverse import GenerationShard, RoboverseSource, env_schema
     from viva_lerobot.data.writer import Provenance
 
     root = tmp_path / "gen"

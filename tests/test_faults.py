@@ -596,7 +596,7 @@ def test_train_refuses_to_replace_a_finished_value_without_overwrite(tmp_path, p
 def test_a_truncated_but_openable_video_is_a_bad_clip(tmp_path):
     import av
 
-    from converters.video_common import sampled_frames
+    from viva_lerobot.converters.video_common import sampled_frames
     from viva_lerobot.errors import SourceError
 
     fast = tmp_path / "fast.mp4"
@@ -1600,7 +1600,7 @@ def test_maze_envs_leave_no_xml_in_the_temp_folder(tmp_path, monkeypatch):
     Maze.make_maze writes it and never removes it): made and closed here, they leave none."""
     import tempfile
 
-    from converters.pointmaze import make_pointmaze_env
+    from viva_lerobot.converters.pointmaze import make_pointmaze_env
     from viva_lerobot.rl.envs import FlatMazeEnv, MazeEnvConfig
 
     tmp = tmp_path / "tmp"

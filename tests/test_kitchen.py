@@ -144,7 +144,7 @@ def test_failure_dataset_roundtrip_state_and_image(tmp_path):
 
 def test_generation_is_seeded():
     """Attempt k of shard i draws from SeedSequence([seed, i, k]): the same options, the same episodes."""
-    from converters.franka_kitchen import KitchenShard
+    from viva_lerobot.converters.franka_kitchen import KitchenShard
     from viva_lerobot.data.writer import Provenance
 
     def first(seed):
@@ -252,7 +252,7 @@ def test_method_npy_bad_input(tmp_path, capsys, case, needle):
 
 def test_meta_is_json():
     # the per-episode lists written by the converter are plain JSON (guard against numpy ints)
-    from converters.franka_kitchen import FrankaKitchenSource
+    from viva_lerobot.converters.franka_kitchen import FrankaKitchenSource
 
     extra = FrankaKitchenSource(task="slide").describe(10, 0.8, 1)
     json.dumps(extra)

@@ -8,7 +8,7 @@ from viva_lerobot.mazes import (
 
 @pytest.mark.parametrize("maze", ["umaze", "medium", "large"])
 def test_cell_xy_matches_gymnasium_robotics(maze):
-    from converters.pointmaze import make_pointmaze_env
+    from viva_lerobot.converters.pointmaze import make_pointmaze_env
 
     grid = MazeGrid.from_name(maze)
     env = make_pointmaze_env(maze)

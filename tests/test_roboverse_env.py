@@ -131,7 +131,7 @@ def test_noise_convention():
 def test_installed_wheel_carries_the_assets(tmp_path):
     """`pip install` gives a working simulator: a built wheel, unpacked away from the checkout, runs the env."""
     src = tmp_path / "src"  # a copy, so that the build leaves nothing in the checkout
-    for d in ("viva_lerobot", "converters"):
+    for d in ("viva_lerobot", "converters", "recipes"):  # pyproject.toml maps the last two into the package
         shutil.copytree(ROOT / d, src / d, ignore=shutil.ignore_patterns("__pycache__"))
     for f in ("pyproject.toml", "README.md"):
         shutil.copy(ROOT / f, src / f)

@@ -294,7 +294,7 @@ def test_clear_errors_name_the_file(ego4d_root, tmp_path, capsys):
 
 
 def test_selection_by_scenario_uid_and_hours(ego4d_root):
-    from converters.ego4d import Ego4DSource
+    from viva_lerobot.converters.ego4d import Ego4DSource
 
     def selected(**kw):
         conv = Ego4DSource(root=ego4d_root, num_workers=1, **kw).read()
@@ -310,7 +310,7 @@ def test_selection_by_scenario_uid_and_hours(ego4d_root):
 
 
 def test_sampling_and_splitting_rules():
-    from converters.video_common import episode_lengths, expected_frames, sampled_frames
+    from viva_lerobot.converters.video_common import episode_lengths, expected_frames, sampled_frames
 
     carphone = VIDEOS / "generic/carphone_pristine.mp4"  # 120 frames at 29.97 fps: 4.004 s
     counts = {}
@@ -324,7 +324,7 @@ def test_sampling_and_splitting_rules():
 
 
 def test_clip_cut_short_keeps_written_episodes(tmp_path):
-    from converters.video_common import Clip, VideoSettings, clip_episodes
+    from viva_lerobot.converters.video_common import Clip, VideoSettings, clip_episodes
     from viva_lerobot.data.writer import Provenance
 
     faststart_copy(VIDEOS / "generic/bikes.mp4", tmp_path / "fast.mp4")

@@ -1,7 +1,7 @@
 """The value curve of a video file: V(s_t, g) along the video, g its last frame by default.
 
 The frames are sampled and preprocessed exactly as the video converters store them
-(`converters.video_common`: the frames on screen at t = 0, 1/fps, ...; short side resized to
+(`viva_lerobot.converters.video_common`: the frames on screen at t = 0, 1/fps, ...; short side resized to
 `resize_short`, center crop `crop`, resize to `size`), so a value trained on a converted
 dataset sees the same images here. The frame size comes from the model (its `obs_shape`); the
 rate, the short side and the crop default to the converters' defaults (5 fps, 256, 224) and
@@ -25,7 +25,7 @@ import numpy as np
 
 from viva_lerobot.errors import SourceError, VivaError
 
-DEFAULT_RESIZE_SHORT = 256  # the converters' defaults (converters.video_common.VideoSourceFields)
+DEFAULT_RESIZE_SHORT = 256  # the converters' defaults (viva_lerobot.converters.video_common.VideoSourceFields)
 DEFAULT_CROP = 224
 
 
@@ -62,7 +62,7 @@ def model_frame_size(model) -> int:
 def resolve_preprocessing(model=None, fps: float | None = None, resize_short: int | None = None,
                           crop: int | None = None, size: int | None = None) -> VideoPreprocessing:
     """Fill unset options: size from the model, the rest from the converters' defaults."""
-    from converters.video_common import DEFAULT_FPS
+    from viva_lerobot.converters.video_common import DEFAULT_FPS
 
     model_size = model_frame_size(model) if model is not None else None
     if size is None:
@@ -88,7 +88,7 @@ def video_frames(path: str | Path, prep: VideoPreprocessing) -> np.ndarray:
     """(T, H, W, 3) uint8: the frames the converters would store for this file (one episode, no split)."""
     import av
 
-    from converters.video_common import FrameError, preprocess, sampled_frames
+    from viva_lerobot.converters.video_common import FrameError, preprocess, sampled_frames
 
     path = Path(path)
     if not path.is_file():

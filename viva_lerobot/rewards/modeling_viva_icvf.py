@@ -245,7 +245,7 @@ def goal_image_array(path: str | Path, shape: tuple, resize_short: int = 0, crop
     import cv2
     from PIL import Image, UnidentifiedImageError
 
-    from converters.video_common import FrameError, preprocess
+    from viva_lerobot.converters.video_common import FrameError, preprocess
     from viva_lerobot.errors import SourceError
 
     h, w = shape[0], shape[1]

@@ -10,9 +10,9 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import converters  # noqa: F401  (registers every --source.type)
-from converters.base import SourceConfig
-from converters.pointmaze import PointMazeSource
+import viva_lerobot.converters  # noqa: F401  (registers every --source.type)
+from viva_lerobot.converters.base import SourceConfig
+from viva_lerobot.converters.pointmaze import PointMazeSource
 from viva_lerobot.data.datatrove_engine import DatatroveConfig
 from viva_lerobot.data.writer import (
     ShardedEpisodes,
