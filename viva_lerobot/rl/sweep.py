@@ -23,13 +23,14 @@ import textwrap
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
 from viva_lerobot.errors import VivaError
 from viva_lerobot.files import read_json_object, read_jsonl
+from viva_lerobot.recipe_files import recipe_path
 
 log = logging.getLogger(__name__)
 
@@ -250,6 +251,7 @@ def plot_curves(results: dict[str, list[dict]], path: Path, title: str) -> None:
 
 
 def sweep(cfg: SweepConfig) -> list[dict]:
+    cfg = replace(cfg, recipe=recipe_path(cfg.recipe))  # a file, else the packaged recipe of that name
     if not Path(cfg.recipe).exists():
         raise VivaError(f"{cfg.recipe}: recipe not found")
     if not cfg.launch:

@@ -6,6 +6,8 @@
 - A VivaError while running (bad input, a missing file) is the same one line and exit 2.
 - A list or tuple of numbers (`--agent.hidden_dims`) is read in the form --help shows
   (`--agent.hidden_dims 256 256`), as `256,256`, and as draccus's own `'[256,256]'`.
+- `--config_path` takes any recipe file, or the name of a packaged recipe (`rl_pointmaze_corrupt`,
+  `recipes/rl_pointmaze_corrupt.yaml` outside the clone): viva_lerobot.recipe_files.
 - Ctrl-C and SIGTERM both stop the run through the same path (exit 130 / 143), so the
   `finally` and `except BaseException` clean-ups (temporary folders, writer threads) run for
   both. Only SIGKILL leaves debris; the next run cleans it (see writer.clean_stale_temporaries).
@@ -147,10 +149,24 @@ def _bracket_number_lists(config_class: type, argv: list[str]) -> list[str]:
     return out
 
 
+def _packaged_recipes(argv: list[str]) -> list[str]:
+    """`--config_path=X` (or `--config_path X`) with X a file as it was, else the packaged recipe X names."""
+    from viva_lerobot.recipe_files import recipe_path
+
+    out = list(argv)
+    for i, arg in enumerate(out):
+        if arg.startswith("--config_path="):
+            value = arg.split("=", 1)[1]
+            out[i] = f"--config_path={recipe_path(value)}" if value else arg
+        elif arg == "--config_path" and i + 1 < len(out) and not out[i + 1].startswith("--"):
+            out[i + 1] = str(recipe_path(out[i + 1]))
+    return out
+
+
 def parse(name: str, config_class: type[T], argv: list[str] | None) -> T:
     """The config from the command line; a bad setting exits 2 with one line naming it."""
     captured = io.StringIO()
-    args = _bracket_number_lists(config_class, list(sys.argv[1:] if argv is None else argv))
+    args = _bracket_number_lists(config_class, _packaged_recipes(list(sys.argv[1:] if argv is None else argv)))
     try:
         # argparse prints the whole usage (hundreds of lines for a nested config) before its error
         # line: keep only the error line. --help goes to stdout and is left alone.

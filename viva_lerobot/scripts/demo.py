@@ -18,10 +18,11 @@ import shlex
 import subprocess
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from viva_lerobot.errors import VivaError
+from viva_lerobot.recipe_files import recipe_path
 from viva_lerobot.scripts import cli
 
 
@@ -49,9 +50,12 @@ def _run(stage: str, args: list[str], log: Path) -> None:
 
 
 def demo(cfg: DemoConfig) -> Path:
+    # Each recipe: the file it names, else the packaged recipe of that name (viva_lerobot.recipe_files).
+    cfg = replace(cfg, data_recipe=recipe_path(cfg.data_recipe), icvf_recipe=recipe_path(cfg.icvf_recipe),
+                  rl_recipe=recipe_path(cfg.rl_recipe))
     for p in (cfg.data_recipe, cfg.icvf_recipe, cfg.rl_recipe):
         if not Path(p).exists():
-            raise VivaError(f"{p}: recipe not found (run viva-demo from the repository root)")
+            raise VivaError(f"{p}: recipe not found")
     out = Path(cfg.output_dir).resolve()
     out.mkdir(parents=True, exist_ok=True)
     log = out / "stages.jsonl"
