@@ -145,3 +145,16 @@ def test_without_sheeprl_the_method_says_how_to_install(tmp_path, monkeypatch):
 
     with pytest.raises(VivaError, match="pip install --no-deps sheeprl==0.8.4"):
         require_sheeprl()
+
+
+def test_sheeprl_without_its_requirements_names_them(monkeypatch):
+    """sheeprl is installed with --no-deps: its requirements (the `dreamer` extra) are checked at run time."""
+    import sys
+
+    monkeypatch.setitem(sys.modules, "hydra", None)
+    monkeypatch.setitem(sys.modules, "lightning", None)
+    from viva_lerobot.rl.dreamer import require_sheeprl
+
+    with pytest.raises(VivaError, match=r"requirements lightning, hydra-core are not installed: "
+                                        r"pip install 'viva-lerobot\[dreamer\]'"):
+        require_sheeprl()

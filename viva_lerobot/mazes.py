@@ -54,12 +54,18 @@ def make_maze_env(env_id: str, **kwargs):
     (one file per env: dozens after a demo). MuJoCo has read it once the env exists, so it is
     removed here."""
     import gymnasium as gym
-    import gymnasium_robotics
 
-    gym.register_envs(gymnasium_robotics)
+    gym.register_envs(require_mazes())
     env = gym.make(env_id, **kwargs)
     forget_maze_xml(env)
     return env
+
+
+def require_mazes():
+    """gymnasium_robotics, or one line naming the `mazes` extra."""
+    from viva_lerobot.extras import require
+
+    return require("gymnasium_robotics", "mazes", "the PointMaze / AntMaze tasks")
 
 
 def forget_maze_xml(env) -> None:
@@ -90,6 +96,7 @@ class MazeGrid:
     @classmethod
     def from_name(cls, maze: str, robot: str = "point") -> "MazeGrid":
         check_maze_name(maze)
+        require_mazes()
         from gymnasium_robotics.envs.maze import maps
 
         raw = getattr(maps, _MAP_ATTR[maze])

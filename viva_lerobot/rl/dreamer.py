@@ -81,7 +81,19 @@ class DreamerConfig:
     keep_buffer: bool = False  # keep sheeprl's memory-mapped replay buffer in the run folder at the end
 
 
+# What sheeprl imports (module: its distribution), the `dreamer` extra of pyproject.toml: sheeprl itself is
+# installed without its requirements (--no-deps), so nothing else checks that they are there.
+SHEEPRL_NEEDS = {"lightning": "lightning", "hydra": "hydra-core", "omegaconf": "omegaconf",
+                 "torchmetrics": "torchmetrics", "dotenv": "python-dotenv", "rich": "rich"}
+
+
 def require_sheeprl():
+    import importlib.util
+
+    missing = [dist for module, dist in SHEEPRL_NEEDS.items() if importlib.util.find_spec(module) is None]
+    if missing:
+        raise VivaError(f"--method=dreamerv2 runs sheeprl's DreamerV2, whose requirements {', '.join(missing)} "
+                        f"are not installed: {INSTALL}")
     try:
         import sheeprl
     except ImportError as e:

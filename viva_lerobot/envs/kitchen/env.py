@@ -41,8 +41,16 @@ def check_task(task: str) -> str:
     return TASKS[task]
 
 
+def require_kitchen():
+    """gymnasium_robotics, or one line naming the `kitchen` extra."""
+    from viva_lerobot.extras import require
+
+    return require("gymnasium_robotics", "kitchen", "Franka Kitchen")
+
+
 def task_goal(task: str) -> tuple[np.ndarray, np.ndarray, float]:
     """(qpos indices, goal values, success threshold) of a task, from gymnasium-robotics itself."""
+    require_kitchen()
     from gymnasium_robotics.envs.franka_kitchen.kitchen_env import (
         BONUS_THRESH,
         OBS_ELEMENT_GOALS,
@@ -61,9 +69,7 @@ def task_error(task: str, qpos: np.ndarray) -> float:
 
 def make_kitchen(task: str, **kwargs) -> gym.Env:
     """gymnasium-robotics' FrankaKitchen-v1 with `task` as its only task (the unwrapped env)."""
-    import gymnasium_robotics
-
-    gym.register_envs(gymnasium_robotics)
+    gym.register_envs(require_kitchen())
     return gym.make(ENV_ID, tasks_to_complete=[check_task(task)], terminate_on_tasks_completed=False,
                     remove_task_when_completed=False, **kwargs).unwrapped
 

@@ -114,7 +114,15 @@ DOUBLE_DRAWER_TRAY_POSITION = (0.8, 0.0, -0.37)  # the tray beside the double dr
 DOUBLE_DRAWER_TRAY_SCALE = 0.3
 
 
+def require_pybullet():
+    """pybullet, or one line naming the `roboverse` extra."""
+    from viva_lerobot.extras import require
+
+    return require("pybullet", "roboverse", "the RoboVerse port (COG's Widow250 tasks)")
+
+
 def pybullet_data_path(name: str) -> str:
+    require_pybullet()
     import pybullet_data
 
     return str(Path(pybullet_data.getDataPath()) / name)
@@ -130,7 +138,7 @@ class Client:
     """
 
     def __init__(self):
-        import pybullet
+        pybullet = require_pybullet()
 
         self._pb = pybullet
         self._id = pybullet.connect(pybullet.DIRECT)
@@ -148,6 +156,8 @@ class Client:
         return fn
 
     def close(self) -> None:
+        if "_pb" not in self.__dict__:  # __init__ stopped before connecting (pybullet missing)
+            return
         if self._pb.isConnected(physicsClientId=self._id):
             self._pb.disconnect(physicsClientId=self._id)
 
