@@ -42,12 +42,16 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+# The user's own OpenMP wait policy, read before anything imports viva_lerobot (whose import sets its default in
+# this process's environment): the plain cases' processes must not inherit the toolkit's default.
+USER_WAIT_POLICY = os.environ.get("OMP_WAIT_POLICY")
 CASES = ("idle", "alone_share", "shared", "naive", "naive_passive", "toolkit_alone", "outside_torch_default",
-         "outside_toolkit")
+         "outside_toolkit", "outside_toolkit_share")
 ALONE = ("idle", "alone_share")  # the cases without a competitor
 PASSIVE = {"OMP_WAIT_POLICY": "PASSIVE"}  # OpenMP threads sleep at a barrier instead of spinning
 OUTSIDE = {"OMP_WAIT_POLICY": None, "OMP_NUM_THREADS": None}  # a process with none of the toolkit's settings
 TOOLKIT = {"CONTENTION_TOOLKIT": "1", "OMP_WAIT_POLICY": None, "OMP_NUM_THREADS": None}  # the toolkit's own defaults
+TOOLKIT_SHARE = {"OMP_WAIT_POLICY": "PASSIVE"}  # the toolkit's wait policy with half the cores
 
 
 def make_step():
@@ -113,7 +117,11 @@ def worker(role: str, threads: int, seconds: float, warmup: int) -> None:
 
 
 def spawn(role: str, threads: int, seconds: float, warmup: int, extra_env: dict) -> subprocess.Popen:
-    env = dict(os.environ, OMP_NUM_THREADS=str(threads), PYTHONPATH=str(ROOT), **extra_env)
+    env = dict(os.environ, OMP_NUM_THREADS=str(threads), PYTHONPATH=str(ROOT))
+    env.pop("OMP_WAIT_POLICY", None)
+    if USER_WAIT_POLICY is not None:
+        env["OMP_WAIT_POLICY"] = USER_WAIT_POLICY
+    env.update({k: v for k, v in extra_env.items() if v is not None})
     for k, v in extra_env.items():
         if v is None:  # unset (a process with none of our settings)
             env.pop(k, None)
@@ -172,7 +180,8 @@ def main() -> None:
             # and OpenMP's defaults, none of ours); and, for comparison, a plain torch process beside the same one.
             "toolkit_alone": (cores, None, TOOLKIT),
             "outside_torch_default": (cores, cores, OUTSIDE, OUTSIDE),
-            "outside_toolkit": (cores, cores, TOOLKIT, OUTSIDE)}
+            "outside_toolkit": (cores, cores, TOOLKIT, OUTSIDE),
+            "outside_toolkit_share": (share, cores, TOOLKIT_SHARE, OUTSIDE)}
     result: dict = {"cores": cores, "share_threads": share, **perf.cpu_report()}
     result.pop("torch_threads")  # the orchestrator's own, not the measured processes'
     runs: dict[str, dict] = {}
@@ -195,7 +204,7 @@ def main() -> None:
         if "idle" in runs:
             result["idle_steps_per_s"] = round((runs["idle"]["steps_per_s"] + runs["idle_again"]["steps_per_s"]) / 2, 2)
         for case in ("alone_share", "shared", "naive", "naive_passive", "toolkit_alone", "outside_torch_default",
-                     "outside_toolkit"):
+                     "outside_toolkit", "outside_toolkit_share"):
             if case in runs:
                 result[f"{case}_steps_per_s"] = runs[case]["steps_per_s"]
                 result[f"{case}_ratio"] = round(runs[case]["steps_per_s"] / base, 3)

@@ -99,8 +99,9 @@ class RLConfig:
     device: str = "cpu"
     torch_threads: int = 0  # 0: leave torch's default
     progress: bool = True
-    # benchmarks/rl_run_cost.py only: the costs before they were cut (every env renders at every step,
-    # the goal is encoded again with every state); the training transitions are the same either way.
+    # benchmarks/rl_run_cost.py only: the costs before they were cut (RoboVerse and the toy env render at every
+    # step, the kitchen renderer draws every geom, the goal is encoded again with every state); the training
+    # transitions are the same either way.
     legacy_costs: bool = False
     keep_replay: bool = False  # also write the final replay buffer (replay.npz) beside agent_final/
     # Also write every finished training episode as a LeRobot dataset, <output_dir>/online_dataset (rl/export.py).
@@ -351,6 +352,12 @@ def _load_checkpoint(out: Path, replay: ReplayBuffer, device: str):
     return agent, state
 
 
+def _had_render_switch(env) -> bool:
+    """Whether `env` honoured render_images before the run-cost changes (legacy_costs reproduces them): the
+    Franka Kitchen env did; RoboVerse and the toy task rendered at every step."""
+    return type(env).__module__.startswith("viva_lerobot.envs.kitchen")  # (no import: mujoco may be absent)
+
+
 # ----------------------------------------------------------------------------- setting up a run
 class Setup:
     """What a run needs besides the agent: env, prior data, value, goal, observation mapping."""
@@ -377,7 +384,9 @@ class Setup:
         images_eval = cfg.env.policy_obs == "image" or cfg.method == "vptr"
         for e, wanted in ((self.env, images_train), (self.eval_env, images_eval)):
             if hasattr(e.unwrapped, "render_images"):
-                e.unwrapped.render_images = wanted or cfg.legacy_costs
+                e.unwrapped.render_images = wanted or (cfg.legacy_costs and not _had_render_switch(e.unwrapped))
+            if cfg.legacy_costs and getattr(getattr(e.unwrapped, "renderer", None), "cull", None) is not None:
+                e.unwrapped.renderer.cull = False  # the kitchen renderer drew every geom before
         if self.value is not None:
             self.value.legacy_goal = cfg.legacy_costs
         space = self.env.observation_space
