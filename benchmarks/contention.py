@@ -93,8 +93,9 @@ def worker(role: str, threads: int, seconds: float, warmup: int) -> None:
     if os.environ.pop("CONTENTION_TOOLKIT", None):
         # A toolkit command as a user starts it: the package is imported before torch, so its defaults
         # (viva_lerobot.sysutil.cpu_defaults: the OpenMP wait policy, the thread count on a busy machine) apply.
-        import viva_lerobot  # noqa: F401
         import torch
+
+        import viva_lerobot  # noqa: F401
 
         threads = torch.get_num_threads()
     else:

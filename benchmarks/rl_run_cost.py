@@ -40,7 +40,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import dataclasses
 import json
 import os
 import sys
@@ -133,7 +132,9 @@ def prepare(recipe: str, work: Path) -> dict:
                                *tiny_train])
         goal = d / "goal.npy"
         if not goal.exists():
-            from viva_lerobot.data.index import EpisodeIndex  # a frame of the value's size (its content: no matter)
+            from viva_lerobot.data.index import (
+                EpisodeIndex,  # a frame of the value's size (its content: no matter)
+            )
 
             idx = EpisodeIndex([prior], cache_dir=d / "cache")
             np.save(goal, idx.get("observation.image", np.array([idx.num_frames - 1]))[0])

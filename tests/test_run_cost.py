@@ -14,7 +14,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-
 from test_rl_visual import reach_prior  # noqa: F401  (a fixture: expert PixelReach rollouts as a LeRobot dataset)
 
 from viva_lerobot.rl.runner import RLConfig, eval_episodes_at, run
