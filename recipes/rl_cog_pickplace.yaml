@@ -9,7 +9,8 @@
 # Departures for the CPU, from the method's table (rlpd.md), written here so they are not missed:
 # - the POLICY reads the env's state (arm state and object position), not pixels (the pixel agent,
 #   --env.policy_obs=image, learns at 1.9 updates/s at 48 px here: benchmarks/rl_updates.py --pixels 48);
-#   the VALUE reads the 48x48 images;
+#   the VALUE reads the 48x48 images; the pixel agent reads one frame (RLPD's own pixel code stacks 3:
+#   rlpd/wrappers/pixels.py num_stack=3; the method's table lists no stack; viva_lerobot/rl/pixels.py);
 # - 6,000 env steps, training from step 1,000 (the table: 5,000).
 # Evaluation: the table's two points, halfway (3,000) and final (6,000), with the method's 10 episodes; curve
 # points every 1,000 steps from 1,500 on (2,000, 4,000, 5,000) with 3 episodes: 29 episodes a run (was 60:

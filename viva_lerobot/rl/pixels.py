@@ -10,6 +10,13 @@ critic owns, and the latent heads of the critic and the actor.
   sample, separate draws for observations and next observations.
 
 Images stay uint8 until the trunk (the replay buffer stores uint8), channels last (B, H, W, 3).
+
+One frame, no frame stack: a labelled departure from RLPD's own pixel code, whose env wrapper
+(`rlpd/wrappers/pixels.py`, `wrap_pixels(num_stack=3)`) stacks the last 3 frames on the channel axis for
+its V-D4RL / DMC tasks. The method's table for COG and Franka Kitchen (rlpd.md) lists no frame stack, and
+the value V(s, g) reads one frame, so the agent here reads one frame too (the same observation key as the
+prior data, which stores single frames). A stack of 3 would triple the replay's image memory and the
+trunk's first-layer input.
 """
 
 from __future__ import annotations
