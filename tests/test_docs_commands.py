@@ -42,7 +42,7 @@ SCRIPTS = PYPROJECT["project"]["scripts"]  # viva-convert -> viva_lerobot.script
 EXTRAS = set(PYPROJECT["project"]["optional-dependencies"])
 PREFIX_TOOLS = {"taskset": 2, "nice": 2}  # `taskset -c 0 CMD`, `nice -n 10 CMD`: words to skip
 ENV_ASSIGNMENT = re.compile(r"^[A-Z_][A-Z0-9_]*=\S*$")
-FENCE = re.compile(r"^```(\w*)\n(.*?)^```", re.S | re.M)
+FENCE = re.compile(r"^```(\w*)\n(.*?)^```", re.DOTALL | re.MULTILINE)
 
 
 def _page_text(page: Path) -> str:
@@ -334,7 +334,7 @@ def test_accelerate_launch_takes_the_options_shown():
 
 def test_make_targets_pip_extras_and_pytest_paths_exist():
     makefile = (ROOT / "Makefile").read_text()
-    targets = set(re.findall(r"^([\w-]+):", makefile, re.M))
+    targets = set(re.findall(r"^([\w-]+):", makefile, re.MULTILINE))
     for where, cmd in GROUPS["make"]:
         assert set(cmd[1:]) <= targets, (where, cmd)
     for where, cmd in GROUPS["pip"]:
