@@ -21,7 +21,7 @@ the fraction is against the step's own precision. The line carries the CPU's nam
     python benchmarks/icvf_throughput.py --threads 1 --seconds 4 --roofline_rounds 3 --roofline_seconds 1
 
 The reference code (icvf_release, JAX) is measured outside this project, in its own environment, on the
-same machine and hour (README, "How close to the machine's limit"): on an AMD EPYC (AVX2, 2026-12-17)
+same machine and hour (docs/benchmarks.md, "How close to the machine's limit"): on an AMD EPYC (AVX2, 2026-12-17)
 6.81 and 5.00 state steps/s at one thread against this project's 6.78 and 6.71; earlier on an AMX Xeon
 38-43 at two threads. Those are figures of other runs, so the JSON line does not carry them.
 """

@@ -1,6 +1,6 @@
 """Value curves of the Franka Kitchen image ICVF: with and without video pre-training.
 
-    python benchmarks/kitchen_value.py                 # both tasks (~30 min on the 2 CPU cores, see README)
+    python benchmarks/kitchen_value.py                 # both tasks (~30 min on the 2 CPU cores, see docs/results.md)
     python benchmarks/kitchen_value.py --tasks='[hinge]' --finetune_steps=1000   # quicker
     python benchmarks/kitchen_value.py --output_dir=outputs/kitchen_value        # (the default) keeps everything
 

@@ -1,5 +1,5 @@
 """V(s, goal) of a frozen value along the shortest path of an RL maze task, and where a trained
-agent's deterministic episodes end. Diagnostics for the RL recipe (figures in the README).
+agent's deterministic episodes end. Diagnostics for the RL recipe (figures in docs/results.md).
 
     python benchmarks/maze_path_value.py --value_dir=outputs/icvf/pointmaze_large_corrupt/final
     python benchmarks/maze_path_value.py --value_dir=... --runs outputs/sweeps/pointmaze_corrupt/viva_seed0

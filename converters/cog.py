@@ -69,7 +69,7 @@ class CogDataset:
 # COG (Singh et al. 2020) names these files; the sizes of the pick-and-place files are the paper's
 # (10K grasp attempts of which about 40% succeed; 5K placing attempts, about 90%). The drawer files'
 # sizes and every collection setting are this toolkit's reading of COG and RoboVerse (the release
-# does not list them): README "RoboVerse and COG" explains each choice.
+# does not list them): docs/environments.md "RoboVerse and COG" explains each choice.
 COG_DATASETS: dict[str, CogDataset] = {
     "pickplace_prior": CogDataset("Widow250PickTray-v0", "grasp_suboptimal", "grasp_success_target", 10_000, 40,
                                   "pick up the object"),

@@ -1,7 +1,7 @@
 # COG's drawer_task.npy, generated on the RoboVerse port at 2% of its size: 5,000 attempts (size
 # assumed) x 0.02 = 100 trajectories. grasp on Widow250DoubleDrawerGraspNeutral-v0 (the drawer
 # starts open), 50 steps; RoboVerse's N(0, 0.1) action noise. Settings: converters/cog.py
-# (COG_DATASETS); generation time on the 2-core CPU: README "RoboVerse and COG".
+# (COG_DATASETS); generation time on the 2-core CPU: docs/environments.md "RoboVerse and COG".
 #   viva-convert --config_path=recipes/data_cog_drawer_task.yaml
 #   viva-convert --config_path=recipes/data_cog_drawer_task.yaml --source.scale=1.0 --root=...   # the full size
 source:

@@ -1,11 +1,11 @@
-# Fine-tuning of the video-pretrained COG value (README "RoboVerse and COG"): init_from the value of
+# Fine-tuning of the video-pretrained COG value (docs/results.md "COG pick-and-place"): init_from the value of
 # icvf_cog_video_pretrain.yaml, trained on the generated COG prior (grasp attempts, about 40%
 # successful) and off-task drawer data (opening the drawer; taking the object out of the open
 # drawer), WITHOUT the placing task data: the value curves then look at placing trajectories it
 # never saw. The architecture comes from the pre-trained value; the ICVF settings are the video
 # recipe's. Data: recipes/data_cog_{pickplace_prior,closed_drawer_prior,drawer_task}.yaml.
 # 10,000 steps (about 29 minutes on the 2 cores with other jobs running); at 3,000 steps the
-# failed grasps still rose to the successes' level (README "RoboVerse and COG").
+# failed grasps still rose to the successes' level (docs/results.md "COG pick-and-place").
 #   viva-train --config_path=recipes/icvf_cog_finetune.yaml
 dataset:
   root: [outputs/data/cog/pickplace_prior, outputs/data/cog/closed_drawer_prior, outputs/data/cog/drawer_task]

@@ -1,4 +1,4 @@
-# Video pre-training of the COG value (the value-curve figure of README "RoboVerse and COG"): the
+# Video pre-training of the COG value (the value-curve figure of docs/results.md "COG pick-and-place"): the
 # small image ICVF of icvf_video_cpu.yaml at RoboVerse's 48x48 frames, on the shared real videos
 # (../shared/data/videos: two generic clips and four robot demos) converted at 48 px and 10 fps.
 # D4PG encoder 16-32-64-64 with batch 32 and one torch thread (what benchmarks/video_value.py

@@ -7,7 +7,7 @@
 # policy still never reaches the goal (0 of 40 episodes at 300 and at 600 steps:
 # python benchmarks/random_policy.py).
 # Needs the data of recipes/data_pointmaze_large_corrupt.yaml and a value trained on it with
-# recipes/icvf_pointmaze_corrupt.yaml (README: "Online RL").
+# recipes/icvf_pointmaze_corrupt.yaml (docs/training.md: "The maze benchmark").
 #   viva-rl --config_path=recipes/rl_pointmaze_corrupt.yaml --method=viva --seed=0 --output_dir=DIR
 method: viva
 env:
@@ -18,7 +18,7 @@ dataset_root: outputs/data/pointmaze_large_corrupt
 value_dir: outputs/icvf/pointmaze_large_corrupt/final
 # The potential form, beta * (gamma * V(s', g) - V(s, g)), with beta 3. Tuned on seed 0, 8000 steps
 # (final success): value form beta 0.02: 0, beta 0.1: 0 (both end in the dead-end pocket beside the
-# goal, where the value leaks through the wall, README); potential beta 1: 0.2, beta 3: see README.
+# goal, where the value leaks through the wall, docs/results.md); potential beta 1: 0.2, beta 3: see docs/results.md.
 # The value form pays for being near the goal at every step, so the agent settles where V is
 # highest within reach, pocket included; the potential form pays only for progress.
 beta: 3.0

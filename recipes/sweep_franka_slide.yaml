@@ -1,8 +1,8 @@
 # The Franka Kitchen slide sweep of the paper's table at CPU size (recipes/rl_franka_slide.yaml): ViVa with the
 # video pre-trained value, ViVa with the value trained on the failures alone (no video pre-training),
 # RLPD, SAC, JSRL and DreamerV2 (sheeprl's, no prior data, reading the 64x64 images, with the `small` world
-# model: the paper's size runs about a minute per gradient step here; README 'DreamerV2'), 3 seeds each (the paper: 6).
-# NOT RUN here (see README 'Franka Kitchen'): at this size the pilot learned nothing, and the sweep is 15 runs
+# model: the paper's size runs about a minute per gradient step here; docs/results.md 'DreamerV2 on a CPU'), 3 seeds each (the paper: 6).
+# NOT RUN here (see docs/results.md 'Franka Kitchen'): at this size the pilot learned nothing, and the sweep is 15 runs
 # of about 12 minutes each on one core, plus 3 DreamerV2 runs of about 1.7 hours each
 # (benchmarks/dreamer_steps.py --size small).
 #   viva-sweep --config_path=recipes/sweep_franka_slide.yaml      # -> results/franka_slide/

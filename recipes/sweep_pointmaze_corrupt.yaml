@@ -3,7 +3,7 @@
 # Seeds 1-5 are reported; seed 0 is the tuning seed (beta 3 of the potential form was chosen on it) and
 # is not in the table.
 #   viva-sweep --config_path=recipes/sweep_pointmaze_corrupt.yaml      # -> results/pointmaze_corrupt/
-# Needs the prior data and a value (README "Online RL"). Every run also evaluates the final learner
+# Needs the prior data and a value (docs/training.md "The maze benchmark"). Every run also evaluates the final learner
 # from 5 start cells spread over the maze (final_multistart_success in its metrics.json).
 recipe: recipes/rl_pointmaze_corrupt.yaml
 methods: [viva, viva_value, rlpd, sac, jsrl]

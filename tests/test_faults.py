@@ -1,4 +1,4 @@
-"""Faults and bad input: what the README's reliability section promises, kept true.
+"""Faults and bad input: what docs/reliability.md promises, kept true.
 
 - The precision choice follows the hardware (`auto`), and `no` / `false` mean float32.
 - A bad setting of any command is one line and exit 2.
@@ -15,7 +15,7 @@
   last intact checkpoint; a damaged local dataset never reaches the hub.
 - `--overwrite=true` replaces only a dataset or an empty folder.
 
-Counts of the fuzz cases are printed (`pytest tests/test_faults.py -s`) and quoted in the README.
+Counts of the fuzz cases are printed (`pytest tests/test_faults.py -s`) and quoted in docs/reliability.md.
 """
 
 from __future__ import annotations

@@ -265,7 +265,7 @@ def test_meta_is_json():
 def test_kitchen_value_benchmark_end_to_end(tmp_path):
     """The whole value pipeline at toy size: data, video pre-training, fine-tuning and scratch runs,
     held-out expert successes, curves. Checks the figures' structure and that the runs trained, not
-    their quality (that is the README's figure)."""
+    their quality (that is the figure of docs/results.md)."""
     import importlib.util
     import sys
 

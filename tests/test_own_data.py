@@ -1,4 +1,4 @@
-"""Training a value on LeRobot datasets this toolkit did not write (the README's "Your own robot data").
+"""Training a value on LeRobot datasets this toolkit did not write (docs/training.md, "Your own robot data").
 
 The datasets are written by lerobot itself (`LeRobotDataset.create / add_frame / save_episode /
 finalize`, tests/conftest.py `write_foreign_dataset`): two cameras (`front` as video, `wrist`
