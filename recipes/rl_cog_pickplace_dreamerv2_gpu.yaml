@@ -4,7 +4,7 @@
 # replay ratio 0.2), the port's 48 x 48 images resized to DreamerV2's 64 x 64, no prior data; 40-step episodes
 # scored by return, 10 deterministic evaluation episodes (rlpd.md's protocol).
 # The env-step budget is this recipe's choice: the reference (rlpd.md) gives none for the visual tasks. NOT RUN here
-# (no GPU in this session; on this CPU one paper-size gradient step takes about a minute: docs/results.md 'DreamerV2 on a CPU').
+# (not yet run on a GPU; on a 2-core CPU one paper-size gradient step takes about a minute: docs/results.md 'DreamerV2 on a CPU').
 #   viva-sweep --recipe=recipes/rl_cog_pickplace_dreamerv2_gpu.yaml --methods='[dreamerv2]' --seeds='[0,1,2,3,4,5,6,7]' \
 #       --parallel=2 --threads_per_run=4                       # -> results/cog_pickplace_dreamerv2_gpu/
 method: dreamerv2

@@ -4,7 +4,7 @@
 # 64 x 64, no prior data; the task's 50-step episodes scored by return, 10 deterministic evaluation episodes
 # (rlpd.md's protocol).
 # The env-step budget is this recipe's choice: the reference (rlpd.md) gives none for the visual tasks. NOT RUN here
-# (no GPU in this session; on this CPU one paper-size gradient step takes about a minute: docs/results.md 'DreamerV2 on a CPU').
+# (not yet run on a GPU; on a 2-core CPU one paper-size gradient step takes about a minute: docs/results.md 'DreamerV2 on a CPU').
 #   viva-sweep --recipe=recipes/rl_franka_hinge_dreamerv2_gpu.yaml --methods='[dreamerv2]' --seeds='[0,1,2,3,4,5]' \
 #       --parallel=2 --threads_per_run=4                       # -> results/franka_hinge_dreamerv2_gpu/
 method: dreamerv2

@@ -1,4 +1,4 @@
-# The maze claim (issue 16): ViVa in both reward forms, RLPD, SAC and JSRL on PointMaze-Large with the
+# The maze claim: ViVa in both reward forms, RLPD, SAC and JSRL on PointMaze-Large with the
 # goal region removed from the prior data (recipes/rl_pointmaze_corrupt.yaml), 5 seeds (the paper's count).
 # Seeds 1-5 are reported; seed 0 is the tuning seed (beta 3 of the potential form was chosen on it) and
 # is not in the table.
