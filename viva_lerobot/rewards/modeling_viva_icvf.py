@@ -73,11 +73,11 @@ class VivaICVFRewardModel(PreTrainedRewardModel):
         """V(s, g) of a stack of observations (B, *obs) toward the goal: (B,) float32."""
         return self.value.value(obs, self.goal[None]).float()
 
-    @torch.no_grad()
-    def compute_reward(self, batch: dict[str, Tensor]) -> Tensor:
-        if self.obs_key not in batch:
-            raise VivaError(f"viva_icvf: the batch has no {self.obs_key!r} (it has {sorted(batch)})")
-        obs = torch.as_tensor(batch[self.obs_key])
+    def frames(self, obs) -> tuple[Tensor, Tensor | None]:
+        """The value's observations (s) or [s, s'] of a batch entry, as the value reads them: (B, *obs)
+        for s, or (B, 2, *obs) for [s, ..., s'] stacked on dim 1 (LeRobot's delta indices); one
+        unbatched observation is a batch of 1. Images become uint8 (H, W, 3), on the model's device."""
+        obs = torch.as_tensor(obs)
         if self.value.is_image:
             obs = images_to_uint8(obs)  # a no-op after the pre-processor
         obs = obs.to(self.goal.device)
@@ -94,6 +94,23 @@ class VivaICVFRewardModel(PreTrainedRewardModel):
         if tuple(s.shape[1:]) != self.obs_shape:
             raise VivaError(f"viva_icvf: {self.obs_key!r} frames have shape {tuple(s.shape[1:])} but the value reads "
                             f"{self.obs_shape}")
+        return s, s_next
+
+    @torch.no_grad()
+    def frame_values(self, obs) -> Tensor:
+        """V(s, g) of observations as a LeRobot batch or transition holds them (float (C, H, W) images in
+        [0, 1] or uint8 (H, W, 3); states), with or without a batch dimension: (B,) float32."""
+        s, s_next = self.frames(obs)
+        if s_next is not None:
+            raise VivaError(f"viva_icvf: {self.obs_key!r} holds [s, s'] stacks {tuple(torch.as_tensor(obs).shape)}; "
+                            "frame_values takes single frames")
+        return self.values(s)
+
+    @torch.no_grad()
+    def compute_reward(self, batch: dict[str, Tensor]) -> Tensor:
+        if self.obs_key not in batch:
+            raise VivaError(f"viva_icvf: the batch has no {self.obs_key!r} (it has {sorted(batch)})")
+        s, s_next = self.frames(batch[self.obs_key])
         b = s.shape[0]
         cfg = self.config
         if cfg.reward_form == "potential" and s_next is None:
