@@ -1,0 +1,99 @@
+"""`viva-hilserl`: lerobot 0.6.1's own RL programs with the ViVa reward in their env pipeline.
+
+    viva-hilserl actor --config_path=train_config.json \
+        --viva_reward.value_path=outputs/icvf/run/final --viva_reward.goal_image=goal.png \
+        --viva_reward.beta=0.5 --viva_reward.reward_form=potential --viva_reward.gamma=0.99
+    viva-hilserl gym_manipulator --config_path=env_config.json --mode=record --viva_reward.value_path=...
+
+The first word picks lerobot's program: `actor` (`python -m lerobot.rl.actor`) or `gym_manipulator`
+(`python -m lerobot.rl.gym_manipulator`: record or replay episodes; recorded `next.reward` is then
+the ViVa reward). Every `--viva_reward.<setting>` (the fields of
+`viva_lerobot.rewards.reward_step.VivaRewardStepConfig`; `--viva_reward.config_path=FILE` reads
+them from a YAML / JSON file) sets the ViVa reward step; every other argument goes to lerobot's
+program unchanged. The learner needs nothing: it trains on the rewards the actor sends (run
+`python -m lerobot.rl.learner` as usual; give it an offline dataset relabelled by `viva-relabel`
+with the same settings, so both halves of its batches carry the same reward). Why a wrapper:
+lerobot 0.6.1's env config has no field for an extra processor step (see
+`viva_lerobot.rewards.lerobot_rl`).
+"""
+
+from __future__ import annotations
+
+import sys
+
+from viva_lerobot.errors import VivaError
+from viva_lerobot.scripts import cli
+
+PREFIX = "--viva_reward."
+PROGRAMS = ("actor", "gym_manipulator")
+NAME = "viva-hilserl"
+
+
+def split_args(argv: list[str]) -> tuple[list[str], list[str]]:
+    """(the ViVa step's flags without their prefix, lerobot's arguments)."""
+    ours, theirs = [], []
+    i = 0
+    while i < len(argv):
+        arg = argv[i]
+        if arg.startswith(PREFIX):
+            flag = "--" + arg[len(PREFIX):]
+            if "=" not in arg and i + 1 < len(argv) and not argv[i + 1].startswith("--"):
+                ours += [flag, argv[i + 1]]
+                i += 2
+                continue
+            ours.append(flag)
+        else:
+            theirs.append(arg)
+        i += 1
+    return ours, theirs
+
+
+def parse_viva(args: list[str]):
+    from viva_lerobot.rewards.reward_step import VivaRewardStepConfig
+    from viva_lerobot.rl.reward import check_reward_form
+
+    viva = cli.parse(NAME, VivaRewardStepConfig, args)
+    try:
+        check_reward_form(viva.reward_form, viva.value_of)
+        if viva.value_path is None and viva.pretrained_path is None:
+            raise VivaError(f"{PREFIX}value_path=<viva-train output_dir>/final (or {PREFIX}pretrained_path= a saved "
+                            "viva_icvf reward model) is required")
+        viva.reward_model_config().check()  # the goal options, before lerobot starts anything
+    except VivaError as e:
+        cli._fail(NAME, str(e))
+    return viva
+
+
+def main(argv: list[str] | None = None) -> None:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv or argv[0] in ("-h", "--help"):
+        print(__doc__)
+        return
+    program, rest = argv[0], argv[1:]
+    if program not in PROGRAMS:
+        cli._fail(NAME, f"the first argument names lerobot's program, one of {', '.join(PROGRAMS)}; got {program!r}")
+    ours, theirs = split_args(rest)
+    viva = parse_viva(ours)
+
+    import viva_lerobot.rewards  # noqa: F401  (registers viva_icvf and the viva_reward step)
+    from viva_lerobot.rewards.lerobot_rl import patch_lerobot_rl
+
+    restore = patch_lerobot_rl(viva)
+    # lerobot's programs parse sys.argv themselves (lerobot.configs.parser.wrap).
+    saved, sys.argv = sys.argv, [f"lerobot.rl.{program}", *theirs]
+    try:
+        if program == "actor":
+            from lerobot.rl.actor import actor_cli
+
+            actor_cli()
+        else:
+            from lerobot.rl.gym_manipulator import main as gym_manipulator_main
+
+            gym_manipulator_main()
+    finally:
+        sys.argv = saved
+        restore()
+
+
+if __name__ == "__main__":
+    main()
