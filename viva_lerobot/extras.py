@@ -4,7 +4,9 @@ with one line naming the extra to install, instead of an ImportError's traceback
 - `roboverse`: pybullet, for the RoboVerse port (COG's Widow250 tasks);
 - `mazes`: gymnasium-robotics and mujoco, for PointMaze / AntMaze (the default demo);
 - `kitchen`: the same two, for Franka Kitchen;
-- `sim`: all of them.
+- `sim`: all of them;
+- `hil`: gym-hil (LeRobot's HIL-SERL simulator; needs mujoco < 3.9) and grpcio, for lerobot.rl's actor /
+  learner with the ViVa reward step (`viva-hilserl`); lerobot itself names the extra when gym-hil is missing.
 """
 
 from __future__ import annotations
