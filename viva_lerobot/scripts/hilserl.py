@@ -1,4 +1,4 @@
-"""`viva-hilserl`: lerobot 0.6.1's own RL programs with the ViVa reward in their env pipeline.
+r"""`viva-hilserl`: lerobot 0.6.1's own RL programs with the ViVa reward in their env pipeline.
 
     viva-hilserl actor --config_path=train_config.json \
         --viva_reward.value_path=outputs/icvf/run/final --viva_reward.goal_image=goal.png \
@@ -64,10 +64,22 @@ def parse_viva(args: list[str]):
     return viva
 
 
+def usage() -> str:
+    import dataclasses
+
+    from viva_lerobot.rewards.reward_step import VivaRewardStepConfig
+
+    settings = "\n".join(f"  {PREFIX}{f.name}  (default: {f.default!r})"
+                         for f in dataclasses.fields(VivaRewardStepConfig))
+    return (f"usage: {NAME} {{{','.join(PROGRAMS)}}} [{PREFIX}<setting>=VALUE ...] [lerobot's arguments ...]\n"
+            f"{__doc__}\nThe step's settings:\n{settings}\n\n"
+            f"`{NAME} actor --help` prints lerobot's own help for its arguments.")
+
+
 def main(argv: list[str] | None = None) -> None:
     argv = list(sys.argv[1:] if argv is None else argv)
     if not argv or argv[0] in ("-h", "--help"):
-        print(__doc__)
+        print(usage())
         return
     program, rest = argv[0], argv[1:]
     if program not in PROGRAMS:

@@ -1,4 +1,4 @@
-"""`viva-relabel`: a new LeRobot dataset whose `next.reward` is the ViVa reward (the source is never changed).
+r"""`viva-relabel`: a new LeRobot dataset whose `next.reward` is the ViVa reward (the source is never changed).
 
     viva-relabel --dataset.root=data/demos --output.root=data/demos_viva \
         --viva_reward.value_path=outputs/icvf/run/final --viva_reward.goal_image=goal.png \
