@@ -16,7 +16,8 @@ data-medium:
 		--root=outputs/data/pointmaze_medium_corrupt --overwrite=true
 
 test:
-	@V=$$(bash scripts/env.sh) && $$V/bin/python -m pytest -q
+	@V=$$(bash scripts/env.sh) && $$V/bin/python -m pytest -q && \
+	  PYTHONPATH=$$V/hil-overlay $$V/bin/python -m pytest -q tests/test_reward_step_gym_hil.py
 
 test-slow:
 	@V=$$(bash scripts/env.sh) && $$V/bin/python -m pytest -q -m slow

@@ -49,6 +49,10 @@ if [ ! -f "$venv/.complete" ]; then
   # lerobot's opencv-python-headless, its moviepy downgrade pillow); the `dreamer` extra, part of `dev`,
   # has what it imports (pyproject.toml).
   "$venv.tmp/bin/pip" install -q --no-deps "sheeprl==0.8.4" >&2
+  # gym-hil (LeRobot's HIL-SERL simulator) for tests/test_reward_step_gym_hil.py: it needs mujoco < 3.9, the
+  # results were made with 3.11, so both go to a folder of their own that only that test puts on its path
+  # (`make test`); their other requirements are in the environment already.
+  "$venv.tmp/bin/pip" install -q --no-deps --target "$venv.tmp/hil-overlay" "gym-hil==0.1.14" "mujoco==3.8.1" >&2
   "$venv.tmp/bin/pip" uninstall -q -y viva-lerobot >&2
   rm -rf "$venv"
   mv "$venv.tmp" "$venv"

@@ -25,7 +25,8 @@ from conftest import ROOT, TINY_STATE_VALUE
 
 def _gym_hil_skip_reason() -> str | None:
     if importlib.util.find_spec("gym_hil") is None:
-        return "gym-hil is not installed (the `hil` extra: pip install -e '.[hil]')"
+        return ("gym-hil is not installed (the `hil` extra: pip install -e '.[hil]'; `make test` runs this file "
+                "again with the project's gym-hil overlay on PYTHONPATH)")
     import mujoco
 
     major, minor = (int(x) for x in mujoco.__version__.split(".")[:2])
