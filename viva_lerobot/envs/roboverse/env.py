@@ -1,6 +1,6 @@
 """`Widow250Env`: RoboVerse's WidowX 250 tasks as a gymnasium environment.
 
-One class serves every registered id; a `Widow250Task` holds what differs between them (the
+One class serves every registered id; a `Widow250Task` (tasks.py) holds what differs between them (the
 scene, the object and where it may start, the container or drawers, the reward). The
 constants, the order of the simulation calls and the random draws follow RoboVerse's
 `Widow250Env`, `Widow250PickPlaceEnv`, `Widow250DrawerEnv` and `Widow250DoubleDrawerEnv`
@@ -24,12 +24,12 @@ reset, in order), `blocking_object_position`. The layout an episode used is `env
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass
 
 import gymnasium as gym
 import numpy as np
 
 from viva_lerobot.envs.roboverse import scene as S
+from viva_lerobot.envs.roboverse.tasks import REWARDS, SCENES, TASKS, Widow250Task  # noqa: F401  (re-exported)
 
 # Control (envs/widow250.py): the same for every task.
 XYZ_ACTION_SCALE = 0.2
@@ -50,60 +50,6 @@ BLOCKING_OBJECT = "gatorade"
 BLOCKING_IN_TRAY_RANGE = ((0.79, 0.0, -0.34), (0.81, 0.0, -0.34))
 BLOCKING_ON_DRAWER_RANGE = ((0.63, 0.2, -0.34), (0.65, 0.2, -0.34))
 MAX_LAYOUT_ATTEMPTS = 1000
-SCENES = ("pick_place", "drawer", "double_drawer")
-REWARDS = {"pick_place": "place_success_target", "grasping": "grasp_success_target"}
-
-
-@dataclass(frozen=True)
-class Widow250Task:
-    """What one environment id sets (RoboVerse's envs/registration.py, with its classes' defaults)."""
-
-    scene: str  # "pick_place" (a container), "drawer" (one drawer) or "double_drawer"
-    reward: str  # "pick_place" (the object in the container) or "grasping" (the object grasped)
-    horizon: int  # the TimeLimit of the registered id (the COG experiments' max path length)
-    description: str  # a sentence for datasets
-    object_name: str = "ball"
-    object_scale: float = 0.75
-    object_orientation: tuple = S.DEFAULT_OBJECT_QUAT
-    # pick_place only (drawer scenes place the object over the drawer, from its position)
-    object_position_low: tuple = (0.5, 0.18, -0.30)
-    object_position_high: tuple = (0.7, 0.27, -0.30)
-    container: S.ContainerConfig | None = None
-    fixed_container_position: bool = False
-    start_object_in_gripper: bool = False
-    use_neutral_action: bool = True
-    neutral_gripper_open: bool = True
-    # drawer scenes
-    drawer_position: tuple = (0.5, 0.2, -0.35)
-    drawer_orientation: tuple = S.QUAT_Z90
-    start_opened: bool = False
-    start_top_opened: bool = False  # double_drawer: the top drawer starts half open (blocking the bottom one)
-    blocking_object_in_tray: bool = True  # double_drawer: the gatorade bottle in the side tray, else on the drawer
-
-    def __post_init__(self):
-        if self.scene not in SCENES:
-            raise ValueError(f"scene must be one of {SCENES}, got {self.scene!r}")
-        if self.reward not in REWARDS:
-            raise ValueError(f"reward must be one of {sorted(REWARDS)}, got {self.reward!r}")
-        if self.scene == "pick_place" and self.container is None:
-            raise ValueError("a pick_place task needs a container")
-
-    @property
-    def success_key(self) -> str:
-        """The info flag that is the task's success (and its reward)."""
-        return REWARDS[self.reward]
-
-    def object_range(self) -> tuple[np.ndarray, np.ndarray]:
-        """Where the object may start: the task's box, or (drawers) 12 cm past the drawer, +-1.5 cm in x."""
-        if self.scene == "pick_place":
-            return np.asarray(self.object_position_low, float), np.asarray(self.object_position_high, float)
-        # Widow250DrawerEnv.get_obj_pos_high_low with a left-opening drawer, same arithmetic.
-        base = np.array(tuple(self.drawer_position[:2]) + (-0.2,))
-        high = base + np.array((0.12, 0, 0))
-        low = base - np.array((-0.12, 0, 0))
-        high[0] = high[0] + 0.015
-        low[0] = low[0] - 0.015
-        return low, high
 
 
 class Widow250Env(gym.Env):
@@ -113,8 +59,6 @@ class Widow250Env(gym.Env):
 
     def __init__(self, task: Widow250Task | str = "pick_tray", render_mode: str | None = None,
                  render_size: int = 256, image_size: int = IMAGE_SIZE, camera: S.Camera | None = None, **overrides):
-        from viva_lerobot.envs.roboverse.registration import TASKS
-
         if isinstance(task, str):
             if task not in TASKS:
                 raise ValueError(f"unknown task {task!r}; known: {sorted(TASKS)}")

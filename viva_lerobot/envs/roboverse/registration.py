@@ -1,42 +1,14 @@
-"""The registered ids: RoboVerse's settings of each (envs/registration.py) and the COG horizons.
+"""The registered ids: gymnasium ids (RoboVerse's) of the tasks in tasks.py, under the `viva/` namespace.
 
-Horizons are the `--max-path-length` of the COG experiments (40 for pick-and-place, 50 for the
-drawer opened from closed, 80 when an obstacle must go first); Widow250DrawerOpenGrasp-v0 and
-Widow250DoubleDrawerGraspNeutral-v0 (the drawer already open) are given 50.
+The tasks themselves, RoboVerse's settings of each and the COG horizons, are `tasks.TASKS` (re-exported here).
 """
 
 from __future__ import annotations
 
-from viva_lerobot.envs.roboverse import scene as S
-from viva_lerobot.envs.roboverse.env import Widow250Task
+from viva_lerobot.envs.roboverse.tasks import TASKS, Widow250Task  # (TASKS: also importable from here)
 
 NAMESPACE = "viva"
 ENTRY_POINT = "viva_lerobot.envs.roboverse.env:Widow250Env"
-
-_PICK_TRAY = {"scene": "pick_place", "reward": "pick_place", "object_name": "shed", "object_scale": 0.7,
-              "object_position_low": (0.49, 0.18, -0.30), "object_position_high": (0.75, 0.27, -0.30),
-              "container": S.TRAY, "fixed_container_position": True, "use_neutral_action": True,
-              "neutral_gripper_open": False}
-_DOUBLE = {"scene": "double_drawer", "reward": "grasping", "drawer_position": (0.47, 0.2, -0.35)}
-
-# task name -> task
-TASKS: dict[str, Widow250Task] = {
-    "pick_tray": Widow250Task(**_PICK_TRAY, horizon=40, description="put the object in the tray"),
-    "place_tray": Widow250Task(**_PICK_TRAY, horizon=40, start_object_in_gripper=True,
-                               description="put the object held in the gripper in the tray"),
-    "drawer_open_grasp": Widow250Task(scene="drawer", reward="grasping", horizon=50,
-                                      description="open the drawer and take the object out"),
-    "double_drawer_open_grasp": Widow250Task(**_DOUBLE, horizon=50,
-                                             description="open the bottom drawer and take the object out"),
-    "double_drawer_grasp": Widow250Task(**_DOUBLE, horizon=50, start_opened=True,
-                                        description="take the object out of the open bottom drawer"),
-    "double_drawer_close_open_grasp": Widow250Task(
-        **_DOUBLE, horizon=80, start_top_opened=True,
-        description="close the top drawer, open the bottom drawer and take the object out"),
-    "double_drawer_pick_place_open_grasp": Widow250Task(
-        **_DOUBLE, horizon=80, blocking_object_in_tray=False,
-        description="move the obstacle away, open the bottom drawer and take the object out"),
-}
 
 # gymnasium id (without the namespace) -> task name; the ids are RoboVerse's.
 ENV_IDS = {
