@@ -1,4 +1,8 @@
-"""Online RL guided by a frozen value: the SAC-RLPD agent, its networks and its data."""
+"""Online RL guided by a frozen value: the SAC-RLPD agent, its networks and its data.
+
+rl/export.py (the agent in the hub's folder format) is imported here, so `SACRLPD.from_pretrained` always
+has its loader (rl/agent.py) without rl/agent.py importing the floor above it.
+"""
 
 from viva_lerobot.rl.agent import (
     SACRLPD,
@@ -8,6 +12,7 @@ from viva_lerobot.rl.agent import (
     critic_target,
     temperature_loss,
 )
+from viva_lerobot.rl.export import SACRLPDPolicy
 from viva_lerobot.rl.networks import CriticEnsemble, EnsembleMLP, TanhGaussianActor
 from viva_lerobot.rl.replay import BATCH_KEYS, OfflineData, ReplayBuffer, sample_symmetric
 
@@ -19,6 +24,7 @@ __all__ = [
     "OfflineData",
     "ReplayBuffer",
     "SACRLPDConfig",
+    "SACRLPDPolicy",
     "TanhGaussianActor",
     "actor_loss",
     "critic_loss",

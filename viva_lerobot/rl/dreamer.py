@@ -30,13 +30,13 @@ import json
 import logging
 import shutil
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
 
 from viva_lerobot.errors import VivaError
+from viva_lerobot.rl.config import DreamerConfig  # noqa: F401  (re-exported: its home was here)
 
 log = logging.getLogger(__name__)
 
@@ -67,18 +67,6 @@ SIZES = {
     "small": _sizes(units=128, cnn=16, stoch=16, batch=16, seq=32, pretrain=20) + ["algo.mlp_layers=2"],
     "tiny": _sizes(units=32, cnn=4, stoch=8, batch=4, seq=8, pretrain=2) + ["algo.mlp_layers=1", "algo.horizon=5"],
 }
-
-
-@dataclass
-class DreamerConfig:
-    """What `--method=dreamerv2` passes to sheeprl beside the run's own settings."""
-
-    size: str = "paper"  # paper | small | tiny (SIZES)
-    # Any other sheeprl (hydra) settings of its dreamer_v2 experiment, after the size's, e.g.
-    # ["algo.replay_ratio=0.5", "algo.per_rank_batch_size=32"].
-    overrides: list[str] = field(default_factory=list)
-    precision: str = "auto"  # auto (bf16 only where the hardware has it) | no (float32) | bf16
-    keep_buffer: bool = False  # keep sheeprl's memory-mapped replay buffer in the run folder at the end
 
 
 # What sheeprl imports (module: its distribution), the `dreamer` extra of pyproject.toml: sheeprl itself is
@@ -132,7 +120,7 @@ class AgentObs(gym.ObservationWrapper):
 def load_run_config(config_path: str):
     import draccus
 
-    from viva_lerobot.rl.runner import RLConfig
+    from viva_lerobot.rl.config import RLConfig
 
     return draccus.parse(RLConfig, config_path=config_path, args=[])
 
@@ -220,7 +208,7 @@ def run_dreamer(cfg) -> dict:
     import torch
 
     from viva_lerobot.precision import resolve as resolve_precision
-    from viva_lerobot.rl.runner import write_run_metrics
+    from viva_lerobot.rl.metrics import write_run_metrics
 
     cfg.env.check()
     if cfg.eval_every < 1 or cfg.steps < 1 or cfg.eval_episodes < 1:

@@ -97,7 +97,7 @@ class SACRLPDPolicy(
         """The RLConfig of the run that trained this agent (settings it does not know are left out)."""
         import draccus
 
-        from viva_lerobot.rl.runner import RLConfig
+        from viva_lerobot.rl.config import RLConfig
 
         run = dict(self.config.get("run") or {})
         if not run:
@@ -184,6 +184,9 @@ class SACRLPDPolicy(
             ) from e
 
 
+SACRLPD.hub_model = SACRLPDPolicy  # what SACRLPD.from_pretrained loads through (rl/agent.py)
+
+
 def agent_config_from_dict(d: dict) -> SACRLPDConfig:
     known = {f.name for f in fields(SACRLPDConfig)}
     config = {k: v for k, v in d.items() if k in known}
@@ -264,7 +267,7 @@ class Observer:
     """What the agent reads of an env observation, as in the run (`Setup.policy_obs`), without its prior data."""
 
     def __init__(self, cfg, device: str = "cpu"):
-        from viva_lerobot.rl.runner import FrozenValue
+        from viva_lerobot.rl.frozen_value import FrozenValue
 
         self.cfg = cfg
         self.value = None
@@ -274,7 +277,7 @@ class Observer:
             self.value = FrozenValue(Path(cfg.value_dir), device)
 
     def __call__(self, obs: dict) -> np.ndarray:
-        from viva_lerobot.rl.runner import Setup
+        from viva_lerobot.rl.run_setup import Setup
 
         return Setup.policy_obs(self, obs)
 
@@ -284,7 +287,7 @@ def evaluate_policy(policy: SACRLPDPolicy, episodes: int | None = None, seed: in
     """The run's final evaluation of a saved agent: `episodes` (default the run's eval_episodes) deterministic
     episodes seeded from `seed` (default 10_000 + the run's steps, as the run's own final evaluation)."""
     from viva_lerobot.rl.envs import MazeEnvConfig
-    from viva_lerobot.rl.runner import evaluate, multistart_eval
+    from viva_lerobot.rl.evaluation import evaluate, multistart_eval
 
     cfg = policy.run_config()
     cfg.env.check()

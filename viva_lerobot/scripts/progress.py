@@ -174,7 +174,7 @@ def read_provenance(path: Path) -> dict:
 def progress(cfg: ProgressConfig) -> dict:
     from viva_lerobot import __version__
     from viva_lerobot.data.index import EpisodeIndex
-    from viva_lerobot.rl.runner import FrozenValue
+    from viva_lerobot.rl.frozen_value import FrozenValue
 
     if cfg.value.path is None:
         raise VivaError("--value.path is required (a folder written by viva-train, e.g. <output_dir>/final)")

@@ -3,7 +3,8 @@
     viva-rl --config_path=recipes/rl_pointmaze_corrupt.yaml --method=viva --seed=0 --output_dir=DIR
 """
 
-from viva_lerobot.rl.runner import RLConfig, run
+from viva_lerobot.rl.config import RLConfig
+from viva_lerobot.rl.runner import run
 from viva_lerobot.scripts import cli
 
 

@@ -1,0 +1,80 @@
+"""The settings of a `viva-rl` run: `RLConfig` (the command line) and `DreamerConfig` (its `--dreamer.*`).
+
+The floor below every module that reads a run's settings (runner.py, the loop; run_setup.py; evaluation.py;
+metrics.py; export.py; dreamer.py, the DreamerV2 adapter), so none of them imports another to get them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from viva_lerobot.rl.agent import SACRLPDConfig
+from viva_lerobot.rl.envs import EnvConfig, MazeEnvConfig
+from viva_lerobot.rl.jsrl import JSRLConfig
+from viva_lerobot.rl.prior import GoalConfig
+
+METHODS = ("viva", "rlpd", "sac", "jsrl", "vptr", "dreamerv2")
+PRIOR_METHODS = ("viva", "rlpd", "jsrl", "vptr")
+
+
+@dataclass
+class DreamerConfig:
+    """What `--method=dreamerv2` passes to sheeprl beside the run's own settings."""
+
+    size: str = "paper"  # paper | small | tiny (dreamer.SIZES)
+    # Any other sheeprl (hydra) settings of its dreamer_v2 experiment, after the size's, e.g.
+    # ["algo.replay_ratio=0.5", "algo.per_rank_batch_size=32"].
+    overrides: list[str] = field(default_factory=list)
+    precision: str = "auto"  # auto (bf16 only where the hardware has it) | no (float32) | bf16
+    keep_buffer: bool = False  # keep sheeprl's memory-mapped replay buffer in the run folder at the end
+
+
+@dataclass
+class RLConfig:
+    method: str = "viva"
+    env: EnvConfig = field(default_factory=MazeEnvConfig)
+    agent: SACRLPDConfig = field(default_factory=SACRLPDConfig)
+    dataset_root: Path | None = None  # prior data (a LeRobot dataset); unused by `sac`
+    value_dir: Path | None = None  # a frozen value saved by viva-train (`<output_dir>/final`); viva and vptr
+    goal: GoalConfig = field(default_factory=GoalConfig)  # the goal observation of V(s, g)
+    beta: float = 0.01  # weight of the value term
+    # "value": r + beta V(x, g), x = s or s' (--value_of); "potential": r + beta (gamma V(s', g) - V(s, g))
+    reward_form: str = "value"
+    value_of: str = "state"  # state | next_state: which V the value form adds (the method's code: next_state)
+    reward_scale: float = 1.0  # the shaped reward is reward_scale * (r + bonus) + reward_shift
+    reward_shift: float = -1.0  # added to every reward of the batch at update time (rlpd.md, antmaze)
+    # The potential form: a terminal state's potential is 0 (gamma * mask * V(s')), as potential-based shaping
+    # needs (rl/reward.py); false gives the form as it was before (V(s') kept at terminals).
+    terminal_potential: bool = True
+    steps: int = 20000  # env steps
+    start_training: int = 1000  # env steps of random actions before the first update
+    # The evaluation schedule. The tables read two points, halfway (the last curve point at or before
+    # steps // 2: `halfway_step`) and final, always
+    # evaluated with `eval_episodes`; the curves also get a point every `eval_every` steps from `eval_from` on,
+    # with `curve_episodes` episodes (0: eval_episodes). Evaluation episodes are seeded 10_000 + step, so a
+    # point's first k episodes are the same whatever k is, and nothing here changes the training transitions.
+    eval_every: int = 2000
+    eval_episodes: int = 10
+    curve_episodes: int = 0
+    eval_from: int = 0  # no curve point before this env step (e.g. start_training: the untrained policy)
+    # Mazes: the final agent is also evaluated from this many start cells spread over the maze (at least
+    # 6 moves from the goal), 2 episodes each, beside the paper's single start (0: off).
+    final_eval_starts: int = 0
+    checkpoint_every: int = 5000
+    replay_capacity: int = 1_000_000
+    jsrl: JSRLConfig = field(default_factory=JSRLConfig)
+    dreamer: DreamerConfig = field(default_factory=DreamerConfig)  # --method=dreamerv2 only
+    seed: int = 0
+    output_dir: Path = Path("outputs/rl")
+    resume: bool = False
+    device: str = "cpu"
+    torch_threads: int = 0  # 0: leave torch's default
+    progress: bool = True
+    # benchmarks/rl_run_cost.py only: the costs before they were cut (RoboVerse and the toy env render at every
+    # step, the kitchen renderer draws every geom, the goal is encoded again with every state); the training
+    # transitions are the same either way.
+    legacy_costs: bool = False
+    keep_replay: bool = False  # also write the final replay buffer (replay.npz) beside agent_final/
+    # Also write every finished training episode as a LeRobot dataset, <output_dir>/online_dataset (rl/export.py).
+    record_dataset: bool = False

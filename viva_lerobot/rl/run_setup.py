@@ -1,0 +1,157 @@
+"""Setting up a `viva-rl` run (`Setup`): its envs, prior data, frozen value, goal, and what the agent reads."""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+import numpy as np
+
+from viva_lerobot.errors import VivaError
+from viva_lerobot.rl.config import METHODS, PRIOR_METHODS, RLConfig
+from viva_lerobot.rl.envs import MazeEnvConfig
+from viva_lerobot.rl.frozen_value import FrozenValue, per_frame
+from viva_lerobot.rl.reward import check_reward_form
+
+log = logging.getLogger(__name__)
+
+
+def _had_render_switch(env) -> bool:
+    """Whether `env` honoured render_images before the run-cost changes (legacy_costs reproduces them): the
+    Franka Kitchen env did; RoboVerse and the toy task rendered at every step."""
+    return type(env).__module__.startswith("viva_lerobot.envs.kitchen")  # (no import: mujoco may be absent)
+
+
+class Setup:
+    """What a run needs besides the agent: env, prior data, value, goal, observation mapping."""
+
+    def __init__(self, cfg: RLConfig):
+        if cfg.method not in METHODS:
+            raise VivaError(f"--method must be one of {', '.join(METHODS)}, got {cfg.method!r}")
+        check_reward_form(cfg.reward_form, cfg.value_of)
+        cfg.env.check()
+        self.cfg = cfg
+        self.env, self.eval_env = cfg.env.make(), cfg.env.make()
+        self.act_dim = int(np.prod(self.env.action_space.shape))
+        self.index = None
+        self.value: FrozenValue | None = None
+        if cfg.method in ("viva", "vptr"):
+            if cfg.value_dir is None:
+                raise VivaError(f"--method={cfg.method} needs a frozen value: --value_dir=<viva-train output>/final")
+            self.value = FrozenValue(Path(cfg.value_dir), cfg.device)
+            if cfg.method == "vptr" and self.value.kind != "image":
+                raise VivaError(f"--method=vptr reads a frozen image encoder, but {cfg.value_dir} reads {self.value.key}")
+        # Rendering is the costliest part of an image task's step: an env renders only where someone reads
+        # the images (the agent, V-PTR's encoder, or an image value in the training env).
+        images_train = cfg.env.policy_obs == "image" or (self.value is not None and self.value.kind == "image")
+        images_eval = cfg.env.policy_obs == "image" or cfg.method == "vptr"
+        for e, wanted in ((self.env, images_train), (self.eval_env, images_eval)):
+            if hasattr(e.unwrapped, "render_images"):
+                e.unwrapped.render_images = wanted or (cfg.legacy_costs and not _had_render_switch(e.unwrapped))
+            if cfg.legacy_costs and getattr(getattr(e.unwrapped, "renderer", None), "cull", None) is not None:
+                e.unwrapped.renderer.cull = False  # the kitchen renderer drew every geom before
+        if self.value is not None:
+            self.value.legacy_goal = cfg.legacy_costs
+        space = self.env.observation_space
+        for kind in set(cfg.env.policy_keys()) | ({self.value.kind} if self.value else set()):
+            if kind not in space.spaces:
+                raise VivaError(f"the {cfg.env.type} task gives {sorted(space.spaces)} observations; "
+                                f"{kind!r} is needed (--env.policy_obs or the value's {self.value.key if self.value else ''})")
+        if self.value is not None:
+            env_shape = tuple(space.spaces[self.value.kind].shape)
+            if env_shape != self.value.shape:
+                raise VivaError(f"{cfg.value_dir}: the value reads {self.value.key} of shape {self.value.shape}, "
+                                f"the env gives {env_shape}")
+        self.offline = None
+        if cfg.method in PRIOR_METHODS:
+            self._load_prior()
+        self.goal, self.goal_source = None, None
+        if cfg.method == "viva":
+            self._set_goal()
+            if self.offline is not None:  # V(s, g) and V(s', g) of every prior transition, once, per frame
+                from viva_lerobot.rl.prior import transition_rows
+
+                fv = per_frame(lambda x: self.value.values(x, self.goal), self.index, self.value.key)
+                rows = transition_rows(self.index)
+                self.offline.set_values(fv[rows], fv[rows + 1])
+
+    def _load_prior(self) -> None:
+        from viva_lerobot.rl.prior import load_prior, open_prior, transition_rows
+        from viva_lerobot.rl.replay import OfflineData
+
+        cfg = self.cfg
+        if cfg.dataset_root is None:
+            raise VivaError(f"--method={cfg.method} needs prior data: --dataset_root=<LeRobot dataset>")
+        self.index = open_prior(cfg.dataset_root, cfg.env)
+        if cfg.method == "vptr":  # the agent reads e(o): features of every frame, once
+            from viva_lerobot import features as F
+
+            if self.value.key not in self.index.keys:
+                raise VivaError(f"{cfg.dataset_root}: V-PTR's encoder reads {self.value.key}; the dataset has "
+                                f"{sorted(self.index.keys)}")
+            feats = per_frame(self.value.features, self.index, self.value.key)
+            # With a state policy V-PTR reads what every other method reads (the env's state keys) plus e(o);
+            # with an image policy, e(o) alone.
+            with_state = cfg.env.policy_obs == "state"
+            base_keys = None if with_state else ([F.OBS_STATE] if F.OBS_STATE in self.index.keys else [self.value.key])
+            base, _ = load_prior(cfg.dataset_root, cfg.env, base_keys, cfg.agent.action_clip, cfg.seed, index=self.index)
+            rows = transition_rows(self.index)
+            obs_now, obs_next = feats[rows], feats[rows + 1]
+            if with_state:
+                obs_now = np.concatenate([base.observations, obs_now], axis=1)
+                obs_next = np.concatenate([base.next_observations, obs_next], axis=1)
+            self.offline = OfflineData(obs_now, base.actions, base.rewards, obs_next, 1 - base.masks,
+                                       action_clip=None, seed=cfg.seed)
+        else:
+            self.offline, _ = load_prior(cfg.dataset_root, cfg.env, None, cfg.agent.action_clip, cfg.seed,
+                                         index=self.index)
+        obs, _ = self.eval_env.reset(seed=0)
+        env_shape = tuple(np.asarray(self.policy_obs(obs)).shape)
+        if cfg.method != "vptr" and not self.offline.is_image and self.offline.observations.shape[1:] != env_shape:
+            raise VivaError(f"{cfg.dataset_root}: prior observations {cfg.env.policy_keys()} have shape "
+                            f"{self.offline.observations.shape[1:]} but the {cfg.env.type} env gives {env_shape}")
+
+    def _set_goal(self) -> None:
+        from viva_lerobot.rl.prior import goal_observation, goal_state
+
+        cfg, value = self.cfg, self.value
+        given = any(x is not None for x in (cfg.goal.dataset, cfg.goal.file, cfg.goal.state))
+        if isinstance(cfg.env, MazeEnvConfig) and not given:
+            from viva_lerobot import features as F
+
+            states = self.index.get(F.OBS_STATE, np.arange(self.index.num_frames)) if self.index else None
+            if states is None:
+                raise VivaError("the maze goal is a dataset state with the goal's xy: --dataset_root is needed")
+            self.goal = goal_state(states, cfg.env.goal_xy())
+            self.goal_source = f"the maze's goal cell {list(cfg.env.cells()[1])}: the prior state nearest it, with its xy"
+        else:
+            trained = [Path(cfg.dataset_root)] if cfg.dataset_root else []
+            self.goal = goal_observation(cfg.goal, value.key, value.shape, trained_on=trained + value.training_roots())
+            self.goal_source = cfg.goal.describe()
+        log.info("goal of V(s, g): %s", self.goal_source)
+
+    # --- observations ---
+    def policy_obs(self, obs: dict) -> np.ndarray:
+        """What the agent reads of an env observation."""
+        keys = self.cfg.env.policy_keys()
+        if self.cfg.method == "vptr":
+            e = self.value.features(np.asarray(obs[self.value.kind])[None])[0]
+            if self.cfg.env.policy_obs != "state":
+                return e
+            return np.concatenate([*(np.asarray(obs[k], np.float32).reshape(-1) for k in keys), e])
+        if len(keys) == 1:
+            x = obs[keys[0]]
+            return x if self.cfg.env.policy_obs == "image" else np.asarray(x, np.float32)
+        return np.concatenate([np.asarray(obs[k], np.float32).reshape(-1) for k in keys])
+
+    def value_of(self, obs: dict) -> float | None:
+        if self.cfg.method != "viva":
+            return None
+        return float(self.value.values(np.asarray(obs[self.value.kind])[None], self.goal)[0])
+
+    def policy_shape(self) -> tuple[int, ...]:
+        obs, _ = self.eval_env.reset(seed=0)
+        return tuple(np.asarray(self.policy_obs(obs)).shape)
+
+    def score(self, ev: dict) -> float:
+        return ev[self.cfg.env.metric]
