@@ -14,6 +14,8 @@ break it by moving what both sides need one floor down, into a module that both 
 from __future__ import annotations
 
 import ast
+import os
+import subprocess
 import sys
 from pathlib import Path
 
@@ -127,7 +129,7 @@ def test_the_package_has_no_import_circle():
 
 
 def test_the_graph_reader_sees_lazy_relative_and_package_imports(tmp_path, monkeypatch):
-    """The reader itself: a circle made of a lazy import, a relative one and a `from pkg import sub` is found."""
+    """The reader itself: a circle of a lazy import, a relative one and a `from pkg import sub` is found."""
     pkg = tmp_path / PACKAGE
     (pkg / "sub").mkdir(parents=True)
     (pkg / "__init__.py").write_text("")
@@ -142,23 +144,57 @@ def test_the_graph_reader_sees_lazy_relative_and_package_imports(tmp_path, monke
     assert circles(graph) == [[f"{PACKAGE}.a", f"{PACKAGE}.sub.b", f"{PACKAGE}.sub.c"]]
 
 
-@pytest.mark.parametrize("old, new, names", [
-    ("viva_lerobot.rl.runner", "viva_lerobot.rl.config", ["RLConfig", "DreamerConfig", "METHODS", "PRIOR_METHODS"]),
-    ("viva_lerobot.rl.dreamer", "viva_lerobot.rl.config", ["DreamerConfig"]),
-    ("viva_lerobot.rl.runner", "viva_lerobot.rl.metrics", ["write_run_metrics", "halfway", "steps_to",
-                                                           "halfway_success"]),
-    ("viva_lerobot.rl.runner", "viva_lerobot.rl.evaluation", ["run_episode", "evaluate", "eval_diagnostics",
-                                                              "halfway_step", "eval_episodes_at",
-                                                              "check_schedule", "multistart_eval"]),
-    ("viva_lerobot.rl.runner", "viva_lerobot.rl.frozen_value", ["FrozenValue", "per_frame", "state_values",
-                                                                "make_reward_fn"]),
-    ("viva_lerobot.rl.runner", "viva_lerobot.rl.run_setup", ["Setup"]),
-    ("viva_lerobot.envs.roboverse.env", "viva_lerobot.envs.roboverse.tasks", ["Widow250Task", "TASKS"]),
-    ("viva_lerobot.envs.roboverse.registration", "viva_lerobot.envs.roboverse.tasks", ["TASKS", "Widow250Task"]),
-])
+MOVED = {  # old module -> {new module: names that moved there (issue 27, item 6)}
+    "viva_lerobot.rl.runner": {
+        "viva_lerobot.rl.config": ["RLConfig", "DreamerConfig", "METHODS", "PRIOR_METHODS"],
+        "viva_lerobot.rl.metrics": ["write_run_metrics", "halfway", "steps_to", "halfway_success"],
+        "viva_lerobot.rl.evaluation": ["run_episode", "evaluate", "eval_diagnostics", "halfway_step",
+                                       "eval_episodes_at", "check_schedule", "multistart_eval"],
+        "viva_lerobot.rl.frozen_value": ["FrozenValue", "per_frame", "state_values", "make_reward_fn"],
+        "viva_lerobot.rl.run_setup": ["Setup"],
+    },
+    "viva_lerobot.rl.dreamer": {"viva_lerobot.rl.config": ["DreamerConfig"]},
+    "viva_lerobot.icvf.trainer": {
+        "viva_lerobot.icvf.data": ["FrameIndex", "ArrayIndex", "open_index", "dataset_roots",
+                                   "resolve_obs_key", "state_stats"],
+        "viva_lerobot.icvf.augment": ["random_crop"],
+        "viva_lerobot.icvf.batches": ["BatchStream", "batch_to_device", "make_loader"],
+        "viva_lerobot.icvf.checkpoint": ["CHECKPOINTS_DIR", "LAST_LINK", "FINAL_DIR", "CONFIG_FILE",
+                                         "CHECKSUMS_FILE", "WEIGHT_BOUND", "LOSS_BLOWUP", "max_abs_weight",
+                                         "checkpoint_health", "save_checkpoint", "last_checkpoint",
+                                         "checkpoints", "verify_checkpoint", "load_checkpoint",
+                                         "load_latest_good_checkpoint", "save_final"],
+        "viva_lerobot.icvf.evaluation": ["episode_value_spearman", "maze_spearman"],
+    },
+    "viva_lerobot.envs.roboverse.env": {
+        "viva_lerobot.envs.roboverse.tasks": ["Widow250Task", "TASKS", "SCENES", "REWARDS"]},
+    "viva_lerobot.envs.roboverse.registration": {
+        "viva_lerobot.envs.roboverse.tasks": ["TASKS", "Widow250Task"]},
+}
+
+
+@pytest.mark.parametrize("old, new, names", [(old, new, names) for old, homes in MOVED.items()
+                                             for new, names in homes.items()])
 def test_moved_names_are_still_importable_from_their_old_module(old, new, names):
     import importlib
 
     was, now = importlib.import_module(old), importlib.import_module(new)
     for name in names:
         assert getattr(was, name) is getattr(now, name), f"{old}.{name}"
+
+
+@pytest.mark.parametrize("old, new", [("viva_lerobot.video_value", "viva_lerobot.value_curve"),
+                                      ("viva_lerobot.value_video", "viva_lerobot.curve_video")])
+def test_renamed_modules_still_import_under_their_old_name_with_a_warning(old, new):
+    """The old module names (renamed after what they do) work for one release: a DeprecationWarning
+    naming the new module, and every name the new module's own object."""
+    import importlib
+
+    code = ("import warnings; warnings.simplefilter('error', DeprecationWarning)\n"
+            f"try:\n    import {old}\nexcept DeprecationWarning as w:\n    print(w)\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=120,
+                       env={**os.environ, "PYTHONPATH": str(ROOT)}, check=False)
+    assert r.returncode == 0 and f"{old} is now {new}" in r.stdout, r.stderr[-2000:]
+    was, now = importlib.import_module(old), importlib.import_module(new)
+    names = [n for n in vars(now) if not n.startswith("__")]
+    assert names and all(getattr(was, n) is getattr(now, n) for n in names)

@@ -201,7 +201,7 @@ def test_the_core_imports_without_any_simulator():
             "import importlib, tomllib\n"
             f"for target in {sorted(PYPROJECT['project']['scripts'].values())!r}:\n"
             "    importlib.import_module(target.split(':')[0])\n"
-            "import viva_lerobot.converters, viva_lerobot.rewards.modeling_viva_icvf, viva_lerobot.video_value\n"
+            "import viva_lerobot.converters, viva_lerobot.rewards.modeling_viva_icvf, viva_lerobot.value_curve\n"
             "import viva_lerobot.envs, viva_lerobot.rl.envs, viva_lerobot.icvf.trainer\n"
             "print('ok')\n")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=120,

@@ -1,4 +1,4 @@
-"""Value curves of video files (`viva_lerobot.video_value`, `viva-eval-value --video`) on real video.
+"""Value curves of video files (`viva_lerobot.value_curve`, `viva-eval-value --video`) on real video.
 
 A tiny image ICVF is pre-trained for a few steps on a tiny dataset converted from the shared
 robot demos (`../shared/data/videos`), then `viva-eval-value --video` writes its curve; the
@@ -96,10 +96,10 @@ def test_eval_value_video_writes_the_value_video(tiny_value, tmp_path):
     reports, the same images as rendered (up to H.264's loss), and the card gets the evaluation."""
     import av
 
+    from viva_lerobot.curve_video import render_frames
     from viva_lerobot.icvf.model import ICVFValue
     from viva_lerobot.scripts.eval_value import main
-    from viva_lerobot.value_video import render_frames
-    from viva_lerobot.video_value import video_value_curve
+    from viva_lerobot.value_curve import video_value_curve
 
     out = tmp_path / "eval"
     main([f"--model_dir={tiny_value}", f"--video={demo('push_bottle')}", f"--output_dir={out}", "--video_fps=10"])
@@ -122,10 +122,10 @@ def test_eval_value_video_writes_the_value_video(tiny_value, tmp_path):
 
 
 def test_curve_frames_match_the_converted_dataset(tiny_video_dataset, tmp_path):
-    """video_value decodes a file as the converter did: its observations vs the stored (AV1) frames."""
+    """value_curve decodes a file as the converter did: its observations vs the stored (AV1) frames."""
     from viva_lerobot.data.index import EpisodeIndex
     from viva_lerobot.data.writer import read_viva_meta
-    from viva_lerobot.video_value import VideoPreprocessing, video_frames
+    from viva_lerobot.value_curve import VideoPreprocessing, video_frames
 
     prep = VideoPreprocessing.from_dataset_meta(read_viva_meta(tiny_video_dataset))
     assert prep == VideoPreprocessing(fps=5, resize_short=256, crop=224, size=SIZE)
@@ -153,7 +153,7 @@ def tiny_image_value(size: int = SIZE):
 def test_options_goal_index_and_errors(tmp_path):
     from viva_lerobot.icvf.config import MonolithicConfig
     from viva_lerobot.icvf.model import ICVFValue
-    from viva_lerobot.video_value import video_value_curve
+    from viva_lerobot.value_curve import video_value_curve
 
     model = tiny_image_value(32)
     curve = video_value_curve(model, demo("close_drawer"), fps=10)  # size from the model: 32

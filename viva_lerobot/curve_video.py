@@ -1,5 +1,7 @@
 """An mp4 of frames with the value curve drawn beside them (`viva-eval-value --video`).
 
+`write_value_video` draws it; the curve itself is value_curve.py's (`video_value_curve`).
+
 Each output frame shows the frame the value read at step t (left) and the curve V(s_t, g) over
 the whole clip with a marker at t (right). Drawn with matplotlib (the figure is drawn once, then
 only the image, the marker and the label are redrawn: blitting), encoded with PyAV (H.264 when the PyAV build

@@ -7,7 +7,7 @@ dataset sees the same images here. The frame size comes from the model (its `obs
 rate, the short side and the crop default to the converters' defaults (5 fps, 256, 224) and
 can be set to what the training dataset used (its `meta/viva.json`, `extra.video`).
 
-    from viva_lerobot.video_value import video_value_curve
+    from viva_lerobot.value_curve import video_value_curve
     curve = video_value_curve(model, "demo.mp4")         # goal: the last frame
     curve["spearman_time"]                               # rank correlation of V(s_t, g) with t
 

@@ -111,9 +111,9 @@ def evaluate(cfg: EvalValueConfig) -> dict:
     value_fn = value_fn_of(model)
     metrics: dict = {"model_dir": str(cfg.model_dir)}
     if cfg.video is not None:
+        from viva_lerobot.curve_video import write_value_video
         from viva_lerobot.provenance import file_sha256
-        from viva_lerobot.value_video import write_value_video
-        from viva_lerobot.video_value import video_value_curve
+        from viva_lerobot.value_curve import video_value_curve
 
         curve = video_value_curve(model, Path(cfg.video), fps=cfg.video_fps, resize_short=cfg.video_resize_short,
                                   crop=cfg.video_crop, goal_index=cfg.video_goal_index, return_frames=True)
