@@ -62,16 +62,12 @@ def make_step():
     from accelerate import Accelerator
 
     from viva_lerobot.features import OBS_STATE
+    from viva_lerobot.icvf.batches import BatchStream, batch_to_device
     from viva_lerobot.icvf.config import TrainConfig
+    from viva_lerobot.icvf.data import ArrayIndex
     from viva_lerobot.icvf.model import ICVFValue
     from viva_lerobot.icvf.sampler import ICVFSampler
-    from viva_lerobot.icvf.trainer import (
-        ArrayIndex,
-        BatchStream,
-        batch_to_device,
-        make_optimizer,
-        update_step,
-    )
+    from viva_lerobot.icvf.trainer import make_optimizer, update_step
 
     cfg = draccus.parse(TrainConfig, config_path=ROOT / "recipes" / "icvf_antmaze.yaml",
                         args=["--output_dir=unused", "--mixed_precision=no", "--tracker=none"])

@@ -54,9 +54,10 @@ def main() -> None:
     import torch
 
     from viva_lerobot.precision import cpu_info
+    from viva_lerobot.rl.config import RLConfig
     from viva_lerobot.rl.dreamer import SIZES
     from viva_lerobot.rl.envs import FrankaKitchenEnvConfig, RoboverseEnvConfig
-    from viva_lerobot.rl.runner import RLConfig, run
+    from viva_lerobot.rl.runner import run
 
     torch.set_num_threads(a.threads)
     env = (RoboverseEnvConfig(policy_obs="image") if a.env == "roboverse"

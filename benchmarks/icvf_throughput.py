@@ -42,17 +42,12 @@ import torch
 
 from viva_lerobot import perf
 from viva_lerobot.features import OBS_IMAGE, OBS_STATE
+from viva_lerobot.icvf.batches import BatchStream, batch_to_device, make_loader
 from viva_lerobot.icvf.config import ImpalaEncoderConfig, MonolithicConfig, OptimizerConfig, TrainConfig
+from viva_lerobot.icvf.data import ArrayIndex
 from viva_lerobot.icvf.model import ICVFValue
 from viva_lerobot.icvf.sampler import ICVFSampler
-from viva_lerobot.icvf.trainer import (
-    ArrayIndex,
-    BatchStream,
-    batch_to_device,
-    make_loader,
-    make_optimizer,
-    update_step,
-)
+from viva_lerobot.icvf.trainer import make_optimizer, update_step
 
 RECIPES = Path(__file__).resolve().parents[1] / "recipes"
 

@@ -223,7 +223,7 @@ def timed_run(cfg, sections: Sections) -> tuple[dict, float, float]:
 
 def eval_episodes_of(cfg, method: str, legacy: dict | None) -> int:
     """Evaluation episodes a whole run of `cfg` plays (JSRL's curriculum doubles them)."""
-    from viva_lerobot.rl.runner import eval_episodes_at
+    from viva_lerobot.rl.evaluation import eval_episodes_at
 
     if legacy is not None:  # the old rule: every eval_every steps and at the end, eval_episodes each
         points = sum(1 for s in range(1, cfg.steps + 1) if s % legacy["eval_every"] == 0 or s == cfg.steps)
@@ -236,7 +236,7 @@ def eval_episodes_of(cfg, method: str, legacy: dict | None) -> int:
 def measure(recipe: str, method: str, mode: str, paths: dict, args, out_root: Path) -> dict:
     import draccus
 
-    from viva_lerobot.rl.runner import RLConfig
+    from viva_lerobot.rl.config import RLConfig
 
     recipe_path = ROOT / "recipes" / RECIPES[recipe]
     full = draccus.parse(RLConfig, config_path=str(recipe_path), args=[])

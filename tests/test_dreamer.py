@@ -13,9 +13,9 @@ import numpy as np
 import pytest
 
 from viva_lerobot.errors import VivaError
+from viva_lerobot.rl.config import RLConfig
 from viva_lerobot.rl.dreamer import SIZES, make_sheeprl_env, sheeprl_overrides
 from viva_lerobot.rl.envs import FrankaKitchenEnvConfig, RoboverseEnvConfig
-from viva_lerobot.rl.runner import RLConfig
 
 NO_SHEEPRL = "sheeprl is not installed here (scripts/env.sh installs it: pip install --no-deps sheeprl==0.8.4)"
 

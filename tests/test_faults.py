@@ -1554,7 +1554,7 @@ def test_number_lists_parse_in_the_form_the_help_shows_and_in_the_bracket_form(c
     """--help shows `--agent.hidden_dims int [int, ...]`, but only '[32,32]' parsed (`32 32` was an
     unrecognized argument, `32,32` "Couldn't parse ','"): every form parses now, and a flag that is
     not a list of numbers is left alone."""
-    from viva_lerobot.rl.runner import RLConfig
+    from viva_lerobot.rl.config import RLConfig
     from viva_lerobot.scripts import cli
 
     with pytest.raises(SystemExit):

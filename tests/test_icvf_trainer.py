@@ -16,6 +16,8 @@ from scipy.stats import spearmanr
 
 from viva_lerobot.errors import VivaError
 from viva_lerobot.features import OBS_IMAGE, OBS_STATE
+from viva_lerobot.icvf.augment import random_crop
+from viva_lerobot.icvf.batches import BatchStream, make_loader
 from viva_lerobot.icvf.config import (
     ICVFConfig,
     MLPEncoderConfig,
@@ -23,16 +25,10 @@ from viva_lerobot.icvf.config import (
     OptimizerConfig,
     TrainConfig,
 )
+from viva_lerobot.icvf.data import ArrayIndex
 from viva_lerobot.icvf.model import ICVFValue
 from viva_lerobot.icvf.sampler import ICVFSampler
-from viva_lerobot.icvf.trainer import (
-    ArrayIndex,
-    BatchStream,
-    NonFiniteLossError,
-    make_loader,
-    random_crop,
-    train,
-)
+from viva_lerobot.icvf.trainer import NonFiniteLossError, train
 from viva_lerobot.scripts.train import main
 
 CHAIN_LEN = 16

@@ -14,9 +14,11 @@ from viva_lerobot import features as F
 from viva_lerobot.data.index import EpisodeIndex
 from viva_lerobot.errors import VivaError
 from viva_lerobot.mazes import SUCCESS_RADIUS
+from viva_lerobot.rl.config import RLConfig
 from viva_lerobot.rl.envs import FlatMazeEnv, MazeEnvConfig
+from viva_lerobot.rl.frozen_value import make_reward_fn
 from viva_lerobot.rl.prior import goal_state, load_prior
-from viva_lerobot.rl.runner import RLConfig, make_reward_fn, run
+from viva_lerobot.rl.runner import run
 
 
 def test_env_protocol_start_goal_truncation():
@@ -128,8 +130,9 @@ def test_stored_values_give_the_same_rewards_as_computing_them_per_batch():
     the shaped rewards of a 50/50 batch equal those of the value computed on the batch."""
     from viva_lerobot.icvf.config import MonolithicConfig
     from viva_lerobot.icvf.model import ICVFValue
+    from viva_lerobot.rl.frozen_value import state_values
     from viva_lerobot.rl.replay import NEXT_VALUES, REWARDS, VALUES, OfflineData, ReplayBuffer, sample_symmetric
-    from viva_lerobot.rl.runner import state_values, viva_reward
+    from viva_lerobot.rl.reward import viva_reward
 
     torch.manual_seed(0)
     value = ICVFValue(MonolithicConfig(obs_shape=[4], hidden_dims=[16, 16])).eval()

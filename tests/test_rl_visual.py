@@ -18,12 +18,13 @@ import torch
 from viva_lerobot import features as F
 from viva_lerobot.errors import VivaError
 from viva_lerobot.rl.agent import SACRLPD, SACRLPDConfig
+from viva_lerobot.rl.config import RLConfig
 from viva_lerobot.rl.envs import GymEnvConfig
 from viva_lerobot.rl.jsrl import Curriculum, JSRLConfig
 from viva_lerobot.rl.pixels import PixelConfig, random_shift
 from viva_lerobot.rl.prior import GoalConfig, goal_observation
 from viva_lerobot.rl.replay import OfflineData, ReplayBuffer
-from viva_lerobot.rl.runner import RLConfig, run
+from viva_lerobot.rl.runner import run
 
 TINY_PIXELS = PixelConfig(channels=[16, 16], latent_dim=32, shift_pad=1)
 

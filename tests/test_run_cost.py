@@ -16,7 +16,9 @@ import pytest
 import torch
 from test_rl_visual import reach_prior  # noqa: F401  (a fixture: expert PixelReach rollouts as a LeRobot dataset)
 
-from viva_lerobot.rl.runner import RLConfig, eval_episodes_at, run
+from viva_lerobot.rl.config import RLConfig
+from viva_lerobot.rl.evaluation import eval_episodes_at
+from viva_lerobot.rl.runner import run
 
 
 @pytest.fixture
@@ -79,7 +81,7 @@ def test_the_evaluation_schedule():
 def test_the_goal_is_encoded_once_and_gives_the_same_values(tmp_path):
     from viva_lerobot.icvf.config import D4PGEncoderConfig, MLPEncoderConfig, MonolithicConfig
     from viva_lerobot.icvf.model import ICVFValue
-    from viva_lerobot.rl.runner import FrozenValue
+    from viva_lerobot.rl.frozen_value import FrozenValue
 
     for encoder in ("mlp", "d4pg"):
         if encoder == "mlp":

@@ -95,7 +95,7 @@ def test_rl_recipes_parse_and_the_visual_ones_keep_the_methods_table(path):
     (only the documented departures differ: a state policy, 6,000 steps from step 1,000)."""
     import draccus
 
-    from viva_lerobot.rl.runner import RLConfig
+    from viva_lerobot.rl.config import RLConfig
 
     cfg = draccus.parse(RLConfig, config_path=path, args=["--output_dir=x"])
     assert cfg.steps > cfg.start_training > 0

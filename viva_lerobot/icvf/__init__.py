@@ -5,7 +5,10 @@
 - model.py    ICVFValue: monolithic / multilinear heads, batched; value(s, g); hub save/load
 - sampler.py  the (s, s', s+, z) index sampler with the goal mixture, rewards and masks
 - loss.py     the ICVF loss and the Polyak target update
-- trainer.py  the accelerate training loop, data stream, checkpoints (`viva-train`)
+- trainer.py  the accelerate training loop (`viva-train`), with its parts:
+  data.py (the frames it reads), augment.py (the crop), batches.py (the batch stream),
+  checkpoint.py (checkpoints and the final value), evaluation.py (in-training diagnostics),
+  tracking.py (tracker names, the loss log)
 """
 
 from viva_lerobot.icvf.config import (
