@@ -221,6 +221,19 @@ def test_the_toolkit_commands_show_help_and_parse_every_example(monkeypatch):
         assert e.value.code == 0 and out.getvalue().startswith("usage:"), module
         for where, argv in cases:
             err = io.StringIO()
+            if module == "viva_lerobot.scripts.hilserl":
+                # viva-hilserl hands everything but --viva_reward.* to lerobot's own program, which would run:
+                # here its program name and its own settings are checked, and its pass-through split.
+                from viva_lerobot.scripts import hilserl
+
+                assert argv and argv[0] in hilserl.PROGRAMS, (where, argv)
+                ours, _theirs = hilserl.split_args(argv[1:])
+                try:
+                    with contextlib.redirect_stderr(err):
+                        parsed.append(hilserl.parse_viva(ours))
+                except SystemExit as e:
+                    failures.append(f"{where}\n    {module} {argv}: exit {e.code}: {err.getvalue().strip()[-500:]}")
+                continue
             try:
                 with contextlib.redirect_stderr(err):
                     main(argv)

@@ -58,11 +58,15 @@ def patch_lerobot_rl(viva: VivaRewardStepConfig) -> Callable[[], None]:
     (lerobot's `hilserl` extra); without it only gym_manipulator is patched."""
     undo = []
     wrapper = None
+    modules = []
+    # Import every module before patching any: lerobot.rl.actor takes `make_processors` from gym_manipulator
+    # by name when it is first imported, and would keep a patched one after `restore`.
     for name in PATCHED_MODULES:
         try:
-            module = importlib.import_module(name)
+            modules.append(importlib.import_module(name))
         except ImportError:  # lerobot.rl.actor without grpcio
             continue
+    for module in modules:
         before = module.make_processors
         wrapper = wrapper or with_viva_reward(before, viva)  # one function, lerobot's own inside
         module.make_processors = wrapper

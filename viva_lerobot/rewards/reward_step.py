@@ -123,7 +123,7 @@ class VivaRewardStepConfig:
         """The `viva_icvf` reward model (lerobot's `make_reward_model`), in eval mode."""
         from lerobot.rewards import make_reward_model
 
-        import viva_lerobot.rewards  # noqa: F401  (registers viva_icvf)
+        import viva_lerobot.rewards.modeling_viva_icvf  # noqa: F401  (the class lerobot's factory looks up)
 
         return make_reward_model(self.reward_model_config(device)).eval()
 

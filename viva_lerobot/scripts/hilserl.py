@@ -80,7 +80,7 @@ def main(argv: list[str] | None = None) -> None:
     argv = list(sys.argv[1:] if argv is None else argv)
     if not argv or argv[0] in ("-h", "--help"):
         print(usage())
-        return
+        raise SystemExit(0)  # as argparse and draccus end --help
     program, rest = argv[0], argv[1:]
     if program not in PROGRAMS:
         cli._fail(NAME, f"the first argument names lerobot's program, one of {', '.join(PROGRAMS)}; got {program!r}")
