@@ -125,6 +125,25 @@ def test_the_potential_of_a_terminal_state_is_zero():
     torch.testing.assert_close(viva_reward(r, -1.0, 2.0, "value", 0.9, v, v_next, masks=masks), r - 1 + 2 * v)
 
 
+def test_potential_gamma_one_removes_the_pay_for_standing_still():
+    """With the agent's gamma the potential term pays beta * (1 - gamma) * |V(s)| a step for staying at s (V <= 0):
+    most far from the goal, where it can cancel the -1 shift. potential_gamma=1 (the method's own code's
+    variant) pays nothing for staying and exactly the value change for moving; the runner reads it from the config."""
+    from viva_lerobot.rl.config import RLConfig
+    from viva_lerobot.rl.reward import viva_reward
+
+    v = torch.tensor([-30.0, -2.0, -30.0])
+    v_next = torch.tensor([-30.0, -2.0, -29.0])  # stay far, stay near, one step of progress far away
+    r = torch.zeros(3)
+    cfg = RLConfig(beta=3.0, reward_form="potential")
+    assert cfg.shaping_gamma() == cfg.agent.gamma == 0.99
+    invariant = viva_reward(r, -1.0, cfg.beta, cfg.reward_form, cfg.shaping_gamma(), v, v_next)
+    torch.testing.assert_close(invariant[:2], torch.tensor([-1 + 3 * 0.01 * 30, -1 + 3 * 0.01 * 2]))
+    cfg = RLConfig(beta=3.0, reward_form="potential", potential_gamma=1.0)
+    plain = viva_reward(r, -1.0, cfg.beta, cfg.reward_form, cfg.shaping_gamma(), v, v_next)
+    torch.testing.assert_close(plain, torch.tensor([-1.0, -1.0, -1 + 3 * 1.0]))
+
+
 def test_stored_values_give_the_same_rewards_as_computing_them_per_batch():
     """The runner stores V(s, g), V(s', g) per transition (prior data at load, online at the env step);
     the shaped rewards of a 50/50 batch equal those of the value computed on the batch."""

@@ -47,6 +47,11 @@ class RLConfig:
     # The potential form: a terminal state's potential is 0 (gamma * mask * V(s')), as potential-based shaping
     # needs (rl/reward.py); false gives the form as it was before (V(s') kept at terminals).
     terminal_potential: bool = True
+    # The potential form's discount: beta * (potential_gamma * V(s', g) - V(s, g)). None: the agent's gamma, Ng et
+    # al.'s policy-invariant form; since V <= 0 it pays beta * (1 - gamma) * |V(s)| a step for standing still, most
+    # far from the goal. 1.0: beta * (V(s') - V(s)), the potential variant of the method's own code (rlpd.md), no
+    # such pay (it equals the invariant form plus the value form's beta * (1 - gamma) * V(s')).
+    potential_gamma: float | None = None
     steps: int = 20000  # env steps
     start_training: int = 1000  # env steps of random actions before the first update
     # The evaluation schedule. The tables read two points, halfway (the last curve point at or before
@@ -78,3 +83,7 @@ class RLConfig:
     keep_replay: bool = False  # also write the final replay buffer (replay.npz) beside agent_final/
     # Also write every finished training episode as a LeRobot dataset, <output_dir>/online_dataset (rl/export.py).
     record_dataset: bool = False
+
+    def shaping_gamma(self) -> float:
+        """The gamma of the potential form's term (`potential_gamma`, else the agent's)."""
+        return self.agent.gamma if self.potential_gamma is None else self.potential_gamma

@@ -365,7 +365,7 @@ class OnlineRecorder:
             v = np.asarray([r[5] for r in rows], np.float32)
             v_next = np.asarray([r[6] for r in rows], np.float32)
             shaped = viva_reward(torch.from_numpy(rewards), cfg.reward_shift, cfg.beta, cfg.reward_form,
-                                 cfg.agent.gamma, torch.from_numpy(v), torch.from_numpy(v_next), cfg.reward_scale,
+                                 cfg.shaping_gamma(), torch.from_numpy(v), torch.from_numpy(v_next), cfg.reward_scale,
                                  cfg.value_of,
                                  masks=torch.from_numpy(1.0 - terminals.astype(np.float32))
                                  if cfg.terminal_potential else None)

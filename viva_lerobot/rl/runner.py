@@ -179,7 +179,7 @@ def run(cfg: RLConfig) -> dict:
             else:
                 batch = replay.sample(n * cfg.agent.utd_ratio)
             env_rewards = batch[REWARDS]
-            batch[REWARDS] = viva_reward(env_rewards, cfg.reward_shift, cfg.beta, cfg.reward_form, cfg.agent.gamma,
+            batch[REWARDS] = viva_reward(env_rewards, cfg.reward_shift, cfg.beta, cfg.reward_form, cfg.shaping_gamma(),
                                          batch.get(VALUES), batch.get(NEXT_VALUES), cfg.reward_scale, cfg.value_of,
                                          masks=batch[MASKS] if cfg.terminal_potential else None)
             want = step % 1000 == 0
