@@ -1,7 +1,7 @@
 """Launch checks for multi-process training: the process count the launcher started must be the one
 accelerate sees, or every process trains alone into the same output folder.
 
-How to launch several processes (README, "Training on several processes"):
+How to launch several processes (docs/training.md, "Training on several processes"):
 - GPUs: `accelerate launch --multi_gpu --num_processes=N -m viva_lerobot.scripts.train ...`
 - CPU (gloo): `ACCELERATE_USE_CPU=true accelerate launch --multi_gpu --num_processes=N -m viva_lerobot.scripts.train ...`
 

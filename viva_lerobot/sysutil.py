@@ -38,7 +38,8 @@ def cpu_defaults() -> None:
     reads it once, at load): idle OpenMP threads sleep at a barrier instead of spinning
     (OMP_WAIT_POLICY=PASSIVE), unless the user chose otherwise. A spinning thread pool beside another busy
     process waits on cores that process holds: a 2-thread step ran at 0.17 of its speed beside one other
-    2-thread torch process, 0.66 with passive waiting (benchmarks/contention.py, README "Sharing the cores").
+    2-thread torch process, 0.66 with passive waiting (benchmarks/contention.py; docs/benchmarks.md, "Sharing
+    the cores").
     `VIVA_CPU_DEFAULTS=0` leaves the environment as it is."""
     import os
 

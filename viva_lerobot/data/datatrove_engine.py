@@ -14,7 +14,7 @@ any source that hands over `ShardedEpisodes`) as two datatrove pipelines:
 
 `LocalPipelineExecutor` runs the tasks as processes on this machine (`--datatrove.workers` at once, each
 with its share of the cores); `SlurmPipelineExecutor` submits them as a job array
-(`--datatrove.executor=slurm`, README "Past one machine"). The in-process path stays the default.
+(`--datatrove.executor=slurm`, docs/scale.md). The in-process path stays the default.
 """
 
 from __future__ import annotations

@@ -54,7 +54,8 @@ class FourierEncoderConfig(EncoderConfig):
 
     A plain MLP on low-dimensional coordinates is biased toward smooth functions, and a maze value is
     not smooth: it jumps across every wall. Not in the method (which feeds the raw state); an option
-    for state mazes. On PointMaze-Large it ranked worse than the raw state (README), so no recipe uses it.
+    for state mazes. On PointMaze-Large it ranked worse than the raw state (docs/training.md,
+    "Learning a value: `viva-train` and `viva-eval-value`"), so no recipe uses it.
     """
 
     num_features: int = 64

@@ -60,8 +60,9 @@ def _sizes(units: int, cnn: int, stoch: int, batch: int, seq: int, pretrain: int
 
 # Model and batch sizes (`--dreamer.size`), as sheeprl overrides. `paper`: sheeprl's dreamer_v2 defaults, the
 # DreamerV2 paper's (dense 400 x 4 layers, RSSM 600, 32 x 32 latents, CNN x48, batch 16 x 50, 100 pretraining
-# steps, replay ratio 0.2, imagination horizon 15). `small` and `tiny`: for this CPU (README 'DreamerV2'), the
-# same algorithm with a smaller world model and batch; `tiny` is the tests'.
+# steps, replay ratio 0.2, imagination horizon 15). `small` and `tiny`: for this CPU (their speeds:
+# docs/results.md, "DreamerV2 on a CPU"), the same algorithm with a smaller world model and batch; `tiny` is
+# the tests'.
 SIZES = {
     "paper": [],
     "small": _sizes(units=128, cnn=16, stoch=16, batch=16, seq=32, pretrain=20) + ["algo.mlp_layers=2"],

@@ -1,5 +1,6 @@
 """`viva-demo`: the whole pipeline on the embedded default: 10 minutes on 2 cores with bf16 hardware
-(AMX), 37 minutes in float32 on a 2-core Xeon without bf16 (the README has the stages' times).
+(AMX), 37 minutes in float32 on a 2-core Xeon without bf16 (the stages' times: docs/training.md,
+"The whole pipeline: `viva-demo`").
 
 1. generate PointMaze-Large data, corrupt it (drop the goal region) and convert it to LeRobot;
 2. train the ICVF value on it;
@@ -32,7 +33,7 @@ class DemoConfig:
     data_recipe: Path = Path("recipes/data_pointmaze_large_corrupt.yaml")
     icvf_recipe: Path = Path("recipes/icvf_pointmaze_corrupt.yaml")
     rl_recipe: Path = Path("recipes/rl_pointmaze_corrupt.yaml")
-    icvf_steps: int = 6000  # the ICVF recipe's 20000 take ~8 min here; 6000 already order the path (README)
+    icvf_steps: int = 6000  # the ICVF recipe's 20000 take ~8 min; 6000 order the path too (docs/training.md)
     rl_steps: int | None = None  # None: the RL recipe's budget
     methods: list[str] = field(default_factory=lambda: ["viva", "rlpd"])
     rl_overrides: list[str] = field(default_factory=list)  # more viva-rl arguments, e.g. ["--eval_episodes=5"]
