@@ -19,7 +19,7 @@ runs the same step in a loop (a second trainer on the machine). The `*_ratio` fi
 divided by `alone_steps_per_s`, the best of the cases without a competitor (idle, idle again,
 alone_share): on an idle machine that is the idle figure; on a machine that other work already
 loads, a process of all cores spin-waits against that work too and its idle figure collapses, so
-the best alone rate is the fair base. The issue's target is shared_ratio >= 0.4.
+the best alone rate is the fair base. The aim is shared_ratio >= 0.4.
 
     python benchmarks/contention.py                  # about 2 minutes on 2 cores
     python benchmarks/contention.py --seconds 5 --cases idle,shared,naive

@@ -1,7 +1,7 @@
 """Agent updates per second: this project's SAC-RLPD against lerobot 0.6.1's own `SACAlgorithm`.
 
 Both run in this one process on the same random batches (no environment, no data loading), with
-the antmaze configuration of rlpd.md: 10 critics, UTD 20, hidden (256, 256, 256), batch 256,
+RLPD's antmaze configuration (Ball et al. 2023): 10 critics, UTD 20, hidden (256, 256, 256), batch 256,
 state 29, action 8, a target min over 1 sampled critic, no backup entropy. One "update" is one
 env step's worth of learning: 20 critic steps, then one actor and one temperature step.
 

@@ -34,7 +34,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
-EGO4D_HOURS = 3000  # Ego4D's size (data-and-sims.md)
+EGO4D_HOURS = 3000  # Ego4D's size, rounded down (Grauman et al. 2022: 3,670 hours)
 SOURCE_FPS = 30  # Ego4D's canonical frame rate
 SAMPLED_FPS = 5  # the recipe's sampling
 FRAME_BYTES = 128 * 128 * 3

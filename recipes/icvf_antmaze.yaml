@@ -1,7 +1,7 @@
-# ICVF on AntMaze (state, 29-D), the method's antmaze settings (icvf.md):
+# ICVF on AntMaze (state, 29-D), the ViVa paper's antmaze settings:
 # monolithic V = MLP(concat[s, s+, z]) with 2 heads of [512, 512, 512] + LayerNorm,
 # discount 0.999, expectile 0.9, Polyak 0.005, goal mix 0.8/0.1/0.1, p_samegoal 0.5,
-# (the goal mix is the method's video/robot setting, icvf.md; the reference ICVF code's default
+# (the goal mix is the method's video/robot setting; the reference ICVF code's default
 # is 0.5/0.3/0.2: --icvf.p_trajgoal=0.5 --icvf.p_randomgoal=0.3
 # --icvf.p_currgoal=0.2 gives it; which of the two the method's AntMaze value used is not stated),
 # intent never a random goal, Adam lr 3e-4 eps 1e-8, batch 256, 1M steps (the reference's length).

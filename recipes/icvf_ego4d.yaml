@@ -1,4 +1,4 @@
-# ICVF pre-training on video (Ego4D-style clips), the method's table (icvf.md):
+# ICVF pre-training on video (Ego4D-style clips), the ViVa paper's table:
 # ResNet-v2-26 encoder (GroupNorm + weight-standardised convs) shared by s, s+ and z,
 # monolithic value with 2 heads of [256, 256] + LayerNorm, batch 64, Adam lr 6e-5 eps 1.5e-4,
 # discount 0.98, expectile 0.9, goal mix 0.8/0.1/0.1, p_samegoal 0.5, intent_sametraj.

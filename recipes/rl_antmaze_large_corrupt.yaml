@@ -1,4 +1,4 @@
-# Online RL on AntMaze-Large with corrupted prior data, the method's settings (rlpd.md, antmaze):
+# Online RL on AntMaze-Large with corrupted prior data, the ViVa paper's AntMaze settings:
 # UTD 20, critics of (256, 256, 256), K = 1 in the target's min, no backup entropy, rewards
 # shifted by -1, beta 0.001 on a value trained with discount 0.999 (recipes/icvf_antmaze.yaml),
 # 1000-step episodes, the paper's task (D4RL's reset cell (1, 1) to its goal cell (7, 9)).

@@ -6,7 +6,7 @@
 # (recipes/icvf_cog_finetune.yaml). The goal image: the last frame of placing episode 0 of
 # recipes/data_cog_pickplace_task.yaml (the object in the tray), a dataset neither the value nor the
 # agent trains on.
-# Departures for the CPU, from the method's table (rlpd.md), written here so they are not missed:
+# Departures for the CPU, from the ViVa paper's table, written here so they are not missed:
 # - the POLICY reads the env's state (arm state and object position), not pixels (the pixel agent,
 #   --env.policy_obs=image, learns at 1.9 updates/s at 48 px here: benchmarks/rl_updates.py --pixels 48);
 #   the VALUE reads the 48x48 images; the pixel agent reads one frame (RLPD's own pixel code stacks 3:

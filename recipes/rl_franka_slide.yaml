@@ -3,7 +3,7 @@
 # size. Prior data: the expert's noisy FAILURES only (recipes/data_franka_slide.yaml: 100 failures at
 # 64x64; the paper: 630 at 128x128); the value reads 64x64 images (recipes/icvf_franka_cpu.yaml,
 # video pre-trained and fine-tuned on the failures; benchmarks/kitchen_value.py trains it).
-# Departures for the CPU, from the method's table (rlpd.md) and written here so they are not missed:
+# Departures for the CPU, from the ViVa paper's table and written here so they are not missed:
 # - the POLICY reads the env's 59-dim state, not pixels (the table's pixel agent, --env.policy_obs=image, learns at
 #   1.9 updates/s at 48 px here: benchmarks/rl_updates.py --pixels 48); the VALUE still reads images;
 # - 6,000 env steps, training from step 1,000 (the table: 5,000).

@@ -24,7 +24,7 @@ value_dir: outputs/icvf/pointmaze_large_corrupt/final
 beta: 3.0
 reward_form: potential
 reward_shift: -1.0
-# Departures from the method's AntMaze table (rlpd.md: UTD 20, target subset 1, no entropy backup,
+# Departures from the method's AntMaze table (UTD 20, target subset 1, no entropy backup,
 # (256, 256, 256), training from step 5,000), chosen for CPU time: UTD 2, subset 2, backup on, (256, 256),
 # training from step 1,000. NOT yet shown that they leave the methods' ranking unchanged (a run of
 # each setting per method is the check; --agent.utd_ratio=20 --agent.critic_subset=1

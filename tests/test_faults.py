@@ -8,7 +8,7 @@
   generator options (pointmaze, roboverse), goal files, the reward model's folders and damaged
   files in viva-train / viva-rl output folders on --resume (resumed, or one line naming the file).
 - Wrong JSON kinds, damaged logs, over-long, unwritable or glob-holding output paths, number lists
-  in the form --help shows, a saved value's checksum, and maze envs' temporary XML files (issue 29).
+  in the form --help shows, a saved value's checksum, and maze envs' temporary XML files.
 - Kills (SIGKILL at a random point, SIGTERM) of conversions and of training, then a rerun: the
   result equals an uninterrupted run, and no debris is left.
 - Damaged checkpoints, weights and datasets: one line naming the file; resume falls back to the
@@ -538,7 +538,7 @@ def _tree(folder: Path) -> dict[str, bytes]:
 
 
 def test_overwrite_deletes_nothing_but_a_datasets_own_files(tmp_path):
-    """A meta/info.json does not make a folder a dataset to delete (issue 29): a junk info.json beside
+    """A meta/info.json does not make a folder a dataset to delete: a junk info.json beside
     someone's thesis, a real dataset with the user's notes in it or in its meta/, a folder with only
     a junk info.json: each is refused, one line naming what is in the way, and left byte for byte."""
     small = ["--source.type=pointmaze", "--source.episodes=2", "--source.episode_length=10", "--progress=false"]
@@ -568,7 +568,7 @@ def test_overwrite_deletes_nothing_but_a_datasets_own_files(tmp_path):
 
 
 def test_train_refuses_to_replace_a_finished_value_without_overwrite(tmp_path, pointmaze_small):
-    """viva-train into an output_dir holding final/ or metrics.json but no checkpoints (issue 29):
+    """viva-train into an output_dir holding final/ or metrics.json but no checkpoints:
     one line, nothing touched; --overwrite=true replaces them."""
     out = tmp_path / "run"
     (out / "final").mkdir(parents=True)
@@ -1047,7 +1047,7 @@ def _in_npy(payload: bytes, shape=(1,), descr="|O") -> bytes:
 
 
 def _issue_reproducer() -> bytes:
-    """Issue 29's file: numpy.ndarray((1,), dtype('O'), b'AAAAAAAA'), an object array whose element
+    """A crafted file: numpy.ndarray((1,), dtype('O'), b'AAAAAAAA'), an object array whose element
     pointer is the file's bytes (np.load(allow_pickle=True) and the old loader: SIGSEGV)."""
     import struct
 
@@ -1331,7 +1331,7 @@ def test_fuzz_safe_npy_in_child_processes(tmp_path):
 
 
 def test_nan_goals_images_and_weights_are_one_line_errors(tmp_path, reference_run, pointmaze_small):
-    """Issue 29: NaN goal states (viva-rl's --goal.state, the reward model's goal_state), NaN float
+    """NaN goal states (viva-rl's --goal.state, the reward model's goal_state), NaN float
     images in a COG file, kitchen float images outside [0, 1], NaN weights given to viva-eval-value:
     each is one line naming the flag or the file, where they used to run on (NaN rewards, black frames,
     silent clipping, a Spearman of 0.0)."""
@@ -1388,7 +1388,7 @@ def test_nan_goals_images_and_weights_are_one_line_errors(tmp_path, reference_ru
 
 
 def test_cog_and_kitchen_structures_that_used_to_be_tracebacks(tmp_path):
-    """Issue 29, item 4: structures of COG and kitchen files that raised a traceback; now each
+    """Structures of COG and kitchen files that raised a traceback; now each
     converts (agent_infos that are not a list of dicts: not converted anyway) or is one line naming
     the file, with nothing written."""
     def cog(change) -> list[dict]:
@@ -1441,7 +1441,7 @@ def test_cog_and_kitchen_structures_that_used_to_be_tracebacks(tmp_path):
 
 
 def test_json_of_the_wrong_kind_is_one_line_naming_the_file(tmp_path, reference_run, pointmaze_small):
-    """Issue 29, item 4: a config.json that is a JSON list given to the reward model as pretrained_path,
+    """A config.json that is a JSON list given to the reward model as pretrained_path,
     a meta/info.json or meta/viva.json that is a list given to viva-merge-meta: one line naming the
     file (they were AttributeError tracebacks), nothing written."""
     from lerobot.rewards import make_reward_model, make_reward_model_config
@@ -1467,7 +1467,7 @@ def test_json_of_the_wrong_kind_is_one_line_naming_the_file(tmp_path, reference_
 
 
 def test_a_damaged_log_is_one_line_on_resume_and_nothing_is_written(tmp_path, reference_run, pointmaze_small):
-    """Issue 29, item 4: a log.jsonl that is not JSON lines in a viva-train or viva-rl output folder,
+    """A log.jsonl that is not JSON lines in a viva-train or viva-rl output folder,
     on --resume: one line naming it, and the folder is left as it was (viva-train died with a
     JSONDecodeError after writing its config; viva-rl appended to the damaged log and ran on). A last
     line cut short by a kill (no newline) is not damage: it is dropped."""
@@ -1499,7 +1499,7 @@ def test_a_damaged_log_is_one_line_on_resume_and_nothing_is_written(tmp_path, re
 
 @pytest.mark.parametrize("steps", ["0", "-5"])
 def test_rl_with_no_steps_is_one_line_and_writes_nothing(tmp_path, steps):
-    """Issue 29, item 4: viva-rl --steps=0 left config.yaml and log.jsonl behind; --steps=-5 too."""
+    """viva-rl --steps=0 left config.yaml and log.jsonl behind; --steps=-5 too."""
     out = tmp_path / "rl"
     r = _run("rl", f"--steps={steps}", f"--output_dir={out}", "--progress=false")
     assert _is_clean_error(r, "viva-rl", f"--steps must be a positive integer, got {steps}"), r.stderr[-2000:]
@@ -1508,7 +1508,7 @@ def test_rl_with_no_steps_is_one_line_and_writes_nothing(tmp_path, steps):
 
 
 def test_output_paths_that_cannot_be_written_are_one_line_before_anything_is_written(tmp_path, pointmaze_small):
-    """Issue 29, items 4 and 5: a --root or --output_dir with a name over 255 bytes, below a regular
+    """A --root or --output_dir with a name over 255 bytes, below a regular
     file, in a folder nothing can be created in, or (a dataset root) with glob characters that lerobot
     cannot read back: one line naming the flag, exit 2, nothing written (they were OSError tracebacks,
     or, for "[", a dataset written and then refused)."""
@@ -1547,7 +1547,7 @@ def test_output_paths_that_cannot_be_written_are_one_line_before_anything_is_wri
     assert "Read-only file system" in r.stderr and not any(src.iterdir())
 
 
-# --------------------------------------------------------------------------- issue 29, item 5
+# ------------------------------------------------------------- number lists, checksums, temp files
 
 
 def test_number_lists_parse_in_the_form_the_help_shows_and_in_the_bracket_form(capsys):
@@ -1571,7 +1571,7 @@ def test_number_lists_parse_in_the_form_the_help_shows_and_in_the_bracket_form(c
 
 
 def test_a_flipped_byte_in_a_saved_value_is_one_line_naming_the_file(tmp_path, reference_run, pointmaze_small):
-    """Issue 29, item 5: final/model.safetensors had no checksum (the checkpoints have one), so a byte
+    """final/model.safetensors had no checksum (the checkpoints have one), so a byte
     flipped inside a tensor loaded silently as another value. save_pretrained writes checksums.json;
     every local load checks it (viva-eval-value, --init_from, the reward model's value_path)."""
     from viva_lerobot.icvf.model import ICVFValue
@@ -1596,7 +1596,7 @@ def test_a_flipped_byte_in_a_saved_value_is_one_line_naming_the_file(tmp_path, r
 
 
 def test_maze_envs_leave_no_xml_in_the_temp_folder(tmp_path, monkeypatch):
-    """Issue 29, item 5: every maze env left an ant_maze<time>.xml in the temp folder (gymnasium-robotics'
+    """Every maze env left an ant_maze<time>.xml in the temp folder (gymnasium-robotics'
     Maze.make_maze writes it and never removes it): made and closed here, they leave none."""
     import tempfile
 

@@ -142,7 +142,7 @@ def test_from_pretrained_names_a_missing_or_wrong_folder(tmp_path, monkeypatch):
 def test_image_model_round_trip_and_uint8_layouts(tmp_path):
     torch.manual_seed(0)
     model = ICVFValue(MonolithicConfig(encoder=D4PGEncoderConfig(), obs_key=OBS_IMAGE, obs_shape=[32, 32, 3]))
-    assert model.config.hidden_dims == [256, 256]  # icvf.md: image heads
+    assert model.config.hidden_dims == [256, 256]  # the method's image heads
     x = torch.randint(0, 256, (4, 32, 32, 3), dtype=torch.uint8)
     hwc = model(x, x.flip(0), x)
     chw = model(*(t.permute(0, 3, 1, 2) for t in (x, x.flip(0), x)))

@@ -144,7 +144,7 @@ def test_the_graph_reader_sees_lazy_relative_and_package_imports(tmp_path, monke
     assert circles(graph) == [[f"{PACKAGE}.a", f"{PACKAGE}.sub.b", f"{PACKAGE}.sub.c"]]
 
 
-MOVED = {  # old module -> {new module: names that moved there (issue 27, item 6)}
+MOVED = {  # old module -> {new module: names that moved there}
     "viva_lerobot.rl.runner": {
         "viva_lerobot.rl.config": ["RLConfig", "DreamerConfig", "METHODS", "PRIOR_METHODS"],
         "viva_lerobot.rl.metrics": ["write_run_metrics", "halfway", "steps_to", "halfway_success"],

@@ -259,7 +259,7 @@ def test_rl_recipes_load(name):
     recipe = Path(__file__).resolve().parents[1] / "recipes" / f"{name}.yaml"
     cfg = draccus.parse(RLConfig, config_path=recipe, args=[])
     assert cfg.method == "viva" and cfg.reward_shift == -1.0 and cfg.agent.num_critics == 10
-    if name == "rl_antmaze_large_corrupt":  # the method's antmaze settings (rlpd.md)
+    if name == "rl_antmaze_large_corrupt":  # the ViVa paper's AntMaze settings
         paper = SACRLPDConfig.antmaze()
         assert (cfg.agent.utd_ratio, tuple(cfg.agent.hidden_dims), cfg.agent.critic_subset, cfg.agent.backup_entropy) \
             == (paper.utd_ratio, tuple(paper.hidden_dims), paper.critic_subset, paper.backup_entropy)
@@ -271,7 +271,7 @@ def test_rl_recipes_load(name):
 
 
 def test_the_method_codes_antmaze_reward_is_one_setting_of_the_formula():
-    """rlpd.md: the method's own AntMaze reward is (r + 0.001 * V(s', g)) * 10 - 1."""
+    """The method's own AntMaze code's reward is (r + 0.001 * V(s', g)) * 10 - 1."""
     from viva_lerobot.rl.reward import viva_reward
 
     r = torch.tensor([0.0, 1.0, 0.0])

@@ -22,7 +22,7 @@ from viva_lerobot.envs.roboverse.original import Original, unavailable_reason
 REASON = unavailable_reason()
 pytestmark = pytest.mark.skipif(REASON is not None, reason=REASON or "")
 
-TOLERANCE_M = 0.01  # the bound; the observed gap is ~1e-12 m
+TOLERANCE_M = 0.01  # the bound asked of the port; the observed gap is ~1e-12 m
 CLIP = 0.9  # scripted_collect clips every action to +-0.9
 
 # (env id, the original's policy, the port's policy, the original policy's draws -> the port's attribute)

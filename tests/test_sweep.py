@@ -91,7 +91,7 @@ RECIPES = Path(__file__).resolve().parents[1] / "recipes"
 
 @pytest.mark.parametrize("path", sorted(RECIPES.glob("rl_*.yaml")), ids=lambda p: p.stem)
 def test_rl_recipes_parse_and_the_visual_ones_keep_the_methods_table(path):
-    """Every RL recipe parses as the runner's config; the kitchen ones keep rlpd.md's COG/Franka table
+    """Every RL recipe parses as the runner's config; the kitchen ones keep the ViVa paper's COG/Franka table
     (only the documented departures differ: a state policy, 6,000 steps from step 1,000)."""
     import draccus
 

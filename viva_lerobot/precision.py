@@ -3,7 +3,7 @@
 bfloat16 is fast only where the hardware has bf16 arithmetic: a CPU with AMX (`amx_bf16`) or
 AVX-512 BF16 (`avx512_bf16`), or a CUDA GPU of compute capability 8.0 or newer. Elsewhere torch
 emulates it, and it is far slower than float32 (an AVX2-only AMD EPYC: a bf16 matmul 65x slower,
-a bf16 ICVF recipe at 0.42 steps/s against 26.4 in float32; ../shared/reference/toolchain.md).
+a bf16 ICVF recipe at 0.42 steps/s against 26.4 in float32).
 So every command takes `auto` by default, which picks bf16 only on such hardware, and says
 what it chose and why in one log line.
 

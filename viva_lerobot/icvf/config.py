@@ -3,8 +3,9 @@
 Every field can be overridden on the command line (`--icvf.discount=0.999`) and a whole config
 can come from a recipe file (`--config_path=recipes/icvf_antmaze.yaml`). The model and encoder
 configs are draccus choice registries, so `--model.type=multilinear` or
-`--model.encoder.type=impala` selects a variant. Defaults follow `icvf.md`: where the method
-and the reference code differ, the default is the reference and the recipes set the method.
+`--model.encoder.type=impala` selects a variant. Defaults follow the ICVF paper (Ghosh et al. 2023)
+and its reference code (`icvf_release`): where the method (ViVa) and that code differ, the default is
+the reference code's and the recipes set the method's.
 """
 
 from __future__ import annotations
@@ -109,8 +110,8 @@ class D4PGEncoderConfig(EncoderConfig):
 
 # --- value models -----------------------------------------------------------------------------
 
-STATE_HIDDEN_DIMS = [512, 512, 512]  # icvf.md: state-based mazes
-IMAGE_HIDDEN_DIMS = [256, 256]  # icvf.md: images
+STATE_HIDDEN_DIMS = [512, 512, 512]  # the method's, for state-based mazes
+IMAGE_HIDDEN_DIMS = [256, 256]  # the method's, for images
 
 
 @dataclass
@@ -118,7 +119,7 @@ class ICVFModelConfig(draccus.ChoiceRegistry):
     """V(s, s+, z) with `num_heads` value heads computed as one batched computation."""
 
     encoder: EncoderConfig = field(default_factory=IdentityEncoderConfig)
-    # None: [512, 512, 512] for state observations, [256, 256] for images (icvf.md).
+    # None: [512, 512, 512] for state observations, [256, 256] for images (the method's sizes).
     hidden_dims: list[int] | None = None
     num_heads: int = 2
     layer_norm: bool = True  # each head's hidden layers: Dense -> GELU -> LayerNorm
@@ -164,7 +165,7 @@ def model_config_from_dict(data: dict) -> ICVFModelConfig:
 
 @dataclass
 class ICVFConfig:
-    """Sampler and loss settings (icvf.md). Defaults are the reference's; recipes set the method's."""
+    """Sampler and loss settings (Ghosh et al. 2023). Defaults: `icvf_release`'s; recipes set the method's."""
 
     discount: float = 0.99
     expectile: float = 0.9  # alpha: weight on samples whose intent advantage is >= 0
@@ -215,7 +216,7 @@ class DatasetConfig:
 
 @dataclass
 class OptimizerConfig:
-    """Adam (icvf.md): lr 3e-4 eps 1e-8 batch 256 for state; 6e-5 / 1.5e-4 / 64 for video."""
+    """Adam, the method's settings: lr 3e-4 eps 1e-8 batch 256 for state; 6e-5 / 1.5e-4 / 64 for video."""
 
     lr: float = 3e-4
     eps: float = 1e-8

@@ -1,4 +1,4 @@
-"""Observation encoders e(.): one encoder, shared by s, s+ and z (icvf.md; not ensembled).
+"""Observation encoders e(.): one encoder, shared by s, s+ and z (as in `icvf_release`; not ensembled).
 
 State encoders see the normalised state; image encoders take uint8 images, (B, H, W, 3) as the
 frame cache stores them or (B, 3, H, W), and scale them to [0, 1] exactly once, here

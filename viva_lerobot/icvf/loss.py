@@ -1,4 +1,5 @@
-"""The ICVF loss and the Polyak target update, exactly as icvf.md writes them.
+"""The ICVF loss and the Polyak target update (Ghosh et al. 2023), as the reference code `icvf_release`
+computes them:
 
   q_k   = r(s, s+) + gamma * m(s+) * Vbar_k(s', s+, z)                       per head, no min
   adv   = r(s, z)  + gamma * m(z)  * min_k Vbar_k(s', z, z) - mean_k Vbar_k(s, z, z)

@@ -1,4 +1,4 @@
-"""The ICVF training-tuple sampler (icvf.md, "Sampling one training tuple").
+"""The ICVF training-tuple sampler (Ghosh et al. 2023; as the reference code `icvf_release` samples).
 
 Works on frame indices only: trajectories are concatenated into one index space with
 `dones[i] = True` at the last frame of every episode; fetching the observations of the drawn

@@ -97,7 +97,7 @@ class NonFiniteLossError(VivaError):
 
 
 def make_optimizer(model: torch.nn.Module, cfg: TrainConfig) -> torch.optim.Adam:
-    """Adam (icvf.md); the fused kernel (one pass over all parameters) on CPU and CUDA."""
+    """Adam (as in `icvf_release`); the fused kernel (one pass over all parameters) on CPU and CUDA."""
     fused = next(model.parameters()).device.type in ("cpu", "cuda")
     return torch.optim.Adam(model.parameters(), lr=cfg.optimizer.lr, eps=cfg.optimizer.eps, fused=fused)
 

@@ -4,7 +4,7 @@ Observations are flat states, or uint8 images (H, W, 3): then the agent is DrQ-R
 (`viva_lerobot.rl.pixels`): random shifts of observations and next observations, a conv trunk that
 the critic's loss trains, the actor on the trunk's features with the gradient stopped.
 
-One `update` call is one environment step's worth of learning (rlpd.md): the batch holds
+One `update` call is one environment step's worth of learning (Ball et al. 2023): the batch holds
 `batch_size * utd_ratio` transitions, the critic takes `utd_ratio` steps on consecutive slices
 of it (a fresh random subset of target heads for each step's min, a Polyak update after each),
 then the actor and the temperature take ONE step each on the last slice.
@@ -65,13 +65,14 @@ class SACRLPDConfig:
 
     @classmethod
     def antmaze(cls, **overrides) -> SACRLPDConfig:
-        """rlpd.md's antmaze settings: UTD 20, three 256 layers, K = 1, no backup entropy."""
+        """RLPD's antmaze settings (the ViVa paper's AntMaze table too): UTD 20, three 256 layers, K = 1, no
+        backup entropy."""
         settings = {"utd_ratio": 20, "hidden_dims": (256, 256, 256), "critic_subset": 1, "backup_entropy": False}
         return cls(**{**settings, **overrides})
 
     @classmethod
     def pixels_cog(cls, **overrides) -> SACRLPDConfig:
-        """The method's table for COG RoboVerse and FrankaKitchen (rlpd.md): Q ensemble 2, UTD 1,
+        """The ViVa paper's table for COG RoboVerse and FrankaKitchen: Q ensemble 2, UTD 1,
         init temperature 0.1, backup entropy on, (256, 256), batch 256, the D4PG encoder, latent 50."""
         settings = {"num_critics": 2, "critic_subset": 2, "utd_ratio": 1, "init_temperature": 0.1,
                     "backup_entropy": True, "hidden_dims": (256, 256), "batch_size": 256}
@@ -135,7 +136,7 @@ class SACRLPD:
             self.critic = CriticEnsemble(feat_dim, action_dim, cfg.hidden_dims, cfg.num_critics,
                                          hidden_dtype, cfg.init).to(self.device)
         self.target_critic = copy.deepcopy(self.critic).requires_grad_(False)
-        # The target critic's own Polyak-averaged trunk and head (rlpd.md); the actor's head is not in it.
+        # The target critic's own Polyak-averaged trunk and head (as in RLPD's code); not the actor's head.
         self.target_encoders = (nn.ModuleDict({"trunk": copy.deepcopy(self.encoders.trunk),
                                                "critic_head": copy.deepcopy(self.encoders.critic_head)})
                                 .requires_grad_(False) if self.encoders is not None else None)

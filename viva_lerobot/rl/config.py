@@ -43,7 +43,7 @@ class RLConfig:
     reward_form: str = "value"
     value_of: str = "state"  # state | next_state: which V the value form adds (the method's code: next_state)
     reward_scale: float = 1.0  # the shaped reward is reward_scale * (r + bonus) + reward_shift
-    reward_shift: float = -1.0  # added to every reward of the batch at update time (rlpd.md, antmaze)
+    reward_shift: float = -1.0  # added to every reward of the batch at update time (RLPD's antmaze setting)
     # The potential form: a terminal state's potential is 0 (gamma * mask * V(s')), as potential-based shaping
     # needs (rl/reward.py); false gives the form as it was before (V(s') kept at terminals).
     terminal_potential: bool = True

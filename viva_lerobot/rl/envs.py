@@ -220,7 +220,7 @@ class SuccessFlag(gym.Wrapper):
 class RoboverseEnvConfig(GymEnvConfig):
     """COG pick-and-place (and the drawer tasks) in the toolkit's RoboVerse port (`viva_lerobot.envs.roboverse`).
 
-    Scored by return over a fixed 40-step horizon (rlpd.md); the episode does not end at success.
+    Scored by return over a fixed 40-step horizon (the ViVa paper's); the episode does not end at success.
     The prior data carry no task reward (the paper: none of the prior datasets has it), so prior
     transitions get reward 0 and no terminal."""
 
@@ -248,7 +248,7 @@ class RoboverseEnvConfig(GymEnvConfig):
 @dataclass
 class FrankaKitchenEnvConfig(EnvConfig):
     """Franka Kitchen hinge / slide cabinet (`viva_lerobot.envs.kitchen.KitchenCabinetEnv`): 50 steps,
-    reward 1 at every step the cabinet is open, scored by return (rlpd.md: horizon 50); the episode
+    reward 1 at every step the cabinet is open, scored by return (the ViVa paper's horizon: 50); the episode
     does not end at success. Images from the kitchen package's fast CPU renderer, the same that made
     the failure datasets (`--source.type=franka_kitchen`): keep `image_size` equal to the data's."""
 

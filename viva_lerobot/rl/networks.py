@@ -22,7 +22,7 @@ from torch import nn
 
 from viva_lerobot.ops import batched_matvec, batched_matvec_t, member_layer_norm_backward
 
-LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0  # rlpd.md: the actor's log-std is clipped to [-20, 2]
+LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0  # RLPD's code: the actor's log-std is clipped to [-20, 2]
 LAYER_NORM_EPS = 1e-6  # flax's LayerNorm default, as in the reference code
 
 
@@ -78,7 +78,7 @@ class EnsembleLayerNorm(nn.Module):
 
 
 def _norm_relu(h, ln_w, ln_b):
-    """LayerNorm with a per-member scale and offset, then ReLU (rlpd.md: LayerNorm before the
+    """LayerNorm with a per-member scale and offset, then ReLU (RLPD, Ball et al. 2023: LayerNorm before the
     activation). Also returns the row statistics the backward needs."""
     normed, mean, rstd = torch.native_layer_norm(h, h.shape[-1:], None, None, LAYER_NORM_EPS)
     return torch.addcmul(ln_b, normed, ln_w).relu_(), mean, rstd
@@ -258,5 +258,5 @@ class TanhGaussianActor(nn.Module):
         return torch.tanh(pre_tanh), squash_log_prob(pre_tanh, noise, log_std)
 
     def deterministic(self, obs: torch.Tensor) -> torch.Tensor:
-        """rlpd.md: the evaluation action is tanh(mean)."""
+        """The evaluation action is tanh(mean), as in RLPD's code."""
         return torch.tanh(self.distribution_params(obs)[0])

@@ -1,5 +1,5 @@
-"""DrQ-RLPD's pixel pieces (rlpd.md, "Pixels"): the random-shift augmentation, the conv trunk the
-critic owns, and the latent heads of the critic and the actor.
+"""DrQ-RLPD's pixel pieces (RLPD's pixel variant, Ball et al. 2023): the random-shift augmentation, the
+conv trunk the critic owns, and the latent heads of the critic and the actor.
 
 - Encoder (D4PG style): convs of (32, 64, 128, 256) features, 3x3, stride 2, VALID padding, ReLU;
   uint8 / 255 once. Then per network a head: flatten -> Linear(50) -> LayerNorm -> tanh.
@@ -13,7 +13,7 @@ Images stay uint8 until the trunk (the replay buffer stores uint8), channels las
 
 One frame, no frame stack: a labelled departure from RLPD's own pixel code, whose env wrapper
 (`rlpd/wrappers/pixels.py`, `wrap_pixels(num_stack=3)`) stacks the last 3 frames on the channel axis for
-its V-D4RL / DMC tasks. The method's table for COG and Franka Kitchen (rlpd.md) lists no frame stack, and
+its V-D4RL / DMC tasks. The ViVa paper's table for COG and Franka Kitchen lists no frame stack, and
 the value V(s, g) reads one frame, so the agent here reads one frame too (the same observation key as the
 prior data, which stores single frames). A stack of 3 would triple the replay's image memory and the
 trunk's first-layer input.
@@ -32,7 +32,7 @@ LAYER_NORM_EPS = 1e-6  # flax's default, as in the reference code
 
 @dataclass
 class PixelConfig:
-    """The paper's COG / Franka settings (rlpd.md, the method's table)."""
+    """The paper's COG / Franka settings (the ViVa paper's table)."""
 
     channels: list[int] = field(default_factory=lambda: [32, 64, 128, 256])
     kernel_size: int = 3

@@ -73,7 +73,8 @@ def load_prior(root: Path | str, env: EnvConfig, policy_key: str | list[str] | N
 
 
 def goal_state(states: np.ndarray, goal_xy: np.ndarray, seed: int = 0) -> np.ndarray:
-    """The value's goal for state mazes: a dataset state with its xy replaced by the goal's (icvf.md).
+    """The value's goal for state mazes: a dataset state with its xy replaced by the goal's (the method's
+    own code used the goal's xy followed by zeros, a state the value never saw in training).
 
     The state is the dataset's state closest to the goal, so its other dimensions are plausible
     for a robot near there (for the point mass: a typical velocity; for the ant: its body pose).

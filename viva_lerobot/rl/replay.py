@@ -14,10 +14,11 @@ OBSERVATIONS, ACTIONS, REWARDS, NEXT_OBSERVATIONS, MASKS = (
 BATCH_KEYS = (OBSERVATIONS, ACTIONS, REWARDS, NEXT_OBSERVATIONS, MASKS)
 # Optional columns: a frozen value V(s, g) and V(s', g) of each transition, stored once (at the env
 # step online, at load time for the prior data) instead of recomputed at every update. The value
-# is frozen, so this gives the same rewards as computing it on every batch (rlpd.md: the method
-# does the former in antmaze and the latter in COG) at the cost of one forward pass per env step.
+# is frozen, so this gives the same rewards as computing it on every batch (the method's own code
+# computes it per batch in antmaze and stores it at the env step in COG) at the cost of one forward
+# pass per env step.
 VALUES, NEXT_VALUES = "values", "next_values"
-ACTION_CLIP = 1.0 - 1e-5  # rlpd.md: prior-data actions are clipped to +-(1 - 1e-5)
+ACTION_CLIP = 1.0 - 1e-5  # RLPD's code (antmaze): prior-data actions are clipped to +-(1 - 1e-5)
 
 
 def _to_torch(arrays: dict[str, np.ndarray]) -> dict[str, torch.Tensor]:
@@ -159,7 +160,7 @@ class OfflineData:
 
     def _init(self, actions, rewards, terminals, action_clip, seed, n) -> None:
         self.actions = np.asarray(actions, np.float32)
-        if action_clip is not None:  # rlpd.md: into the open interval of the tanh-squashed policy
+        if action_clip is not None:  # as RLPD's code: into the open interval of the tanh-squashed policy
             self.actions = np.clip(self.actions, -action_clip, action_clip)
         self.rewards = np.asarray(rewards, np.float32).reshape(-1)
         self.masks = 1.0 - np.asarray(terminals, np.float32).reshape(-1)  # offline mask: 1 - terminal
@@ -205,7 +206,7 @@ def _gather(frames, rows: np.ndarray, order: np.ndarray) -> np.ndarray:
 
 def sample_symmetric(online, offline, batch_size: int, num_slices: int = 1) -> dict[str, torch.Tensor]:
     """A batch of batch_size * num_slices rows in which EVERY batch_size slice is half offline,
-    half online (rlpd.md's symmetric sampling): the two halves are interleaved row by row
+    half online (RLPD's symmetric sampling, Ball et al. 2023): the two halves are interleaved row by row
     (offline rows even, online rows odd), so any even-length contiguous slice is 50/50."""
     if batch_size % 2:
         raise ValueError(f"symmetric sampling needs an even batch_size, got {batch_size}")

@@ -23,8 +23,8 @@ def viva_reward(rewards: torch.Tensor, shift: float, beta: float = 0.0, form: st
     - bonus = beta * (gamma * V(s', g) - V(s, g)) ("potential"), its appendix ablation;
     - no bonus when no values are given (RLPD, SAC).
 
-    The method's own AntMaze code is value form, value_of=next_state, beta 0.001, scale 10, shift -1:
-    (r + 0.001 * V(s', g)) * 10 - 1 (rlpd.md). With scale 1 this is r + shift + bonus.
+    The method's own AntMaze code (the ViVa authors' fork of RLPD's code) is value form, value_of=next_state,
+    beta 0.001, scale 10, shift -1: (r + 0.001 * V(s', g)) * 10 - 1. With scale 1 this is r + shift + bonus.
 
     `masks` (0 at a true terminal, as the replay stores them): the potential of a terminal state is 0,
     beta * (gamma * mask * V(s', g) - V(s, g)), which potential-based shaping needs to leave the task's
