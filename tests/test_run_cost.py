@@ -53,6 +53,41 @@ def test_roboverse_env_renders_only_when_asked(count_roboverse_renders):
     env.close()
 
 
+def _make_env(name: str):
+    if name == "toy":
+        from viva_lerobot.envs.toy import PixelReach
+
+        return PixelReach(size=16)
+    if name == "roboverse":
+        from viva_lerobot.envs.roboverse import Widow250Env
+
+        return Widow250Env("pick_tray")
+    pytest.importorskip("gymnasium_robotics")
+    from viva_lerobot.envs.kitchen.env import KitchenCabinetEnv
+
+    return KitchenCabinetEnv("slide", image_size=16, horizon=3)
+
+
+@pytest.mark.parametrize("name", ["toy", "roboverse", "kitchen"])
+def test_every_toolkit_env_has_the_one_render_switch(name):
+    """The three envs share RenderSwitch: off, neither the space nor the observations hold "image";
+    on again, the space is the one the env started with."""
+    from viva_lerobot.envs.render_switch import RenderSwitch
+
+    env = _make_env(name)
+    assert isinstance(env, RenderSwitch) and type(env).render_images is RenderSwitch.render_images
+    start = env.observation_space
+    assert env.render_images is True and "image" in start.spaces
+    env.render_images = 0  # any falsy value: stored as a bool
+    assert env.render_images is False and "image" not in env.observation_space.spaces
+    obs, _ = env.reset(seed=0)
+    assert set(obs) == set(env.observation_space.spaces) and "image" not in obs
+    env.render_images = True
+    obs, _ = env.reset(seed=0)
+    assert env.observation_space == start and obs["image"].shape == start["image"].shape
+    env.close()
+
+
 def test_a_state_run_on_roboverse_never_renders(tmp_path, count_roboverse_renders):
     from viva_lerobot.rl.agent import SACRLPDConfig
     from viva_lerobot.rl.envs import RoboverseEnvConfig

@@ -12,37 +12,26 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 
+from viva_lerobot.envs.render_switch import RenderSwitch
+
 RADIUS = 0.35
 STEP = 0.6
 
 
-class PixelReach(gym.Env):
+class PixelReach(RenderSwitch, gym.Env):
     metadata = {"render_modes": ["rgb_array"]}
 
     def __init__(self, size: int = 16):
         self.size = size
-        self.observation_space = gym.spaces.Dict({
-            "state": gym.spaces.Box(-1.0, 1.0, (2,), np.float32),
-            "image": gym.spaces.Box(0, 255, (size, size, 3), np.uint8),
-        })
+        self.render_images = True  # builds observation_space (RenderSwitch)
         self.action_space = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
         self.pos = np.zeros(2, np.float32)
-        self._render_images = True
 
-    @property
-    def render_images(self) -> bool:
-        """False: observations (and the observation space) without "image", as in every toolkit env."""
-        return self._render_images
-
-    @render_images.setter
-    def render_images(self, on: bool) -> None:
-        self._render_images = bool(on)
-        spaces = dict(self.observation_space.spaces)
-        if on:
+    def _observation_spaces(self) -> dict:
+        spaces = {"state": gym.spaces.Box(-1.0, 1.0, (2,), np.float32)}
+        if self.render_images:
             spaces["image"] = gym.spaces.Box(0, 255, (self.size, self.size, 3), np.uint8)
-        else:
-            spaces.pop("image", None)
-        self.observation_space = gym.spaces.Dict(spaces)
+        return spaces
 
     def _draw(self) -> np.ndarray:
         img = np.zeros((self.size, self.size, 3), np.uint8)

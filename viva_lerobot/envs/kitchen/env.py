@@ -24,6 +24,7 @@ import gymnasium as gym
 import numpy as np
 
 from viva_lerobot.envs.kitchen.render import KitchenCamera, KitchenRenderer
+from viva_lerobot.envs.render_switch import RenderSwitch
 from viva_lerobot.errors import VivaError
 
 ENV_ID = "FrankaKitchen-v1"
@@ -74,7 +75,7 @@ def make_kitchen(task: str, **kwargs) -> gym.Env:
                     remove_task_when_completed=False, **kwargs).unwrapped
 
 
-class KitchenCabinetEnv(gym.Env):
+class KitchenCabinetEnv(RenderSwitch, gym.Env):
     """One cabinet task of FrankaKitchen-v1; observations {"state", "image"} (see the module docstring)."""
 
     metadata: ClassVar[dict] = {"render_modes": ["rgb_array"], "render_fps": FPS}
@@ -97,18 +98,11 @@ class KitchenCabinetEnv(gym.Env):
         self.action_space = gym.spaces.Box(-1.0, 1.0, (ACTION_DIM,), np.float32)
         self._t = 0
 
-    @property
-    def render_images(self) -> bool:
-        """False: observations (and the observation space) without "image", as in every toolkit env."""
-        return self._render_images
-
-    @render_images.setter
-    def render_images(self, on: bool) -> None:
-        self._render_images = bool(on)
+    def _observation_spaces(self) -> dict:
         spaces = {"state": gym.spaces.Box(-np.inf, np.inf, (STATE_DIM,), np.float32)}
-        if self.image_size and self._render_images:
+        if self.image_size and self.render_images:
             spaces["image"] = gym.spaces.Box(0, 255, (self.image_size, self.image_size, 3), np.uint8)
-        self.observation_space = gym.spaces.Dict(spaces)
+        return spaces
 
     # --- the task ---------------------------------------------------------------------------
     def error(self) -> float:

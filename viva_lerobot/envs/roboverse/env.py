@@ -28,6 +28,7 @@ import dataclasses
 import gymnasium as gym
 import numpy as np
 
+from viva_lerobot.envs.render_switch import RenderSwitch
 from viva_lerobot.envs.roboverse import scene as S
 from viva_lerobot.envs.roboverse.tasks import REWARDS, SCENES, TASKS, Widow250Task  # noqa: F401  (re-exported)
 
@@ -52,7 +53,7 @@ BLOCKING_ON_DRAWER_RANGE = ((0.63, 0.2, -0.34), (0.65, 0.2, -0.34))
 MAX_LAYOUT_ATTEMPTS = 1000
 
 
-class Widow250Env(gym.Env):
+class Widow250Env(RenderSwitch, gym.Env):
     """A RoboVerse WidowX 250 task (see the module docstring); `task` is a `Widow250Task` or a name in TASKS."""
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
@@ -71,25 +72,13 @@ class Widow250Env(gym.Env):
         self.image_size = image_size
         self.camera = camera or S.Camera()
         self.action_space = gym.spaces.Box(-1.0, 1.0, (ACTION_DIM,), dtype=np.float32)
-        self.observation_space = gym.spaces.Dict(self._observation_spaces())
+        self.render_images = True  # builds observation_space; False: no camera (RenderSwitch)
         self._p = S.new_client()
         self._view, self._projection = self.camera.matrices(self._p, image_size, image_size)
         self._render_matrices = None
         self.layout: dict = {}
         self.is_gripper_open = True
         self.ee_pos_init: np.ndarray | None = None
-        self._render_images = True
-
-    @property
-    def render_images(self) -> bool:
-        """False: observations (and the observation space) without "image". The camera is the costliest part
-        of a step; the RL runner turns it off where neither the agent nor the value reads images."""
-        return self._render_images
-
-    @render_images.setter
-    def render_images(self, on: bool) -> None:
-        self._render_images = bool(on)
-        self.observation_space = gym.spaces.Dict(self._observation_spaces())
 
     # --- spaces ---
     def _observation_spaces(self) -> dict:
@@ -102,7 +91,7 @@ class Widow250Env(gym.Env):
             "object_position": vec(3),
             "object_orientation": vec(4),
         }
-        if not getattr(self, "_render_images", True):
+        if not self.render_images:
             del spaces["image"]
         if self.task.scene == "pick_place":
             spaces["container_position"] = vec(3)
