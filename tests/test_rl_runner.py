@@ -174,6 +174,48 @@ def test_stored_values_give_the_same_rewards_as_computing_them_per_batch():
         torch.testing.assert_close(stored, computed)
 
 
+def test_the_reward_fn_and_the_training_loop_agree_on_a_batch_with_a_terminal():
+    """make_reward_fn (the value computed on the batch) and the training loop's batch_rewards (the values
+    the runner stored) give the same rewards with the batch's masks and the run's potential_gamma: at a
+    terminal the potential form's V(s') is 0 with terminal_potential (the default), kept without it, and
+    the value form ignores masks."""
+    from viva_lerobot.icvf.config import MonolithicConfig
+    from viva_lerobot.icvf.model import ICVFValue
+    from viva_lerobot.rl.frozen_value import batch_rewards, reward_fn_for, state_values
+    from viva_lerobot.rl.replay import MASKS, REWARDS, ReplayBuffer
+
+    torch.manual_seed(0)
+    value = ICVFValue(MonolithicConfig(obs_shape=[4], hidden_dims=[16, 16])).eval()
+    goal = np.array([1.0, 2.0, 0.0, 0.0], np.float32)
+    rng = np.random.default_rng(0)
+    replay = ReplayBuffer(4, 2, 16, seed=0, with_values=True)
+    for t in range(16):
+        o, o2 = rng.normal(size=4).astype(np.float32), rng.normal(size=4).astype(np.float32)
+        end = t % 4 == 3  # every 4th transition ends its episode
+        replay.insert(o, rng.normal(size=2), float(end), o2, end, *state_values(value, goal, np.stack([o, o2])))
+    batch = replay.sample(64)
+    assert (batch[MASKS] == 0).any() and (batch[MASKS] == 1).any()
+    terminal = batch[MASKS] == 0
+    settings = [(form, terminal_potential, potential_gamma) for form in ("value", "potential")
+                for terminal_potential in (True, False) for potential_gamma in (None, 1.0)]
+    for form, terminal_potential, potential_gamma in settings:
+        cfg = RLConfig(method="viva", reward_form=form, beta=0.3, reward_shift=-1.0, reward_scale=2.0,
+                       terminal_potential=terminal_potential, potential_gamma=potential_gamma)
+        loop = batch_rewards(cfg, batch)
+        fn = reward_fn_for(cfg, value, goal)(batch["observations"], batch["next_observations"], batch[REWARDS],
+                                             batch[MASKS])
+        torch.testing.assert_close(fn, loop)
+        unmasked = reward_fn_for(cfg, value, goal)(batch["observations"], batch["next_observations"],
+                                                   batch[REWARDS])  # no masks: nothing terminal
+        torch.testing.assert_close(fn[~terminal], unmasked[~terminal])
+        if form == "potential" and terminal_potential:
+            v_next = torch.as_tensor(state_values(value, goal, batch["next_observations"].numpy()))
+            torch.testing.assert_close(unmasked[terminal] - fn[terminal],
+                                       2.0 * 0.3 * cfg.shaping_gamma() * v_next[terminal])
+        else:
+            torch.testing.assert_close(fn, unmasked)
+
+
 def _easy(tmp_path, name, **kw):
     # One cell from start to goal: a random policy gets there in about 17% of 100-step episodes.
     cfg = RLConfig(method="sac", env=MazeEnvConfig(robot="point", maze="umaze", episode_length=100,

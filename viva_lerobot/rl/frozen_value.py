@@ -1,5 +1,5 @@
 """The frozen value of a run: a value saved by viva-train, read but never trained (`FrozenValue`), and the
-rewards it gives (`make_reward_fn`, `state_values`)."""
+rewards it gives (`make_reward_fn`, `reward_fn_for`, `state_values`; the training loop's `batch_rewards`)."""
 
 from __future__ import annotations
 
@@ -10,6 +10,7 @@ import torch
 
 from viva_lerobot.errors import VivaError
 from viva_lerobot.rl.envs import obs_kind_of
+from viva_lerobot.rl.replay import MASKS, NEXT_VALUES, REWARDS, VALUES
 from viva_lerobot.rl.reward import check_reward_form, viva_reward
 
 
@@ -86,16 +87,37 @@ def state_values(value, goal: np.ndarray, states: np.ndarray, batch_size: int = 
 
 
 def make_reward_fn(value, goal: np.ndarray | None, beta: float, form: str, gamma: float, shift: float,
-                   scale: float = 1.0, value_of: str = "state"):
+                   scale: float = 1.0, value_of: str = "state", terminal_potential: bool = True):
     """The update-time reward, computing the frozen value on the batch (`viva_reward`); the runner
-    stores the values instead, which gives the same rewards (tested)."""
+    stores the values instead (`batch_rewards`), which gives the same rewards (tested).
+
+    The returned fn takes the batch's `masks` (0 at a true terminal, as the replay stores them): with
+    `terminal_potential` (viva-rl's --terminal_potential, on by default) the potential of a terminal state
+    is 0, as in the training loop; masks None: no transition of the batch is terminal."""
     check_reward_form(form, value_of)
     g = None if goal is None else torch.as_tensor(goal, dtype=torch.float32)[None]
 
-    def reward_fn(obs: torch.Tensor, next_obs: torch.Tensor, rewards: torch.Tensor) -> torch.Tensor:
+    def reward_fn(obs: torch.Tensor, next_obs: torch.Tensor, rewards: torch.Tensor,
+                  masks: torch.Tensor | None = None) -> torch.Tensor:
         if value is None:
             return viva_reward(rewards, shift, scale=scale)
         v, v_next = value.value(obs, g), value.value(next_obs, g)
-        return viva_reward(rewards, shift, beta, form, gamma, v, v_next, scale, value_of)
+        return viva_reward(rewards, shift, beta, form, gamma, v, v_next, scale, value_of,
+                           masks=masks if terminal_potential else None)
 
     return reward_fn
+
+
+def reward_fn_for(cfg, value, goal: np.ndarray | None):
+    """`make_reward_fn` with a run's reward settings (an RLConfig: beta, reward_form, shaping_gamma(),
+    reward_shift, reward_scale, value_of, terminal_potential)."""
+    return make_reward_fn(value, goal, cfg.beta, cfg.reward_form, cfg.shaping_gamma(), cfg.reward_shift,
+                          cfg.reward_scale, cfg.value_of, cfg.terminal_potential)
+
+
+def batch_rewards(cfg, batch: dict[str, torch.Tensor]) -> torch.Tensor:
+    """The training loop's shaped rewards of a sampled batch, from the frozen values stored with its
+    transitions (none: the extrinsic reward, shifted and scaled); masks 0 at true terminals."""
+    return viva_reward(batch[REWARDS], cfg.reward_shift, cfg.beta, cfg.reward_form, cfg.shaping_gamma(),
+                       batch.get(VALUES), batch.get(NEXT_VALUES), cfg.reward_scale, cfg.value_of,
+                       masks=batch[MASKS] if cfg.terminal_potential else None)

@@ -59,11 +59,17 @@ from viva_lerobot.rl.evaluation import (  # noqa: F401  (re-exported)
     run_episode,
 )
 from viva_lerobot.rl.export import OnlineRecorder, env_fps, save_agent
-from viva_lerobot.rl.frozen_value import FrozenValue, make_reward_fn, per_frame, state_values  # noqa: F401
+from viva_lerobot.rl.frozen_value import (  # noqa: F401  (make_reward_fn, per_frame re-exported)
+    FrozenValue,
+    batch_rewards,
+    make_reward_fn,
+    per_frame,
+    state_values,
+)
 from viva_lerobot.rl.jsrl import Curriculum, JSRLConfig, guide_horizon, train_bc  # noqa: F401  (JSRLConfig)
 from viva_lerobot.rl.metrics import halfway, halfway_success, steps_to, write_run_metrics  # noqa: F401
 from viva_lerobot.rl.prior import GoalConfig  # noqa: F401  (re-exported)
-from viva_lerobot.rl.replay import MASKS, NEXT_VALUES, REWARDS, VALUES, ReplayBuffer, sample_symmetric
+from viva_lerobot.rl.replay import REWARDS, VALUES, ReplayBuffer, sample_symmetric
 from viva_lerobot.rl.reward import REWARD_FORMS, check_reward_form, viva_reward  # noqa: F401  (re-exported)
 from viva_lerobot.rl.run_setup import Setup, _had_render_switch  # noqa: F401  (re-exported)
 from viva_lerobot.sysutil import release_free_memory
@@ -179,9 +185,7 @@ def run(cfg: RLConfig) -> dict:
             else:
                 batch = replay.sample(n * cfg.agent.utd_ratio)
             env_rewards = batch[REWARDS]
-            batch[REWARDS] = viva_reward(env_rewards, cfg.reward_shift, cfg.beta, cfg.reward_form, cfg.shaping_gamma(),
-                                         batch.get(VALUES), batch.get(NEXT_VALUES), cfg.reward_scale, cfg.value_of,
-                                         masks=batch[MASKS] if cfg.terminal_potential else None)
+            batch[REWARDS] = batch_rewards(cfg, batch)
             want = step % 1000 == 0
             metrics = agent.update(batch, return_metrics=want) or metrics
             if want and batch.get(VALUES) is not None:  # how much of the reward the value's term is
