@@ -100,3 +100,24 @@ def pointmaze_value(pointmaze_small, tmp_path_factory) -> Path:
     main([f"--config_path={ROOT / 'recipes' / 'icvf_pointmaze_corrupt.yaml'}", f"--dataset.root={pointmaze_small}",
           f"--dataset.cache_dir={out.parent / 'cache'}", f"--output_dir={out}", *TINY_STATE_VALUE])
     return out / "final"
+
+
+FOREIGN_CAMERA = "observation.images.front"
+# A tiny image value: viva-train's CPU video recipe for 4 steps, small encoder and heads.
+TINY_IMAGE_VALUE = [f"--config_path={ROOT / 'recipes' / 'icvf_video_cpu.yaml'}", "--steps=4", "--log_every=2",
+                    "--save_every=4", "--eval.every=0", "--tracker=none", "--num_workers=0", "--torch_threads=1",
+                    "--mixed_precision='no'", "--model.encoder.channels=[8,16]", "--model.encoder.latent_dim=16",
+                    "--model.hidden_dims=[32,32]", "--optimizer.batch_size=8"]
+
+
+@pytest.fixture(scope="session")
+def foreign_image_value(foreign_dataset, tmp_path_factory) -> Path:
+    """An image value trained by the real `viva-train` (TINY_IMAGE_VALUE) on the `front` camera of
+    `foreign_dataset`. Shared: a test that writes into a value folder (viva-report-card adds to its
+    model card) copies it first."""
+    from viva_lerobot.scripts.train import main
+
+    out = tmp_path_factory.mktemp("foreign_value") / "run"
+    main([*TINY_IMAGE_VALUE, f"--dataset.root={foreign_dataset}", f"--dataset.obs_key={FOREIGN_CAMERA}",
+          f"--dataset.cache_dir={out.parent / 'cache'}", f"--output_dir={out}"])
+    return out / "final"

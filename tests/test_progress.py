@@ -20,7 +20,7 @@ import pandas as pd
 import pyarrow.parquet as pq
 import pytest
 import torch
-from conftest import ROOT
+from conftest import FOREIGN_CAMERA, ROOT
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 from lerobot.utils.sample_weighting import SampleWeightingConfig, UniformWeighter, make_sample_weighter
 from scipy.stats import spearmanr
@@ -331,22 +331,15 @@ def test_report_card_bad_settings_are_one_line(good_bad, good_bad_value, tmp_pat
     assert words in err, err
 
 
-def test_an_image_value_on_a_camera_of_a_dataset_lerobot_wrote(foreign_dataset, tmp_path):
+def test_an_image_value_on_a_camera_of_a_dataset_lerobot_wrote(foreign_dataset, foreign_image_value, tmp_path):
     """An image value (4 steps of viva-train on the `front` camera): the goal as a dataset frame or as a
     png of that frame gives the same progress file, and the report card's scores, read from LeRobot's
     float (3, H, W) batches through viva_icvf's pre-processor, are V of the uint8 frames."""
     from PIL import Image
 
-    from viva_lerobot.scripts.train import main
-
-    key = "observation.images.front"
-    out = tmp_path / "run"
-    main([f"--config_path={ROOT / 'recipes' / 'icvf_video_cpu.yaml'}", f"--dataset.root={foreign_dataset}",
-          f"--dataset.obs_key={key}", f"--dataset.cache_dir={tmp_path / 'cache'}", f"--output_dir={out}",
-          "--steps=4", "--log_every=2", "--save_every=4", "--eval.every=0", "--tracker=none", "--num_workers=0",
-          "--torch_threads=1", "--mixed_precision='no'", "--model.encoder.channels=[8,16]",
-          "--model.encoder.latent_dim=16", "--model.hidden_dims=[32,32]", "--optimizer.batch_size=8"])
-    value_dir = out / "final"
+    key = FOREIGN_CAMERA
+    value_dir = tmp_path / "value"
+    shutil.copytree(foreign_image_value, value_dir)  # the card adds its evaluation to the value's model card
     index = EpisodeIndex([foreign_dataset], keys=[key], progress=False)
     goal = index.get(key, np.array([index.ep_end[1] - 1]))[0]
     Image.fromarray(goal).save(tmp_path / "goal.png")

@@ -16,7 +16,7 @@ import sys
 import numpy as np
 import pytest
 import torch
-from conftest import ROOT
+from conftest import FOREIGN_CAMERA, ROOT
 from lerobot.datasets.factory import resolve_delta_timestamps
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 from lerobot.rewards import (
@@ -148,21 +148,14 @@ def test_bad_configs_are_one_clear_error(pointmaze_value, tmp_path):
         make_reward_model(make_reward_model_config("viva_icvf", goal_state=[1.0], device="cpu"))
 
 
-def test_image_value_with_a_dataset_frame_or_an_image_file_as_goal(foreign_dataset, tmp_path):
+def test_image_value_with_a_dataset_frame_or_an_image_file_as_goal(foreign_dataset, foreign_image_value, tmp_path):
     """An image value on a camera of a dataset lerobot wrote (not this toolkit); LeRobot batches hold
     that camera as float (3, H, W) in [0, 1], the pre-processor makes it the value's uint8 (H, W, 3)."""
     from PIL import Image
 
-    from viva_lerobot.scripts.train import main
-
-    key = "observation.images.front"
-    out = tmp_path / "run"
-    main([f"--config_path={ROOT / 'recipes' / 'icvf_video_cpu.yaml'}", f"--dataset.root={foreign_dataset}",
-          f"--dataset.obs_key={key}", f"--dataset.cache_dir={tmp_path / 'cache'}", f"--output_dir={out}",
-          "--steps=4", "--log_every=2", "--save_every=4", "--eval.every=0", "--tracker=none", "--num_workers=0",
-          "--torch_threads=1", "--mixed_precision='no'", "--model.encoder.channels=[8,16]",
-          "--model.encoder.latent_dim=16", "--model.hidden_dims=[32,32]", "--optimizer.batch_size=8"])
-    cfg = make_reward_model_config("viva_icvf", value_path=str(out / "final"), goal_dataset_root=str(foreign_dataset),
+    key = FOREIGN_CAMERA
+    value_dir = foreign_image_value
+    cfg = make_reward_model_config("viva_icvf", value_path=str(value_dir), goal_dataset_root=str(foreign_dataset),
                                    goal_episode=1, goal_frame=-1, beta=BETA, reward_key=None, device="cpu")
     batch = _batch(foreign_dataset, cfg, batch_size=12)
     assert batch[key].shape == (12, 3, 48, 64) and batch[key].dtype == torch.float32
@@ -170,17 +163,17 @@ def test_image_value_with_a_dataset_frame_or_an_image_file_as_goal(foreign_datas
     index = EpisodeIndex([foreign_dataset], keys=[key], cache_dir=tmp_path / "cache")
     goal = index.get(key, np.array([index.ep_end[1] - 1]))[0]
     np.testing.assert_array_equal(model.goal.numpy(), goal)  # the goal frame, as the trainer's index reads it
-    value = ICVFValue.from_pretrained(out / "final")
+    value = ICVFValue.from_pretrained(value_dir)
     expected = BETA * value.value(index.get(key, batch["index"].numpy()), goal[None]).numpy()
     np.testing.assert_allclose(r.numpy(), expected, rtol=1e-4, atol=1e-5)
     # The same frame saved as an image file gives the same goal and rewards.
     Image.fromarray(goal).save(tmp_path / "goal.png")
-    cfg_img = make_reward_model_config("viva_icvf", value_path=str(out / "final"), goal_image=str(tmp_path / "goal.png"),
+    cfg_img = make_reward_model_config("viva_icvf", value_path=str(value_dir), goal_image=str(tmp_path / "goal.png"),
                                        beta=BETA, reward_key=None, device="cpu")
     np.testing.assert_allclose(_rewards(cfg_img, batch)[1].numpy(), r.numpy(), rtol=1e-5, atol=1e-6)
     Image.fromarray(np.zeros((50, 50, 3), np.uint8)).save(tmp_path / "square.png")
     with pytest.raises(VivaError, match="another aspect"):
-        make_reward_model(make_reward_model_config("viva_icvf", value_path=str(out / "final"),
+        make_reward_model(make_reward_model_config("viva_icvf", value_path=str(value_dir),
                                                    goal_image=str(tmp_path / "square.png"), device="cpu"))
 
 

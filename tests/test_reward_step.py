@@ -17,7 +17,7 @@ import json
 import numpy as np
 import pytest
 import torch
-from conftest import ROOT
+from conftest import FOREIGN_CAMERA
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 from lerobot.processor import (
     AddBatchDimensionProcessorStep,
@@ -263,26 +263,19 @@ def test_relabel_writes_a_new_dataset_lerobot_reads(pointmaze_value, pointmaze_s
     assert not list(tmp_path.glob(".pm_viva.*"))  # no temporary folder left
 
 
-def test_image_value_step_and_relabel_of_a_dataset_without_rewards(foreign_dataset, tmp_path):
+def test_image_value_step_and_relabel_of_a_dataset_without_rewards(foreign_dataset, foreign_image_value, tmp_path):
     """An image value on a camera of a dataset lerobot wrote (no next.reward, no next.done): the step reads
     the camera as VanillaObservationProcessorStep makes it (float (1, 3, H, W) in [0, 1]); the relabelled
     dataset gains next.reward (r = 0 plus the value term)."""
     from viva_lerobot.rewards.relabel import relabel_dataset
-    from viva_lerobot.scripts.train import main as train
 
-    key = "observation.images.front"
-    out = tmp_path / "run"
-    train([f"--config_path={ROOT / 'recipes' / 'icvf_video_cpu.yaml'}", f"--dataset.root={foreign_dataset}",
-           f"--dataset.obs_key={key}", f"--dataset.cache_dir={tmp_path / 'cache'}", f"--output_dir={out}",
-           "--steps=4", "--log_every=2", "--save_every=4", "--eval.every=0", "--tracker=none", "--num_workers=0",
-           "--torch_threads=1", "--mixed_precision='no'", "--model.encoder.channels=[8,16]",
-           "--model.encoder.latent_dim=16", "--model.hidden_dims=[32,32]", "--optimizer.batch_size=8"])
-    viva = VivaRewardStepConfig(value_path=str(out / "final"), goal_dataset_root=str(foreign_dataset), goal_episode=1,
-                                beta=BETA, reward_shift=SHIFT)
+    key = FOREIGN_CAMERA
+    viva = VivaRewardStepConfig(value_path=str(foreign_image_value), goal_dataset_root=str(foreign_dataset),
+                                goal_episode=1, beta=BETA, reward_shift=SHIFT)
     index = EpisodeIndex([foreign_dataset], keys=[key], cache_dir=tmp_path / "cache", progress=False)
     frames = index.get(key, np.arange(index.ep_start[0], index.ep_end[0]))
     goal = index.get(key, np.array([index.ep_end[1] - 1]))[0]
-    value = ICVFValue.from_pretrained(out / "final")
+    value = ICVFValue.from_pretrained(foreign_image_value)
     v = value.value(frames, goal[None]).float()
     step = VivaRewardProcessorStep(**viva.settings())
     pipeline = DataProcessorPipeline(steps=[VanillaObservationProcessorStep(), step, AddBatchDimensionProcessorStep()],
