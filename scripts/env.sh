@@ -7,16 +7,33 @@ set -euo pipefail
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cache="${VIVA_CACHE:-$HOME/.cache/viva-lerobot}"
 
+# FIND-PYTHON (tests/test_env_script.py runs this block with fake interpreters)
+# The interpreter: VIVA_PYTHON if it is new enough, else the first Python >= PY_MIN found, 3.12 first
+# (the version the environment and the results were made with), then newer ones, then `python3`.
+PY_MIN=3.12  # lerobot 0.6.1's Requires-Python: >=3.12 (and pyproject.toml's requires-python)
+PY_FIXED=(/root/.pyenv/versions/3.12*/bin/python3.12 /usr/bin/python3.12 /usr/local/bin/python3.12)
+
+python_ok() {  # $1: a command; true when it runs and is a Python >= PY_MIN
+  local v major minor
+  command -v "$1" >/dev/null 2>&1 || return 1
+  v=$("$1" -c 'import sys; print("%d.%d" % sys.version_info[:2])' 2>/dev/null) || return 1
+  major=${v%%.*} minor=${v#*.}
+  [[ $major =~ ^[0-9]+$ && $minor =~ ^[0-9]+$ ]] || return 1
+  (( major > ${PY_MIN%%.*} || (major == ${PY_MIN%%.*} && minor >= ${PY_MIN#*.}) ))
+}
+
 find_python() {
-  for c in "${VIVA_PYTHON:-}" python3.12 /root/.pyenv/versions/3.12*/bin/python3.12 /usr/bin/python3.12 /usr/local/bin/python3.12; do
+  local c
+  for c in "${VIVA_PYTHON:-}" python3.12 ${PY_FIXED[@]+"${PY_FIXED[@]}"} python3.{13..19} python3; do
     [ -n "$c" ] || continue
-    if command -v "$c" >/dev/null 2>&1 && "$c" -c 'import sys; assert sys.version_info[:2] == (3, 12)' 2>/dev/null; then
+    if python_ok "$c"; then
       command -v "$c"; return 0
     fi
   done
-  echo "error: Python 3.12 not found (lerobot 0.6.1 needs it); set VIVA_PYTHON=/path/to/python3.12" >&2
+  echo "error: Python >= $PY_MIN not found (lerobot 0.6.1 needs Python >= $PY_MIN); set VIVA_PYTHON=/path/to/python3.12 (or a newer python3)" >&2
   return 1
 }
+# END-FIND-PYTHON
 
 # The key covers what decides the environment's contents: the dependency lists in pyproject.toml
 # (not the rest of it, so adding a console command does not rebuild) and the build steps below.
