@@ -49,7 +49,7 @@ class RLConfig:
     terminal_potential: bool = True
     # The potential form's discount: beta * (potential_gamma * V(s', g) - V(s, g)). None: the agent's gamma, Ng et
     # al.'s policy-invariant form; since V <= 0 it pays beta * (1 - gamma) * |V(s)| a step for standing still, most
-    # far from the goal. 1.0: beta * (V(s') - V(s)), the potential variant of the method's own code (rlpd.md), no
+    # far from the goal. 1.0: beta * (V(s') - V(s)), the potential variant of the ViVa authors' own code, no
     # such pay (it equals the invariant form plus the value form's beta * (1 - gamma) * V(s')).
     potential_gamma: float | None = None
     steps: int = 20000  # env steps
