@@ -43,13 +43,13 @@ class RLConfig:
     reward_form: str = "value"
     value_of: str = "state"  # state | next_state: which V the value form adds (the method's code: next_state)
     reward_scale: float = 1.0  # the shaped reward is reward_scale * (r + bonus) + reward_shift
-    reward_shift: float = -1.0  # added to every reward of the batch at update time (rlpd.md, antmaze)
+    reward_shift: float = -1.0  # added to every reward of the batch at update time (RLPD's antmaze setting)
     # The potential form: a terminal state's potential is 0 (gamma * mask * V(s')), as potential-based shaping
     # needs (rl/reward.py); false gives the form as it was before (V(s') kept at terminals).
     terminal_potential: bool = True
     # The potential form's discount: beta * (potential_gamma * V(s', g) - V(s, g)). None: the agent's gamma, Ng et
     # al.'s policy-invariant form; since V <= 0 it pays beta * (1 - gamma) * |V(s)| a step for standing still, most
-    # far from the goal. 1.0: beta * (V(s') - V(s)), the potential variant of the method's own code (rlpd.md), no
+    # far from the goal. 1.0: beta * (V(s') - V(s)), the potential variant of the ViVa authors' own code, no
     # such pay (it equals the invariant form plus the value form's beta * (1 - gamma) * V(s')).
     potential_gamma: float | None = None
     steps: int = 20000  # env steps
