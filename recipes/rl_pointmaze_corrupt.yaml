@@ -23,6 +23,14 @@ value_dir: outputs/icvf/pointmaze_large_corrupt/final
 # highest within reach, pocket included; the potential form pays only for progress.
 beta: 3.0
 reward_form: potential
+# potential_gamma 1: beta * (V(s', g) - V(s, g)), the potential variant of the method's own code. The default
+# (the agent's gamma, Ng et al.'s invariant form) also pays beta * (1 - gamma) * |V(s)| a step for standing still
+# (0.6 at V -20): its batch bonus mean is +0.7, its critic's Q positive (+22 at the start) in a task that costs
+# -1 a step, and seed 1 of the earlier runs ended at V -20 with Q there above Q at the start. Chosen on the
+# tuning seeds 0 and 100 (results/pointmaze_corrupt_2026-12-18/seed0_diagnosis/), final success:
+#   invariant form 0.9 (seed 0), 0.0 (seed 100: at the false peak (7, 6) from 4k to 8k);
+#   potential_gamma 1: 0.9 (seed 0), 1.0 (seed 100); bonus mean 0.01-0.09, Q at the start -20 to -18.
+potential_gamma: 1.0
 reward_shift: -1.0
 # Departures from the method's AntMaze table (UTD 20, target subset 1, no entropy backup,
 # (256, 256, 256), training from step 5,000), chosen for CPU time: UTD 2, subset 2, backup on, (256, 256),
