@@ -13,7 +13,7 @@ demo:
 
 data-medium:
 	@V=$$(bash scripts/env.sh) && $$V/bin/viva-convert --config_path=recipes/data_pointmaze_medium_corrupt.yaml \
-		--root=outputs/data/pointmaze_medium_corrupt --overwrite=true
+		--dataset.root=outputs/data/pointmaze_medium_corrupt --overwrite=true
 
 test:
 	@V=$$(bash scripts/env.sh) && $$V/bin/python -m pytest -q && \

@@ -1,6 +1,6 @@
 """Value curves of an image ICVF on COG-style pick-and-place data (the paper's value-curve figure).
 
-    python benchmarks/cog_value_curves.py --model_dir=outputs/icvf/cog_finetune/final \\
+    python benchmarks/cog_value_curves.py --value.path=outputs/icvf/cog_finetune/final \\
         --grasps=outputs/data/cog/pickplace_prior_eval --placing=outputs/data/cog/pickplace_task \\
         --output_dir=outputs/cog_value_curves
 
@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import json
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import draccus
@@ -35,10 +35,12 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from viva_lerobot.refs import ValueRef  # noqa: E402  (after the clone is on the path)
+
 
 @dataclass
 class CurvesConfig:
-    model_dir: Path | None = None
+    value: ValueRef = field(default_factory=ValueRef)  # the value (viva-train's <output_dir>/final)
     grasps: Path | None = None  # grasp attempts (COG layout; next.success = the grasp flag)
     placing: Path | None = None  # placing trajectories (COG layout; next.success = the place flag)
     output_dir: Path = Path("outputs/cog_value_curves")
@@ -175,10 +177,10 @@ def run(cfg: CurvesConfig) -> dict:
     from viva_lerobot.icvf.model import ICVFValue
 
     torch.set_num_threads(cfg.torch_threads)
-    for name in ("model_dir", "grasps", "placing"):
-        if getattr(cfg, name) is None:
+    for name, given in (("value.path", cfg.value.path), ("grasps", cfg.grasps), ("placing", cfg.placing)):
+        if given is None:
             raise VivaError(f"--{name} is required")
-    model = ICVFValue.from_pretrained(cfg.model_dir).eval()
+    model = ICVFValue.from_pretrained(cfg.value.path).eval()
     grasps = episodes(cfg.grasps, cfg.max_episodes)
     placing = episodes(cfg.placing, cfg.max_episodes)
     g_pick, pick_ep = pick_goal(grasps, cfg.goal_pick_episode, "grasp")
@@ -194,7 +196,7 @@ def run(cfg: CurvesConfig) -> dict:
                           "placing_spearman_time_mean": u["placing"].get("spearman_time_mean"),
                           "placing_spearman_time_to_goal_mean": u["placing"].get("spearman_time_to_goal_mean")})
     result = {
-        "benchmark": "cog_value_curves", "model_dir": str(cfg.model_dir), "grasps_data": str(cfg.grasps),
+        "benchmark": "cog_value_curves", "model_dir": str(cfg.value.path), "grasps_data": str(cfg.grasps),
         "placing_data": str(cfg.placing), "goal_pick_episode": pick_ep, "goal_place_episode": place_ep, **summary,
         "targets": {"grasp_spearman_time": cfg.grasp_target, "placing_spearman_time": cfg.placing_target},
         "targets_met": {

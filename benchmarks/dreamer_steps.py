@@ -65,7 +65,7 @@ def main() -> None:
     steps = a.random_steps + a.policy_steps
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(a.out or tmp) / "run"
-        cfg = RLConfig(method="dreamerv2", env=env, steps=steps, start_training=a.random_steps, eval_every=steps,
+        cfg = RLConfig(method="dreamerv2", env=env, steps=steps, start_training=a.random_steps, eval_freq=steps,
                        eval_episodes=1, output_dir=out, torch_threads=a.threads, device=a.device, progress=False)
         cfg.dreamer.size = a.size
         if a.pretrain is not None:

@@ -14,7 +14,7 @@ What it does, per the method (pre-train on video, fine-tune on the task's failur
    at the kitchen data's frame size) and `recipes/icvf_video_cpu.yaml` with the kitchen recipe's
    encoder and batch size (so the two share one architecture).
 2. Per task, two values with `recipes/icvf_franka_cpu.yaml` on the task's failures: fine-tuned from the
-   video value (`--init_from`), and from scratch (no video pre-training), the same number of steps.
+   video value (`--value.path`), and from scratch (no video pre-training), the same number of steps.
 3. Held-out expert successes, never in any training data (the datasets hold failures only): the goal
    image g is the success frame (the observation after the step that opened the cabinet) of a
    noiseless expert rollout from reset seed `goal_seed`; the evaluation rollouts are `heldout` expert
@@ -95,13 +95,13 @@ class Bench:
 
     def video_data(self, size: int) -> Path:
         from viva_lerobot.converters.video_folder import VideoFolderSource
-        from viva_lerobot.scripts.convert import ConvertConfig, convert
+        from viva_lerobot.scripts.convert import ConvertConfig, ConvertDatasetConfig, convert
 
         root = self.work / "data" / f"videos_{size}px_{self.cfg.video_fps}fps"
         if not (root / "meta" / "info.json").exists():
             source = VideoFolderSource(root=self.cfg.videos)
             source.fps, source.size, source.num_workers = self.cfg.video_fps, size, 1
-            convert(ConvertConfig(source=source, repo_id="local/shared_videos", root=root, overwrite=True,
+            convert(ConvertConfig(source=source, dataset=ConvertDatasetConfig(repo_id="local/shared_videos", root=root), overwrite=True,
                                   progress=False))
         return root
 
@@ -115,12 +115,12 @@ class Bench:
             log.warning("reusing %s", out / "final")
             return out / "final", json.loads((out / "metrics.json").read_text()).get("wall_time_s", 0.0)
         shutil.rmtree(out, ignore_errors=True)
-        args = [f"--output_dir={out}", f"--steps={steps}", f"--save_every={steps}", "--eval.every=0",
+        args = [f"--output_dir={out}", f"--steps={steps}", f"--save_freq={steps}", "--eval.every=0",
                 "--tracker=none", "--num_workers=0", f"--torch_threads={self.cfg.torch_threads}",
-                f"--log_every={max(1, steps // 10)}", f"--seed={self.cfg.seed}",
+                f"--log_freq={max(1, steps // 10)}", f"--seed={self.cfg.seed}",
                 f"--dataset.root={dataset}", f"--dataset.cache_dir={self.work / 'cache'}", *extra]
         if init_from is not None:
-            args.append(f"--init_from={init_from}")
+            args.append(f"--value.path={init_from}")
         cfg = draccus.parse(config_class=_train_config(), config_path=str(recipe), args=args)
         start = time.perf_counter()
         metrics = train(cfg)

@@ -1,8 +1,8 @@
 """V(s, goal) of a frozen value along the shortest path of an RL maze task, and where a trained
 agent's deterministic episodes end. Diagnostics for the RL recipe (figures in docs/results.md).
 
-    python benchmarks/maze_path_value.py --value_dir=outputs/icvf/pointmaze_large_corrupt/final
-    python benchmarks/maze_path_value.py --value_dir=... --runs outputs/sweeps/pointmaze_corrupt/viva_seed0
+    python benchmarks/maze_path_value.py --value.path=outputs/icvf/pointmaze_large_corrupt/final
+    python benchmarks/maze_path_value.py --value.path=... --runs outputs/sweeps/pointmaze_corrupt/viva_seed0
 
 Prints one JSON line: V at each cell centre of the BFS path from the task's start to its goal
 (at rest, goal state as the RL runner builds it), its rank correlation with the position on the
@@ -34,8 +34,8 @@ from viva_lerobot.rl.prior import goal_state, load_prior
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--value_dir", required=True)
-    parser.add_argument("--dataset_root", default="outputs/data/pointmaze_large_corrupt")
+    parser.add_argument("--value.path", dest="value_path", required=True)
+    parser.add_argument("--dataset.root", dest="dataset_root", default="outputs/data/pointmaze_large_corrupt")
     parser.add_argument("--maze", default="large")
     parser.add_argument("--episode_length", type=int, default=600)
     parser.add_argument("--runs", nargs="*", default=[])
@@ -44,7 +44,7 @@ def main() -> None:
 
     cfg = MazeEnvConfig(robot="point", maze=args.maze, episode_length=args.episode_length)
     grid, goal_xy = cfg.grid(), cfg.goal_xy()
-    value = ICVFValue.from_pretrained(args.value_dir).eval()
+    value = ICVFValue.from_pretrained(args.value_path).eval()
     prior, _ = load_prior(args.dataset_root, cfg)
     g = goal_state(prior.observations, goal_xy)
     cell, goal_cell = grid.xy_to_cell(eval_start_xy(grid)[None])[0], grid.xy_to_cell(goal_xy[None])[0]

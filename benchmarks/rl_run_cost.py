@@ -97,13 +97,13 @@ def prepare(recipe: str, work: Path) -> dict:
     Returns the viva-rl overrides that point the recipe at them."""
     d = work / recipe
     d.mkdir(parents=True, exist_ok=True)
-    tiny_train = ["--steps=2", "--log_every=1", "--save_every=2", "--eval.every=0", "--tracker=none",
+    tiny_train = ["--steps=2", "--log_freq=1", "--save_freq=2", "--eval.every=0", "--tracker=none",
                   "--num_workers=0", "--torch_threads=1"]
     prior, value = d / "prior", d / "value"
     if recipe == "maze":
         if not (prior / "meta" / "info.json").exists():
             _run_cli("convert", [f"--config_path={ROOT / 'recipes/data_pointmaze_large_corrupt.yaml'}",
-                                 "--source.episodes=12", f"--root={prior}", "--overwrite=true", "--progress=false"])
+                                 "--source.episodes=12", f"--dataset.root={prior}", "--overwrite=true", "--progress=false"])
         if not (value / "final" / "config.json").exists():
             _run_cli("train", [f"--config_path={ROOT / 'recipes/icvf_pointmaze_corrupt.yaml'}", f"--dataset.root={prior}",
                                f"--dataset.cache_dir={d / 'cache'}", f"--output_dir={value}",
@@ -113,10 +113,10 @@ def prepare(recipe: str, work: Path) -> dict:
         task = d / "task"
         if not (prior / "meta" / "info.json").exists():
             _run_cli("convert", [f"--config_path={ROOT / 'recipes/data_cog_pickplace_prior.yaml'}",
-                                 "--source.scale=0.004", f"--root={prior}", "--overwrite=true", "--progress=false"])
+                                 "--source.scale=0.004", f"--dataset.root={prior}", "--overwrite=true", "--progress=false"])
         if not (task / "meta" / "info.json").exists():
             _run_cli("convert", [f"--config_path={ROOT / 'recipes/data_cog_pickplace_task.yaml'}",
-                                 "--source.scale=0.004", f"--root={task}", "--overwrite=true", "--progress=false"])
+                                 "--source.scale=0.004", f"--dataset.root={task}", "--overwrite=true", "--progress=false"])
         if not (value / "final" / "config.json").exists():
             _run_cli("train", [f"--config_path={ROOT / 'recipes/icvf_cog_video_pretrain.yaml'}", f"--dataset.root={prior}",
                                f"--dataset.cache_dir={d / 'cache'}", f"--output_dir={value}",
@@ -125,7 +125,7 @@ def prepare(recipe: str, work: Path) -> dict:
     if recipe == "franka_hinge":
         if not (prior / "meta" / "info.json").exists():
             _run_cli("convert", [f"--config_path={ROOT / 'recipes/data_franka_hinge.yaml'}", "--source.failures=6",
-                                 "--source.shard_failures=6", f"--root={prior}", "--overwrite=true", "--progress=false"])
+                                 "--source.shard_failures=6", f"--dataset.root={prior}", "--overwrite=true", "--progress=false"])
         if not (value / "final" / "config.json").exists():
             _run_cli("train", [f"--config_path={ROOT / 'recipes/icvf_franka_cpu.yaml'}", f"--dataset.root={prior}",
                                f"--dataset.cache_dir={d / 'cache'}", f"--output_dir={value}",
@@ -240,14 +240,14 @@ def measure(recipe: str, method: str, mode: str, paths: dict, args, out_root: Pa
 
     recipe_path = ROOT / "recipes" / RECIPES[recipe]
     full = draccus.parse(RLConfig, config_path=str(recipe_path), args=[])
-    overrides = [f"--method={method}", f"--dataset_root={paths['dataset_root']}", f"--value_dir={paths['value_dir']}",
-                 f"--steps={args.steps}", f"--start_training={args.start}", f"--checkpoint_every={10 ** 9}",
+    overrides = [f"--method={method}", f"--dataset.root={paths['dataset_root']}", f"--value.path={paths['value_dir']}",
+                 f"--steps={args.steps}", f"--start_training={args.start}", f"--save_freq={10 ** 9}",
                  f"--seed={args.seed}", f"--output_dir={out_root / f'{recipe}_{method}_{mode}'}", "--progress=false",
-                 f"--torch_threads={args.threads}", f"--eval_every={10 ** 9}", f"--eval_episodes={args.eval_episodes}",
+                 f"--torch_threads={args.threads}", f"--eval_freq={10 ** 9}", f"--eval_episodes={args.eval_episodes}",
                  "--curve_episodes=0", "--eval_from=0", f"--legacy_costs={'true' if mode == 'before' else 'false'}",
                  f"--device={args.device}"]
     if "goal_dataset" in paths:
-        overrides += [f"--goal.dataset={paths['goal_dataset']}", "--goal.episode=0", "--goal.frame=-1"]
+        overrides += [f"--goal.dataset.root={paths['goal_dataset']}", "--goal.episode=0", "--goal.frame=-1"]
     if "goal_file" in paths:
         overrides += [f"--goal.file={paths['goal_file']}"]
     cfg = draccus.parse(RLConfig, config_path=str(recipe_path), args=overrides)

@@ -103,14 +103,14 @@ def main() -> None:
         conv = conversion_benchmark(BenchConfig(repeat=args.repeat, fps=SAMPLED_FPS, size=128, workers=1))
         # conversion_benchmark removes its output: convert again for the cache measurement.
         from viva_lerobot.converters.video_folder import VideoFolderSource
-        from viva_lerobot.scripts.convert import ConvertConfig, convert
+        from viva_lerobot.scripts.convert import ConvertConfig, ConvertDatasetConfig, convert
 
         import contextlib
 
         data = Path(tmp) / "data"
         with contextlib.redirect_stdout(sys.stderr):
             convert(ConvertConfig(source=VideoFolderSource(root=ROOT.parent / "shared" / "data" / "videos",
-                                                           num_workers=1), repo_id="local/scale", root=data,
+                                                           num_workers=1), dataset=ConvertDatasetConfig(repo_id="local/scale", root=data),
                                   progress=False))
         cache_fps = cache_throughput(data, Path(tmp) / "cache")
     steps_per_s = icvf_image_steps_per_s(args.icvf_steps)

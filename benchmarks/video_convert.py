@@ -56,7 +56,7 @@ def trainer_steps_per_s(videos: Path = VIDEOS, overrides: list[str] | None = Non
     from viva_lerobot.converters.video_folder import VideoFolderSource
     from viva_lerobot.icvf.config import TrainConfig
     from viva_lerobot.icvf.trainer import LOG_FILE, train
-    from viva_lerobot.scripts.convert import ConvertConfig, convert
+    from viva_lerobot.scripts.convert import ConvertConfig, ConvertDatasetConfig, convert
 
     if not any(Path(videos).rglob("*.mp4")):
         return None
@@ -64,11 +64,12 @@ def trainer_steps_per_s(videos: Path = VIDEOS, overrides: list[str] | None = Non
         data = Path(tmp) / "data"
         with contextlib.redirect_stdout(sys.stderr):
             convert(ConvertConfig(source=VideoFolderSource(root=Path(videos), size=64, num_workers=1),
-                                  repo_id="local/bench_video_train", root=data, progress=False))
+                                  dataset=ConvertDatasetConfig(repo_id="local/bench_video_train", root=data),
+                                  progress=False))
         out = Path(tmp) / "run"
         cfg = draccus.parse(config_class=TrainConfig, config_path=str(ROOT / "recipes" / "icvf_video_cpu.yaml"), args=[
             f"--output_dir={out}", f"--dataset.cache_dir={Path(tmp) / 'cache'}", f"--steps={TRAINER_STEPS}",
-            f"--log_every={TRAINER_WINDOW}", f"--save_every={TRAINER_STEPS}", "--eval.every=0", "--tracker=none",
+            f"--log_freq={TRAINER_WINDOW}", f"--save_freq={TRAINER_STEPS}", "--eval.every=0", "--tracker=none",
             *(overrides or [])])
         cfg.dataset.root = str(data)
         with contextlib.redirect_stdout(sys.stderr):
@@ -81,7 +82,7 @@ def trainer_steps_per_s(videos: Path = VIDEOS, overrides: list[str] | None = Non
 def conversion_benchmark(cfg: BenchConfig) -> dict:
     from viva_lerobot.converters.video_common import available_cores
     from viva_lerobot.converters.video_folder import VideoFolderSource
-    from viva_lerobot.scripts.convert import ConvertConfig, convert
+    from viva_lerobot.scripts.convert import ConvertConfig, ConvertDatasetConfig, convert
 
     sources = sorted(Path(cfg.videos).rglob("*.mp4"))
     if not sources:
@@ -98,7 +99,8 @@ def conversion_benchmark(cfg: BenchConfig) -> dict:
                                    shard_frames=cfg.shard_frames)
         start = time.perf_counter()
         with contextlib.redirect_stdout(sys.stderr):  # stdout carries only the JSON line
-            convert(ConvertConfig(source=source, repo_id="local/bench_video", root=out, progress=False))
+            convert(ConvertConfig(source=source, dataset=ConvertDatasetConfig(repo_id="local/bench_video", root=out),
+                                  progress=False))
         wall = time.perf_counter() - start
         meta = json.loads((out / "meta" / "viva.json").read_text())
     counts = meta["extra"]["counts"]

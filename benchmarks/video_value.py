@@ -16,7 +16,7 @@ correlation with t. Target: >= 0.8 for each held-out choice; the same figure for
 (`untrained_seeds` random initialisations) should be about 0.
 
 Transfer (the paper's pre-training ablation, in miniature): pre-train on the generic videos only,
-then fine-tune on 1 or 2 robot demos (two data sizes) with `--init_from` the pre-trained value,
+then fine-tune on 1 or 2 robot demos (two data sizes) with `--value.path` the pre-trained value,
 and from scratch with the same number of steps; the figure is the mean rank correlation on the
 two demos that no run saw.
 
@@ -83,7 +83,7 @@ class Bench:
     def dataset(self, name: str) -> Path:
         """The LeRobot dataset of 'generic' (both generic videos) or of one robot demo, converted once."""
         from viva_lerobot.converters.video_folder import VideoFolderSource
-        from viva_lerobot.scripts.convert import ConvertConfig, convert
+        from viva_lerobot.scripts.convert import ConvertConfig, ConvertDatasetConfig, convert
 
         if name in self.roots:
             return self.roots[name]
@@ -97,7 +97,7 @@ class Bench:
                 manifest.write_text(f"file,task\n{self.video(name)},{name}\n")
                 source = VideoFolderSource(manifest=manifest)
             source.fps, source.size, source.num_workers = self.cfg.fps, self.cfg.size, 1
-            convert(ConvertConfig(source=source, repo_id=f"local/{name}", root=root, overwrite=True, progress=False))
+            convert(ConvertConfig(source=source, dataset=ConvertDatasetConfig(repo_id=f"local/{name}", root=root), overwrite=True, progress=False))
         self.roots[name] = root
         return root
 
@@ -115,16 +115,16 @@ class Bench:
             import shutil
 
             shutil.rmtree(out)
-        args = [f"--output_dir={out}", f"--steps={steps}", f"--save_every={steps}", "--eval.every=0",
+        args = [f"--output_dir={out}", f"--steps={steps}", f"--save_freq={steps}", "--eval.every=0",
                 "--tracker=none", "--num_workers=0", f"--torch_threads={self.cfg.torch_threads}",
-                f"--log_every={max(1, steps // 5)}", f"--seed={self.cfg.seed}",
+                f"--log_freq={max(1, steps // 5)}", f"--seed={self.cfg.seed}",
                 f"--dataset.cache_dir={self.work / 'cache'}"]  # the run's own frame cache
         if self.cfg.channels:
             args.append(f"--model.encoder.channels={json.dumps(self.cfg.channels)}")
         if self.cfg.batch_size:
             args.append(f"--optimizer.batch_size={self.cfg.batch_size}")
         if init_from is not None:
-            args.append(f"--init_from={init_from}")
+            args.append(f"--value.path={init_from}")
         cfg = draccus.parse(config_class=TrainConfig, config_path=str(self.cfg.recipe), args=args)
         cfg.dataset.root = [str(self.dataset(d)) for d in datasets]
         start = time.perf_counter()

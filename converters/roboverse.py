@@ -8,9 +8,9 @@ are kept. Each kept attempt is written exactly as `--source.type=cog` writes a t
 saved file (`viva_lerobot.converters.cog.trajectory_episode`: T + 1 frames, the same features), so generated
 and downloaded COG data mix in one training run.
 
-    viva-convert --source.type=roboverse --source.dataset=pickplace_prior --source.scale=0.05 --root=R
+    viva-convert --source.type=roboverse --source.dataset=pickplace_prior --source.scale=0.05 --dataset.root=R
     viva-convert --source.type=roboverse --source.env=Widow250PickTray-v0 --source.policy=pickplace \\
-        --source.episodes=200 --source.accept_key=place_success_target --root=R
+        --source.episodes=200 --source.accept_key=place_success_target --dataset.root=R
 
 `--source.dataset` takes a COG file's settings (`viva_lerobot.converters.cog.COG_DATASETS`: env, policy, accept
 key, steps, size, task); any field given on the command line overrides it, and `--source.scale`

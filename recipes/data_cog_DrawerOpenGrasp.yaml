@@ -3,10 +3,11 @@
 # Widow250DrawerOpenGrasp-v0, 50 steps; RoboVerse's N(0, 0.1) action noise. Settings:
 # converters/cog.py (COG_DATASETS); generation time on the 2-core CPU: docs/environments.md "RoboVerse and COG".
 #   viva-convert --config_path=recipes/data_cog_DrawerOpenGrasp.yaml
-#   viva-convert --config_path=recipes/data_cog_DrawerOpenGrasp.yaml --source.scale=1.0 --root=...   # the full size
+#   viva-convert --config_path=recipes/data_cog_DrawerOpenGrasp.yaml --source.scale=1.0 --dataset.root=...   # the full size
 source:
   type: roboverse
   dataset: DrawerOpenGrasp
   scale: 0.02
-repo_id: local/cog_DrawerOpenGrasp
-root: outputs/data/cog/DrawerOpenGrasp
+dataset:
+  repo_id: local/cog_DrawerOpenGrasp
+  root: outputs/data/cog/DrawerOpenGrasp

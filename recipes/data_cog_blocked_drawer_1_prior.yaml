@@ -4,10 +4,11 @@
 # Settings: converters/cog.py (COG_DATASETS); generation time on the 2-core CPU: docs/environments.md "RoboVerse
 # and COG".
 #   viva-convert --config_path=recipes/data_cog_blocked_drawer_1_prior.yaml
-#   viva-convert --config_path=recipes/data_cog_blocked_drawer_1_prior.yaml --source.scale=1.0 --root=...   # the full size
+#   viva-convert --config_path=recipes/data_cog_blocked_drawer_1_prior.yaml --source.scale=1.0 --dataset.root=...   # the full size
 source:
   type: roboverse
   dataset: blocked_drawer_1_prior
   scale: 0.02
-repo_id: local/cog_blocked_drawer_1_prior
-root: outputs/data/cog/blocked_drawer_1_prior
+dataset:
+  repo_id: local/cog_blocked_drawer_1_prior
+  root: outputs/data/cog/blocked_drawer_1_prior

@@ -4,10 +4,11 @@
 # Settings: converters/cog.py (COG_DATASETS); generation time on the 2-core CPU: docs/environments.md "RoboVerse
 # and COG".
 #   viva-convert --config_path=recipes/data_cog_pickplace_task.yaml
-#   viva-convert --config_path=recipes/data_cog_pickplace_task.yaml --source.scale=1.0 --root=...   # the full size
+#   viva-convert --config_path=recipes/data_cog_pickplace_task.yaml --source.scale=1.0 --dataset.root=...   # the full size
 source:
   type: roboverse
   dataset: pickplace_task
   scale: 0.05
-repo_id: local/cog_pickplace_task
-root: outputs/data/cog/pickplace_task
+dataset:
+  repo_id: local/cog_pickplace_task
+  root: outputs/data/cog/pickplace_task

@@ -13,5 +13,6 @@ source:
   image_size: 64
   seed: 0
   shard_failures: 25
-repo_id: local/franka_hinge_failures
-root: outputs/data/franka_hinge
+dataset:
+  repo_id: local/franka_hinge_failures
+  root: outputs/data/franka_hinge

@@ -13,5 +13,6 @@ source:
   image_size: 64
   seed: 0
   shard_failures: 25
-repo_id: local/franka_slide_failures
-root: outputs/data/franka_slide
+dataset:
+  repo_id: local/franka_slide_failures
+  root: outputs/data/franka_slide

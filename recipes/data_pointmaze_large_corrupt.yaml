@@ -14,5 +14,6 @@ source:
   seed: 0
   corrupt: true
   corrupt_radius: 1.0
-repo_id: local/pointmaze_large_corrupt
-root: outputs/data/pointmaze_large_corrupt
+dataset:
+  repo_id: local/pointmaze_large_corrupt
+  root: outputs/data/pointmaze_large_corrupt

@@ -9,5 +9,6 @@ source:
   seed: 0
   corrupt: true          # drop every episode that comes within corrupt_radius of the goal
   corrupt_radius: 1.0    # one cell; the goal defaults to D4RL's goal cell (6, 6), the paper's eval goal
-repo_id: local/pointmaze_medium_corrupt
-root: outputs/data/pointmaze_medium_corrupt
+dataset:
+  repo_id: local/pointmaze_medium_corrupt
+  root: outputs/data/pointmaze_medium_corrupt

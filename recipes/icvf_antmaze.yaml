@@ -32,8 +32,8 @@ optimizer:
   eps: 1.0e-8
   batch_size: 256
 steps: 1000000
-log_every: 1000
-save_every: 50000
+log_freq: 1000
+save_freq: 50000
 eval:
   every: 25000
   num_episodes: 8

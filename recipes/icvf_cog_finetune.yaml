@@ -1,4 +1,4 @@
-# Fine-tuning of the video-pretrained COG value (docs/results.md "COG pick-and-place"): init_from the value of
+# Fine-tuning of the video-pretrained COG value (docs/results.md "COG pick-and-place"): --value.path, the value of
 # icvf_cog_video_pretrain.yaml, trained on the generated COG prior (grasp attempts, about 40%
 # successful) and off-task drawer data (opening the drawer; taking the object out of the open
 # drawer), WITHOUT the placing task data: the value curves then look at placing trajectories it
@@ -10,7 +10,8 @@
 dataset:
   root: [outputs/data/cog/pickplace_prior, outputs/data/cog/closed_drawer_prior, outputs/data/cog/drawer_task]
   obs_key: observation.image
-init_from: outputs/icvf/cog_video_pretrain/final
+value:
+  path: outputs/icvf/cog_video_pretrain/final
 icvf:
   discount: 0.98
   expectile: 0.9
@@ -25,8 +26,8 @@ optimizer:
   eps: 1.5e-4
   batch_size: 32
 steps: 10000
-log_every: 1000
-save_every: 10000
+log_freq: 1000
+save_freq: 10000
 crop_padding: 3
 num_workers: 0
 torch_threads: 1

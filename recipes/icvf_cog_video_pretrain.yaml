@@ -4,7 +4,7 @@
 # D4PG encoder 16-32-64-64 with batch 32 and one torch thread (what benchmarks/video_value.py
 # found to learn in minutes on 2 cores), random crop with 3 px edge padding (4 px at 64 px, scaled).
 #   viva-convert --source.type=video_folder --source.root=../shared/data/videos --source.fps=10 \
-#       --source.size=48 --repo_id=local/videos48 --root=outputs/data/videos48
+#       --source.size=48 --dataset.repo_id=local/videos48 --dataset.root=outputs/data/videos48
 #   viva-train --config_path=recipes/icvf_cog_video_pretrain.yaml
 dataset:
   root: outputs/data/videos48
@@ -34,8 +34,8 @@ optimizer:
   eps: 1.5e-4
   batch_size: 32
 steps: 2000
-log_every: 200
-save_every: 2000
+log_freq: 200
+save_freq: 2000
 crop_padding: 3
 num_workers: 0
 torch_threads: 1

@@ -33,8 +33,8 @@ optimizer:
   eps: 1.5e-4
   batch_size: 64
 steps: 500000
-log_every: 500
-save_every: 25000
+log_freq: 500
+save_freq: 25000
 eval:
   every: 25000
   num_episodes: 8

@@ -49,8 +49,8 @@ optimizer:
   eps: 1.0e-8
   batch_size: 256
 steps: 15000
-log_every: 250
-save_every: 2500
+log_freq: 250
+save_freq: 2500
 eval:
   every: 2500
   num_episodes: 8

@@ -32,8 +32,8 @@ optimizer:
   eps: 1.5e-4
   batch_size: 64
 steps: 3000
-log_every: 100
-save_every: 1000
+log_freq: 100
+save_freq: 1000
 eval:
   every: 1000
   num_episodes: 8

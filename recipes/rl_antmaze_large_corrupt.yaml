@@ -7,7 +7,7 @@
 # Needs the user's AntMaze data converted in gymnasium-robotics' frame, i.e. the Minari dataset
 # (D4RL hdf5 files are in D4RL's frame, which viva-rl refuses for online RL):
 #   viva-convert --source.type=minari --source.dataset_id=D4RL/antmaze/large-diverse-v1 \
-#       --source.corrupt=true --root=outputs/data/antmaze_large_corrupt --repo_id=local/antmaze_large_corrupt
+#       --source.corrupt=true --dataset.root=outputs/data/antmaze_large_corrupt --dataset.repo_id=local/antmaze_large_corrupt
 #   viva-train --config_path=recipes/icvf_antmaze.yaml --dataset.root=outputs/data/antmaze_large_corrupt \
 #       --output_dir=outputs/icvf/antmaze_large_corrupt
 #   viva-sweep --recipe=recipes/rl_antmaze_large_corrupt.yaml --seeds='[0,1,2,3,4]'   # 5 seeds, as in the paper
@@ -17,8 +17,10 @@ env:
   robot: ant
   maze: large
   episode_length: 1000
-dataset_root: outputs/data/antmaze_large_corrupt
-value_dir: outputs/icvf/antmaze_large_corrupt/final
+dataset:
+  root: outputs/data/antmaze_large_corrupt
+value:
+  path: outputs/icvf/antmaze_large_corrupt/final
 beta: 0.001
 reward_form: value
 reward_shift: -1.0
@@ -33,7 +35,7 @@ agent:
   precision: auto  # bf16 hidden layers on a GPU with bf16 (compute capability 8.0+), else float32
 steps: 300000
 start_training: 5000
-eval_every: 10000
+eval_freq: 10000
 eval_episodes: 10
-checkpoint_every: 25000
+save_freq: 25000
 device: cuda

@@ -22,10 +22,13 @@ method: viva
 env:
   type: roboverse
   policy_obs: state
-dataset_root: outputs/data/cog/pickplace_prior
-value_dir: outputs/icvf/cog_finetune/final
+dataset:
+  root: outputs/data/cog/pickplace_prior
+value:
+  path: outputs/icvf/cog_finetune/final
 goal:
-  dataset: outputs/data/cog/pickplace_task
+  dataset:
+    root: outputs/data/cog/pickplace_task
   episode: 0
   frame: -1
 beta: 0.1  # not tuned (the paper's table does not give it for COG)
@@ -42,8 +45,8 @@ agent:
   gamma: 0.99
 steps: 6000
 start_training: 1000
-eval_every: 1000
+eval_freq: 1000
 eval_episodes: 10  # halfway and final
 curve_episodes: 3  # the other curve points
 eval_from: 1500
-checkpoint_every: 2000
+save_freq: 2000

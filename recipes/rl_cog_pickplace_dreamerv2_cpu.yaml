@@ -12,5 +12,5 @@ dreamer:
   size: tiny
 steps: 6000
 start_training: 1000
-eval_every: 500
+eval_freq: 500
 eval_episodes: 5

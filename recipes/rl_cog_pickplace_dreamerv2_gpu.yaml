@@ -16,6 +16,6 @@ dreamer:
   precision: auto
 steps: 100000
 start_training: 5000  # random actions before the first update (the table's start: 5,000)
-eval_every: 5000
+eval_freq: 5000
 eval_episodes: 10
 device: cuda

@@ -22,8 +22,10 @@ env:
   episode_length: 50
   image_size: 64
   policy_obs: state
-dataset_root: outputs/data/franka_hinge
-value_dir: outputs/kitchen_value/runs/hinge_video_pretrained_finetuned/final
+dataset:
+  root: outputs/data/franka_hinge
+value:
+  path: outputs/kitchen_value/runs/hinge_video_pretrained_finetuned/final
 goal:
   file: outputs/kitchen_value/goal_hinge.npy
 beta: 0.1  # not tuned: the only pilot (hinge, seed 100, not reported) never opened the door in 6,000 steps
@@ -40,8 +42,8 @@ agent:
   gamma: 0.99
 steps: 6000
 start_training: 1000
-eval_every: 1000
+eval_freq: 1000
 eval_episodes: 10  # halfway and final
 curve_episodes: 3  # the other curve points
 eval_from: 1500
-checkpoint_every: 2000
+save_freq: 2000

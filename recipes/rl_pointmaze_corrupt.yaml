@@ -14,8 +14,10 @@ env:
   robot: point
   maze: large
   episode_length: 600
-dataset_root: outputs/data/pointmaze_large_corrupt
-value_dir: outputs/icvf/pointmaze_large_corrupt/final
+dataset:
+  root: outputs/data/pointmaze_large_corrupt
+value:
+  path: outputs/icvf/pointmaze_large_corrupt/final
 # The potential form, beta * (gamma * V(s', g) - V(s, g)), with beta 3. Tuned on seed 0, 8000 steps
 # (final success): value form beta 0.02: 0, beta 0.1: 0 (both end in the dead-end pocket beside the
 # goal, where the value leaks through the wall, docs/results.md); potential beta 1: 0.2, beta 3: see docs/results.md.
@@ -42,8 +44,8 @@ steps: 8000
 start_training: 1000
 # Evaluation: the table's points, halfway (4,000) and final (8,000), with 10 episodes; a curve point every 500
 # steps from 1,000 on with 3 episodes (62 episodes a run; was 160: 10 every 500 steps from step 500 on).
-eval_every: 500
+eval_freq: 500
 eval_episodes: 10  # halfway and final
 curve_episodes: 3  # the other curve points
 eval_from: 1000
-checkpoint_every: 2000
+save_freq: 2000

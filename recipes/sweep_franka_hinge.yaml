@@ -12,5 +12,5 @@ seeds: [0, 1, 2]
 parallel: 2
 threads_per_run: 1
 variants:
-  viva_novideo: [--method=viva, --value_dir=outputs/kitchen_value/runs/hinge_scratch/final]
+  viva_novideo: [--method=viva, --value.path=outputs/kitchen_value/runs/hinge_scratch/final]
   dreamerv2: [--method=dreamerv2, --env.policy_obs=image, --dreamer.size=small]

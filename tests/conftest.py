@@ -28,7 +28,7 @@ def pointmaze_small(tmp_path_factory):
 
     root = tmp_path_factory.mktemp("data") / "pm_small"
     main(["--source.type=pointmaze", "--source.episodes=24", "--source.episode_length=60", "--source.corrupt=true",
-          "--source.seed=3", "--repo_id=test/pm_small", f"--root={root}", "--progress=false"])
+          "--source.seed=3", "--dataset.repo_id=test/pm_small", f"--dataset.root={root}", "--progress=false"])
     return root
 
 
@@ -87,8 +87,8 @@ def foreign_dataset(tmp_path_factory) -> Path:
     return write_foreign_dataset(tmp_path_factory.mktemp("foreign") / "so100_slide", "someone/so100_slide")
 
 
-TINY_STATE_VALUE = ["--model.hidden_dims=[32,32]", "--mixed_precision='no'", "--optimizer.batch_size=32", "--steps=6", "--log_every=3",
-                    "--save_every=6", "--eval.every=0", "--tracker=none", "--num_workers=0", "--torch_threads=1"]
+TINY_STATE_VALUE = ["--model.hidden_dims=[32,32]", "--mixed_precision='no'", "--optimizer.batch_size=32", "--steps=6", "--log_freq=3",
+                    "--save_freq=6", "--eval.every=0", "--tracker=none", "--num_workers=0", "--torch_threads=1"]
 
 
 @pytest.fixture(scope="session")

@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 
 from viva_lerobot import features as F
+from viva_lerobot.refs import ValueRef
 from viva_lerobot.scripts.convert import main as convert_main
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -18,7 +19,7 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 def _generate(root: Path, env: str, policy: str, episodes: int, steps: int, seed: int) -> Path:
     convert_main(["--source.type=roboverse", f"--source.env={env}", f"--source.policy={policy}",
                   f"--source.episodes={episodes}", f"--source.steps={steps}", f"--source.seed={seed}",
-                  "--source.num_workers=1", "--progress=false", f"--repo_id=test/{root.name}", f"--root={root}"])
+                  "--source.num_workers=1", "--progress=false", f"--dataset.repo_id=test/{root.name}", f"--dataset.root={root}"])
     return root
 
 
@@ -36,14 +37,14 @@ def test_value_trained_on_mixed_datasets_draws_its_curves(tmp_path):
     drawer = _generate(tmp_path / "drawer", "Widow250DoubleDrawerOpenGraspNeutral-v0", "drawer_open", 1, 6, 0)
     placing = _generate(tmp_path / "placing", "Widow250PlaceTray-v0", "place", 3, 12, 0)
     cfg = draccus.parse(config_class=TrainConfig, config_path=str(ROOT / "recipes" / "icvf_cog_video_pretrain.yaml"),
-                        args=[f"--output_dir={tmp_path / 'run'}", "--steps=4", "--save_every=4", "--log_every=2",
+                        args=[f"--output_dir={tmp_path / 'run'}", "--steps=4", "--save_freq=4", "--log_freq=2",
                               "--model.encoder.channels=[4,4,4,4]", "--model.hidden_dims=[16,16]",
                               "--optimizer.batch_size=4", f"--dataset.cache_dir={tmp_path / 'cache'}"])
     cfg.dataset.root = [str(grasps), str(drawer)]
     final = Path(train(cfg)["final_dir"])
     out = tmp_path / "curves"
     result = cog_value_curves.run(cog_value_curves.CurvesConfig(
-        model_dir=final, grasps=grasps, placing=placing, output_dir=out, untrained_seeds=1))
+        value=ValueRef(final), grasps=grasps, placing=placing, output_dir=out, untrained_seeds=1))
     assert (out / "curves.png").stat().st_size > 10_000
     detail = json.loads((out / "curves.json").read_text())
     n_grasp_curves = result["grasp_success"]["n"] + result["grasp_failure"]["n"]

@@ -46,7 +46,7 @@ def grasp_file(tmp_path_factory) -> Path:
 
 def convert(tmp_path, *args) -> Path:
     root = tmp_path / "out"
-    convert_main([*args, "--repo_id=test/cog", f"--root={root}", "--progress=false"])
+    convert_main([*args, "--dataset.repo_id=test/cog", f"--dataset.root={root}", "--progress=false"])
     return root
 
 
@@ -158,7 +158,7 @@ def test_crafted_pickle_is_refused_and_runs_nothing(tmp_path, capsys):
     assert live.exists()
     # the converter refuses it before calling anything
     with pytest.raises(SystemExit) as e:
-        convert_main(["--source.type=cog", f"--source.path={path}", f"--root={tmp_path / 'out'}",
+        convert_main(["--source.type=cog", f"--source.path={path}", f"--dataset.root={tmp_path / 'out'}",
                       "--progress=false"])
     assert e.value.code == 2
     err = capsys.readouterr().err.strip().splitlines()
@@ -194,7 +194,7 @@ def _bad(tmp_path, name, trajs=None, raw: bytes | None = None) -> Path:
 def _expect_error(tmp_path, capsys, path: Path, *needles):
     out = tmp_path / f"out_{path.stem}"
     with pytest.raises(SystemExit) as e:
-        convert_main(["--source.type=cog", f"--source.path={path}", f"--root={out}", "--progress=false",
+        convert_main(["--source.type=cog", f"--source.path={path}", f"--dataset.root={out}", "--progress=false",
                       "--source.task=t"])
     assert e.value.code == 2
     err = capsys.readouterr().err.strip().splitlines()
@@ -251,7 +251,7 @@ def test_generation_in_process(tmp_path):
     root = tmp_path / "gen"
     convert_main(["--source.type=roboverse", "--source.env=Widow250PickTray-v0", "--source.policy=grasp",
                   "--source.episodes=2", "--source.steps=6", "--source.num_workers=1", "--progress=false",
-                  "--repo_id=test/cog", f"--root={root}"])
+                  "--dataset.repo_id=test/cog", f"--dataset.root={root}"])
     ds = read_back(root)
     assert ds.meta.total_episodes == 2 and ds.meta.total_frames == 2 * 7  # 6 steps + the final frame each
     assert ds.meta.tasks.index.tolist() == ["put the object in the tray"]
@@ -268,7 +268,7 @@ def test_generation_in_worker_processes(tmp_path):
     from viva_lerobot.data.writer import Provenance
 
     root = tmp_path / "gen"
-    convert_main([*GEN, "--source.num_workers=2", "--repo_id=test/cog", f"--root={root}"])
+    convert_main([*GEN, "--source.num_workers=2", "--dataset.repo_id=test/cog", f"--dataset.root={root}"])
     ds = read_back(root)
     assert ds.meta.total_episodes == 3 and ds.meta.total_frames == 3 * 7  # 6 steps + the final frame each
     assert ds.meta.tasks.index.tolist() == ["put the object in the tray"]
@@ -285,15 +285,15 @@ def test_generation_in_worker_processes(tmp_path):
 @pytest.mark.slow
 def test_generation_resumes_to_the_same_data(tmp_path, capsys):
     straight = tmp_path / "straight"
-    convert_main([*GEN, "--source.num_workers=1", "--repo_id=test/cog", f"--root={straight}"])
+    convert_main([*GEN, "--source.num_workers=1", "--dataset.repo_id=test/cog", f"--dataset.root={straight}"])
     # interrupted after one shard (exit 2, a clear line), then resumed: the same data as the straight run
     resumed = tmp_path / "resumed"
     with pytest.raises(SystemExit) as e:
-        convert_main([*GEN, "--source.num_workers=1", "--source.max_shards_per_run=1", "--repo_id=test/cog",
-                      f"--root={resumed}"])
+        convert_main([*GEN, "--source.num_workers=1", "--source.max_shards_per_run=1", "--dataset.repo_id=test/cog",
+                      f"--dataset.root={resumed}"])
     assert e.value.code == 2 and "rerun the same command" in capsys.readouterr().err
     assert not resumed.exists()
-    convert_main([*GEN, "--source.num_workers=1", "--repo_id=test/cog", f"--root={resumed}"])
+    convert_main([*GEN, "--source.num_workers=1", "--dataset.repo_id=test/cog", f"--dataset.root={resumed}"])
     meta = __import__("json").loads((resumed / "meta" / "viva.json").read_text())
     assert meta["extra"]["shards"]["reused_from_earlier_run"] == 1
     np.testing.assert_array_equal(_actions(resumed), _actions(straight))
@@ -304,7 +304,7 @@ def test_generation_settings_errors(tmp_path, capsys):
                          (["--source.dataset=pickplace_prior", "--source.accept_key=flying"], "not an info flag"),
                          (["--source.dataset=nope"], "unknown COG dataset")):
         with pytest.raises(SystemExit) as e:
-            convert_main(["--source.type=roboverse", *args, "--source.episodes=1", f"--root={tmp_path / 'x'}"])
+            convert_main(["--source.type=roboverse", *args, "--source.episodes=1", f"--dataset.root={tmp_path / 'x'}"])
         assert e.value.code == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and needle in err[0], err

@@ -90,7 +90,7 @@ def test_d4rl_hdf5_roundtrip(tmp_path):
     src = tmp_path / "antmaze.hdf5"
     data = write_d4rl(src)
     out = tmp_path / "am"
-    convert_main(["--source.type=d4rl_maze", f"--source.path={src}", "--repo_id=test/am", f"--root={out}",
+    convert_main(["--source.type=d4rl_maze", f"--source.path={src}", "--dataset.repo_id=test/am", f"--dataset.root={out}",
                   "--progress=false"])
     ds = LeRobotDataset("test/am", root=out)
     assert ds.meta.total_episodes == 3 and ds.meta.total_frames == 100
@@ -116,7 +116,7 @@ def test_d4rl_corruption_uses_d4rl_goal(tmp_path):
                                                     "terminals": np.zeros(n, bool)})
     out = tmp_path / "am_c"
     convert_main(["--source.type=d4rl_maze", f"--source.path={src}", "--source.corrupt=true",
-                  "--source.corrupt_radius=4", f"--root={out}", "--repo_id=test/am_c", "--progress=false"])
+                  "--source.corrupt_radius=4", f"--dataset.root={out}", "--dataset.repo_id=test/am_c", "--progress=false"])
     ds = LeRobotDataset("test/am_c", root=out)
     assert ds.meta.total_episodes == 2
     assert read_viva_meta(out)["extra"]["corruption"] == {"goal": [32.0, 24.0], "radius": 4.0,
@@ -150,7 +150,7 @@ def test_d4rl_bad_input(tmp_path, case, needle):
         write_d4rl(src)
         src.write_bytes(src.read_bytes()[:3000])
     out = tmp_path / "out"
-    r = _convert_cli("--source.type=d4rl_maze", f"--source.path={src}", f"--root={out}")
+    r = _convert_cli("--source.type=d4rl_maze", f"--source.path={src}", f"--dataset.root={out}")
     assert r.returncode == 2, r.stderr
     assert str(src) in r.stderr and needle in r.stderr, r.stderr
     assert not out.exists() and not list(tmp_path.glob(".out.tmp-*")), "nothing written"
@@ -160,7 +160,7 @@ def test_existing_output_is_kept_unless_overwrite(tmp_path):
     out = tmp_path / "pm"
     out.mkdir()
     (out / "keep.txt").write_text("mine")
-    r = _convert_cli("--source.type=pointmaze", "--source.episodes=2", "--source.episode_length=10", f"--root={out}")
+    r = _convert_cli("--source.type=pointmaze", "--source.episodes=2", "--source.episode_length=10", f"--dataset.root={out}")
     assert r.returncode == 2 and "already exists" in r.stderr
     assert (out / "keep.txt").read_text() == "mine"
 
@@ -171,7 +171,7 @@ def test_lerobot_merges_converted_datasets(tmp_path):
     for seed in (0, 1):
         root = tmp_path / f"pm{seed}"
         convert_main(["--source.type=pointmaze", "--source.episodes=3", "--source.episode_length=20",
-                      f"--source.seed={seed}", f"--repo_id=test/pm{seed}", f"--root={root}", "--progress=false"])
+                      f"--source.seed={seed}", f"--dataset.repo_id=test/pm{seed}", f"--dataset.root={root}", "--progress=false"])
         roots.append(root)
     merged = tmp_path / "merged"
     exe = __import__("shutil").which("lerobot-edit-dataset") or str(

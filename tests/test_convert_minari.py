@@ -56,7 +56,7 @@ def record_minari_pointmaze():
 def test_minari_roundtrip(minari_pointmaze, tmp_path):
     out = tmp_path / "pm_minari"
     convert_main(["--source.type=minari", "--source.dataset_id=test/pointmaze-medium-v0", "--source.robot=point",
-                  "--source.maze=medium", "--repo_id=test/pm_minari", f"--root={out}", "--progress=false"])
+                  "--source.maze=medium", "--dataset.repo_id=test/pm_minari", f"--dataset.root={out}", "--progress=false"])
     ds = LeRobotDataset("test/pm_minari", root=out)
     eps = list(minari_pointmaze.iterate_episodes())
     assert ds.meta.total_episodes == 3 and ds.meta.total_frames == sum(len(e.actions) for e in eps)
@@ -71,7 +71,7 @@ def test_minari_unknown_dataset_is_a_clear_error(tmp_path, monkeypatch, capsys):
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "empty"))
     with pytest.raises(SystemExit) as e:
         convert_main(["--source.type=minari", "--source.dataset_id=D4RL/antmaze/large-diverse-v1",
-                      f"--root={tmp_path / 'x'}"])
+                      f"--dataset.root={tmp_path / 'x'}"])
     assert e.value.code == 2
     err = capsys.readouterr().err
     assert "minari:D4RL/antmaze/large-diverse-v1" in err and "not installed locally" in err

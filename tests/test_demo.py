@@ -16,10 +16,10 @@ def test_demo_runs_every_stage_and_reports_their_figures(tmp_path, monkeypatch):
     monkeypatch.chdir(ROOT)  # the demo reads recipes/ relative to the repository root
     data_recipe = tmp_path / "data.yaml"
     data_recipe.write_text("source:\n  type: pointmaze\n  maze: large\n  episodes: 12\n  episode_length: 80\n"
-                           "  seed: 0\n  corrupt: true\nrepo_id: test/demo_data\n")
+                           "  seed: 0\n  corrupt: true\ndataset:\n  repo_id: test/demo_data\n")
     out = tmp_path / "demo"
     args = [f"--output_dir={out}", f"--data_recipe={data_recipe}", "--icvf_steps=20", "--rl_steps=160",
-            "--rl_overrides=[--start_training=80,--eval_every=80,--eval_episodes=1,--checkpoint_every=1000,"
+            "--rl_overrides=[--start_training=80,--eval_freq=80,--eval_episodes=1,--save_freq=1000,"
             "--agent.num_critics=2]"]
     main(args)
     report = (out / "report.md").read_text()

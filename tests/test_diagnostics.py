@@ -69,7 +69,7 @@ def test_eval_value_command_on_a_real_saved_value(tmp_path, pointmaze_small):
     model = ICVFValue(MonolithicConfig(obs_key="observation.state", obs_shape=[4], hidden_dims=[32, 32]))
     model.save_pretrained(tmp_path / "v")
     out = tmp_path / "eval"
-    main([f"--model_dir={tmp_path / 'v'}", f"--dataset.root={pointmaze_small}", f"--output_dir={out}",
+    main([f"--value.path={tmp_path / 'v'}", f"--dataset.root={pointmaze_small}", f"--output_dir={out}",
           "--num_pairs=500", "--episodes=[0,1]"])
     m = json.loads((out / "value_metrics.json").read_text())
     assert {"spearman_all", "spearman_removed", "spearman_time"} <= set(m)

@@ -25,7 +25,7 @@ def _cfg(tmp_path: Path, env, **kw) -> RLConfig:
 
 
 def test_overrides_carry_the_run_and_refuse_what_it_owns(tmp_path):
-    cfg = _cfg(tmp_path, RoboverseEnvConfig(policy_obs="image"), steps=300, start_training=100, eval_every=150, seed=3)
+    cfg = _cfg(tmp_path, RoboverseEnvConfig(policy_obs="image"), steps=300, start_training=100, eval_freq=150, seed=3)
     cfg.dreamer.size = "tiny"
     cfg.dreamer.overrides = ["algo.replay_ratio=0.5"]
     o = sheeprl_overrides(cfg, tmp_path / "config.yaml", tmp_path / "sheeprl", "32-true")
@@ -78,7 +78,7 @@ def test_dreamerv2_runs_on_a_toolkit_task_and_writes_viva_rl_metrics(tmp_path):
 
     out = tmp_path / "run"
     args = ["--method=dreamerv2", "--env.type=roboverse", "--env.policy_obs=image", "--steps=200", "--start_training=100",
-            "--eval_every=100", "--eval_episodes=2", "--seed=0", "--torch_threads=1", "--dreamer.size=tiny",
+            "--eval_freq=100", "--eval_episodes=2", "--seed=0", "--torch_threads=1", "--dreamer.size=tiny",
             f"--output_dir={out}", "--progress=false"]
     main(args)
     m = json.loads((out / "metrics.json").read_text())

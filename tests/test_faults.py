@@ -157,13 +157,13 @@ def test_no_recipe_forces_bf16():
 def test_train_accepts_no_and_false_and_logs_the_choice(tmp_path, pointmaze_small):
     for value in ("no", "false"):
         out = tmp_path / value
-        r = _run("train", f"--dataset.root={pointmaze_small}", f"--output_dir={out}", "--steps=3", "--log_every=3",
+        r = _run("train", f"--dataset.root={pointmaze_small}", f"--output_dir={out}", "--steps=3", "--log_freq=3",
                  "--tracker=none", f"--mixed_precision={value}", "--model.type=monolithic", "--model.hidden_dims=[32,32]")
         assert r.returncode == 0, r.stderr[-2000:]
         assert "viva-train precision: float32 (asked for)" in r.stderr
         assert json.loads((out / "metrics.json").read_text())["precision"] == "float32"
     r = _run("train", f"--dataset.root={pointmaze_small}", f"--output_dir={tmp_path / 'auto'}", "--steps=3",
-             "--log_every=3", "--tracker=none", "--model.type=monolithic", "--model.hidden_dims=[32,32]")
+             "--log_freq=3", "--tracker=none", "--model.type=monolithic", "--model.hidden_dims=[32,32]")
     assert r.returncode == 0 and "viva-train precision: " in r.stderr and "(auto: " in r.stderr
 
 
@@ -205,7 +205,7 @@ def _fuzz_convert(kind: str, tmp_path: Path, source_args: list[str], must_name: 
     """Convert; return 'clean' (one-line error naming the input, nothing written), 'converted' (a dataset
     lerobot reads), or a description of anything else."""
     out = tmp_path / f"out_{kind}_{len(FUZZ_RESULTS.get(kind, []))}"
-    r = _run("convert", *source_args, f"--root={out}", "--repo_id=fuzz/out", "--progress=false")
+    r = _run("convert", *source_args, f"--dataset.root={out}", "--dataset.repo_id=fuzz/out", "--progress=false")
     if r.returncode == 0:
         from viva_lerobot.data.local import open_local_dataset
 
@@ -439,21 +439,21 @@ def _data_columns(root: Path) -> dict[str, np.ndarray]:
 
 
 PM_ARGS = ["--source.type=pointmaze", "--source.episodes=16", "--source.episode_length=40", "--source.seed=5",
-           "--repo_id=kill/pm", "--progress=false"]
+           "--dataset.repo_id=kill/pm", "--progress=false"]
 
 
 @pytest.mark.parametrize("seed", [0, 1])
 def test_killed_conversion_leaves_no_debris_and_the_rerun_equals_a_clean_run(tmp_path, seed):
     clean, killed = tmp_path / "clean" / "pm", tmp_path / "killed" / "pm"
-    assert _run("convert", *PM_ARGS, f"--root={clean}").returncode == 0
-    proc = subprocess.Popen([PY, "-m", "viva_lerobot.scripts.convert", *PM_ARGS, f"--root={killed}"],
+    assert _run("convert", *PM_ARGS, f"--dataset.root={clean}").returncode == 0
+    proc = subprocess.Popen([PY, "-m", "viva_lerobot.scripts.convert", *PM_ARGS, f"--dataset.root={killed}"],
                             env=_env(), cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     _wait_for(lambda: _leftovers(killed.parent, "pm") or proc.poll() is not None, 120, "the conversion to start")
     time.sleep(random.Random(seed).uniform(0.0, 1.5))  # a random point of the writing
     proc.send_signal(signal.SIGKILL)
     proc.wait()
     assert not killed.exists() or proc.returncode == 0  # never a half dataset in place
-    r = _run("convert", *PM_ARGS, f"--root={killed}", "--overwrite=true")
+    r = _run("convert", *PM_ARGS, f"--dataset.root={killed}", "--overwrite=true")
     assert r.returncode == 0, r.stderr[-2000:]
     assert not _leftovers(killed.parent, "pm"), "the rerun removed what the killed run left"
     a, b = _data_columns(clean), _data_columns(killed)
@@ -464,7 +464,7 @@ def test_killed_conversion_leaves_no_debris_and_the_rerun_equals_a_clean_run(tmp
 
 def test_sigterm_cleans_up_like_ctrl_c(tmp_path):
     out = tmp_path / "pm"
-    proc = subprocess.Popen([PY, "-m", "viva_lerobot.scripts.convert", *PM_ARGS, f"--root={out}"],
+    proc = subprocess.Popen([PY, "-m", "viva_lerobot.scripts.convert", *PM_ARGS, f"--dataset.root={out}"],
                             env=_env(), cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     _wait_for(lambda: _leftovers(tmp_path, "pm") or proc.poll() is not None, 120, "the conversion to start")
     proc.send_signal(signal.SIGTERM)
@@ -482,7 +482,7 @@ def test_stale_temporary_folders_of_dead_processes_are_removed(tmp_path):
     alive = tmp_path / f".pm.tmp-{os.getppid()}"  # a running process's: never touched
     alive.mkdir()
     r = _run("convert", "--source.type=pointmaze", "--source.episodes=2", "--source.episode_length=10",
-             f"--root={tmp_path / 'pm'}", "--progress=false")
+             f"--dataset.root={tmp_path / 'pm'}", "--progress=false")
     assert r.returncode == 0, r.stderr[-2000:]
     assert not stale.exists() and alive.exists()
     assert "no longer running" in r.stderr
@@ -497,17 +497,17 @@ def test_failed_video_conversion_keeps_shards_only_when_a_rerun_can_use_them(tmp
     args = ["--source.type=video_folder", f"--source.root={tmp_path / 'videos'}", "--source.num_workers=1",
             "--source.shard_frames=1", "--source.strict=true", "--progress=false"]
     out = tmp_path / "out"
-    r = _run("convert", *args, f"--root={out}")
+    r = _run("convert", *args, f"--dataset.root={out}")
     assert _is_clean_error(r, "viva-convert", str(folder / "a_bad.mp4")), r.stderr[-2000:]
     assert not _leftovers(tmp_path, "out"), "no finished shard: the work folder goes"
     # Now the bad clip sorts last: the good one's shard is finished first, and kept for the rerun.
     (folder / "a_bad.mp4").rename(folder / "z_bad.mp4")
-    r = _run("convert", *args, f"--root={out}")
+    r = _run("convert", *args, f"--dataset.root={out}")
     assert r.returncode == 2 and "rerun the same command to reuse them" in r.stderr
     shards = tmp_path / ".out.shards"
     assert shards.is_dir() and not (shards / ".lock").exists()
     (folder / "z_bad.mp4").unlink()
-    r = _run("convert", *args, f"--root={out}")
+    r = _run("convert", *args, f"--dataset.root={out}")
     assert r.returncode == 0 and "resuming: 1 of 1 shards" in r.stderr, r.stderr[-2000:]
     assert not _leftovers(tmp_path, "out")
 
@@ -520,16 +520,16 @@ def test_overwrite_replaces_only_a_dataset_or_an_empty_folder(tmp_path):
     thesis.mkdir()
     (thesis / "thesis.txt").write_text("years of work")
     small = ["--source.type=pointmaze", "--source.episodes=2", "--source.episode_length=10", "--progress=false"]
-    r = _run("convert", *small, f"--root={thesis}", "--overwrite=true")
+    r = _run("convert", *small, f"--dataset.root={thesis}", "--overwrite=true")
     assert _is_clean_error(r, "viva-convert", "thesis.txt"), r.stderr[-2000:]
     assert (thesis / "thesis.txt").read_text() == "years of work"
     empty = tmp_path / "empty"
     empty.mkdir()
-    assert _run("convert", *small, f"--root={empty}", "--overwrite=true").returncode == 0
-    assert _run("convert", *small, f"--root={empty}", "--overwrite=true", "--source.seed=9").returncode == 0
+    assert _run("convert", *small, f"--dataset.root={empty}", "--overwrite=true").returncode == 0
+    assert _run("convert", *small, f"--dataset.root={empty}", "--overwrite=true", "--source.seed=9").returncode == 0
     a_file = tmp_path / "file"
     a_file.write_text("x")
-    assert _is_clean_error(_run("convert", *small, f"--root={a_file}", "--overwrite=true"), "viva-convert",
+    assert _is_clean_error(_run("convert", *small, f"--dataset.root={a_file}", "--overwrite=true"), "viva-convert",
                            "not a folder")
 
 
@@ -547,7 +547,7 @@ def test_overwrite_deletes_nothing_but_a_datasets_own_files(tmp_path):
     (junk / "meta" / "info.json").write_text('{"mine": 1}')
     (junk / "thesis.txt").write_text("years of work")
     dataset = tmp_path / "dataset"
-    assert _run("convert", *small, f"--root={dataset}").returncode == 0
+    assert _run("convert", *small, f"--dataset.root={dataset}").returncode == 0
     notes_top, notes_meta, only_info = tmp_path / "notes_top", tmp_path / "notes_meta", tmp_path / "only_info"
     shutil.copytree(dataset, notes_top)
     (notes_top / "my_notes.txt").write_text("do not lose")
@@ -558,12 +558,12 @@ def test_overwrite_deletes_nothing_but_a_datasets_own_files(tmp_path):
     for folder, needle in ((junk, "thesis.txt"), (notes_top, "my_notes.txt"), (notes_meta, "meta/my_notes.txt"),
                            (only_info, "meta/info.json")):
         before = _tree(folder)
-        r = _run("convert", *small, f"--root={folder}", "--overwrite=true", "--source.seed=7")
+        r = _run("convert", *small, f"--dataset.root={folder}", "--overwrite=true", "--source.seed=7")
         assert _is_clean_error(r, "viva-convert", needle), (folder.name, r.stderr[-2000:])
         assert _tree(folder) == before, folder.name
         assert not _leftovers(tmp_path, folder.name)
     # A dataset and nothing else is still replaced.
-    r = _run("convert", *small, f"--root={dataset}", "--overwrite=true", "--source.seed=7")
+    r = _run("convert", *small, f"--dataset.root={dataset}", "--overwrite=true", "--source.seed=7")
     assert r.returncode == 0, r.stderr[-2000:]
 
 
@@ -575,7 +575,7 @@ def test_train_refuses_to_replace_a_finished_value_without_overwrite(tmp_path, p
     (out / "final" / "model.safetensors").write_bytes(b"a value someone trained for a week")
     (out / "metrics.json").write_text('{"spearman": 0.9}')
     before = _tree(out)
-    args = [f"--dataset.root={pointmaze_small}", f"--output_dir={out}", *TRAIN_ARGS, "--steps=4", "--save_every=4"]
+    args = [f"--dataset.root={pointmaze_small}", f"--output_dir={out}", *TRAIN_ARGS, "--steps=4", "--save_freq=4"]
     r = _run("train", *args)
     assert _is_clean_error(r, "viva-train", str(out)) and "--overwrite=true" in r.stderr, r.stderr[-2000:]
     assert _tree(out) == before
@@ -612,10 +612,10 @@ def test_a_truncated_but_openable_video_is_a_bad_clip(tmp_path):
         list(sampled_frames(cut, 25))
     args = ["--source.type=video_folder", f"--source.root={tmp_path / 'videos'}", "--source.num_workers=1",
             "--progress=false"]
-    r = _run("convert", *args, "--source.strict=true", f"--root={tmp_path / 'o1'}")
+    r = _run("convert", *args, "--source.strict=true", f"--dataset.root={tmp_path / 'o1'}")
     assert _is_clean_error(r, "viva-convert", str(cut)) and "truncated" in r.stderr
     shutil.copy(VIDEOS / "real_robot/fold_towel.mp4", cut.parent / "whole.mp4")
-    r = _run("convert", *args, f"--root={tmp_path / 'o2'}")
+    r = _run("convert", *args, f"--dataset.root={tmp_path / 'o2'}")
     assert r.returncode == 0, r.stderr[-2000:]
     meta = json.loads((tmp_path / "o2" / "meta" / "viva.json").read_text())
     assert [s["file"] for s in meta["skipped"]] == [str(cut)] and "truncated" in meta["skipped"][0]["reason"]
@@ -628,10 +628,10 @@ def test_small_input_errors_say_what_is_wrong(tmp_path):
     empty = tmp_path / "v" / "t" / "empty.mp4"
     empty.parent.mkdir(parents=True)
     empty.write_bytes(b"")
-    r = _run("convert", *args, f"--source.root={tmp_path / 'v'}", f"--root={tmp_path / 'o'}")
+    r = _run("convert", *args, f"--source.root={tmp_path / 'v'}", f"--dataset.root={tmp_path / 'o'}")
     assert _is_clean_error(r, "viva-convert", str(empty)) and "empty file" in r.stderr
     a_file = tmp_path / "v" / "t" / "empty.mp4"
-    r = _run("convert", *args, f"--source.root={a_file}", f"--root={tmp_path / 'o'}")
+    r = _run("convert", *args, f"--source.root={a_file}", f"--dataset.root={tmp_path / 'o'}")
     assert _is_clean_error(r, "viva-convert", str(a_file)) and "is a file, not a folder" in r.stderr
     # A listed Ego4D clip that is not downloaded is in the log and in the card, not only in viva.json.
     root = tmp_path / "ego"
@@ -640,7 +640,7 @@ def test_small_input_errors_say_what_is_wrong(tmp_path):
     meta["clips"].append({"clip_uid": "c-missing", "video_uid": "v1", "video_start_sec": 0, "video_end_sec": 1})
     meta_path.write_text(json.dumps(meta))
     r = _run("convert", "--source.type=ego4d", f"--source.root={root}", "--source.num_workers=1",
-             "--progress=false", f"--root={tmp_path / 'e'}")
+             "--progress=false", f"--dataset.root={tmp_path / 'e'}")
     assert r.returncode == 0, r.stderr[-2000:]
     assert "not downloaded" in r.stderr and "c-missing" in r.stderr
     assert "1 listed clips not downloaded" in (tmp_path / "e" / "README.md").read_text()
@@ -679,7 +679,7 @@ def test_a_damaged_local_dataset_is_one_line_and_never_reaches_the_hub(tmp_path,
 # --------------------------------------------------------------------------- training faults
 
 
-TRAIN_ARGS = ["--steps=240", "--save_every=40", "--log_every=10", "--tracker=none", "--model.type=monolithic", "--model.hidden_dims=[64,64]",
+TRAIN_ARGS = ["--steps=240", "--save_freq=40", "--log_freq=10", "--tracker=none", "--model.type=monolithic", "--model.hidden_dims=[64,64]",
               "--optimizer.batch_size=64", "--num_workers=0", "--torch_threads=1", "--mixed_precision=no"]
 
 
@@ -747,13 +747,13 @@ def test_damaged_weights_are_one_line_naming_the_file(tmp_path, pointmaze_small,
     shutil.copytree(reference_run / "final", bad)
     (bad / "model.safetensors").write_bytes((bad / "model.safetensors").read_bytes()[:300])
     weights = str(bad / "model.safetensors")
-    r = _run("eval_value", f"--model_dir={bad}", f"--dataset.root={pointmaze_small}", f"--output_dir={tmp_path / 'e'}")
+    r = _run("eval_value", f"--value.path={bad}", f"--dataset.root={pointmaze_small}", f"--output_dir={tmp_path / 'e'}")
     assert _is_clean_error(r, "viva-eval-value", weights), r.stderr[-2000:]
-    r = _run("train", f"--dataset.root={pointmaze_small}", f"--output_dir={tmp_path / 'ft'}", f"--init_from={bad}",
+    r = _run("train", f"--dataset.root={pointmaze_small}", f"--output_dir={tmp_path / 'ft'}", f"--value.path={bad}",
              "--steps=2", "--tracker=none")
     assert _is_clean_error(r, "viva-train", weights), r.stderr[-2000:]
     (bad / "config.json").write_text("{not json")
-    r = _run("eval_value", f"--model_dir={bad}", f"--dataset.root={pointmaze_small}", f"--output_dir={tmp_path / 'e'}")
+    r = _run("eval_value", f"--value.path={bad}", f"--dataset.root={pointmaze_small}", f"--output_dir={tmp_path / 'e'}")
     assert _is_clean_error(r, "viva-eval-value", str(bad / "config.json")), r.stderr[-2000:]
     # Every checkpoint damaged: resume says so, naming the newest.
     run = tmp_path / "run"
@@ -788,7 +788,7 @@ def test_non_finite_stop_names_only_a_healthy_checkpoint(tmp_path):
 
     out = tmp_path / "diverged"
     # lr 1e30: step 1's update already sends the weights to ~1e30, step 2's loss is inf.
-    cfg = chain_config(out, steps=50, save_every=1, log_every=1, optimizer=OptimizerConfig(lr=1e30, batch_size=64))
+    cfg = chain_config(out, steps=50, save_freq=1, log_freq=1, optimizer=OptimizerConfig(lr=1e30, batch_size=64))
     with pytest.raises(NonFiniteLossError, match=r"no healthy checkpoint was written .*000000001 is not: its weights "
                                                  r"reach") as err:
         train(cfg, chain_index())
@@ -813,7 +813,7 @@ def test_non_finite_stop_names_only_a_healthy_checkpoint(tmp_path):
     T.update_step = update_then_explode
     try:
         with pytest.raises(NonFiniteLossError) as err:
-            train(chain_config(out, steps=60, save_every=10, log_every=5), chain_index())
+            train(chain_config(out, steps=60, save_freq=10, log_freq=5), chain_index())
     finally:
         T.update_step = real_update
     assert err.value.healthy is not None and err.value.healthy.name == "000000020", str(err.value)
@@ -863,7 +863,7 @@ def test_a_wrong_cpu_launch_stops_with_how_to_launch(tmp_path, pointmaze_small):
 
 @pytest.mark.slow
 def test_two_process_gloo_training_on_cpu_matches_one_process(tmp_path, pointmaze_small):
-    args = [f"--dataset.root={pointmaze_small}", "--steps=400", "--log_every=50", "--save_every=200",
+    args = [f"--dataset.root={pointmaze_small}", "--steps=400", "--log_freq=50", "--save_freq=200",
             "--tracker=none", "--model.type=monolithic", "--model.hidden_dims=[128,128]", "--optimizer.batch_size=128", "--num_workers=0",
             "--mixed_precision=no"]
     r = _accelerate("--multi_gpu", "--num_processes=2", "-m", "viva_lerobot.scripts.train", *args,
@@ -1357,7 +1357,7 @@ def test_nan_goals_images_and_weights_are_one_line_errors(tmp_path, reference_ru
     weights[first].view(-1)[0] = float("nan")
     save_file(weights, bad / "model.safetensors")
     (bad / "checksums.json").unlink()  # as a value saved before checksums (else the checksum speaks first)
-    r = _run("eval_value", f"--model_dir={bad}", f"--dataset.root={pointmaze_small}", f"--output_dir={tmp_path / 'e'}")
+    r = _run("eval_value", f"--value.path={bad}", f"--dataset.root={pointmaze_small}", f"--output_dir={tmp_path / 'e'}")
     assert _is_clean_error(r, "viva-eval-value", str(bad / "model.safetensors")) and "NaN" in r.stderr, r.stderr[-2000:]
     assert not (tmp_path / "e").exists()
     # A COG file whose float images hold a NaN
@@ -1367,7 +1367,7 @@ def test_nan_goals_images_and_weights_are_one_line_errors(tmp_path, reference_ru
     trajs[1]["observations"][1]["image"][3, 4, 0] = np.nan
     cog = tmp_path / "nan_images.npy"
     cog.write_bytes(_npy_bytes(trajs))
-    r = _run("convert", "--source.type=cog", f"--source.path={cog}", "--source.task=t", f"--root={tmp_path / 'c'}",
+    r = _run("convert", "--source.type=cog", f"--source.path={cog}", "--source.task=t", f"--dataset.root={tmp_path / 'c'}",
              "--progress=false")
     assert _is_clean_error(r, "viva-convert", str(cog)) and "NaN" in r.stderr, r.stderr[-2000:]
     assert not (tmp_path / "c").exists()
@@ -1379,7 +1379,7 @@ def test_nan_goals_images_and_weights_are_one_line_errors(tmp_path, reference_ru
         src = tmp_path / f"kitchen_{name}.npy"
         src.write_bytes(_npy_bytes(d))
         r = _run("convert", "--source.type=franka_kitchen", "--source.task=hinge", f"--source.path={src}",
-                 f"--root={tmp_path / 'k'}", "--progress=false")
+                 f"--dataset.root={tmp_path / 'k'}", "--progress=false")
         assert _is_clean_error(r, "viva-convert", str(src)) and "observations/image" in r.stderr, r.stderr[-2000:]
         assert not (tmp_path / "k").exists()
 
@@ -1415,7 +1415,7 @@ def test_cog_and_kitchen_structures_that_used_to_be_tracebacks(tmp_path):
         src = tmp_path / f"{name}.npy"
         src.write_bytes(_npy_bytes(trajs))
         out = tmp_path / f"out_{name}"
-        r = _run("convert", "--source.type=cog", f"--source.path={src}", "--source.task=t", f"--root={out}",
+        r = _run("convert", "--source.type=cog", f"--source.path={src}", "--source.task=t", f"--dataset.root={out}",
                  "--progress=false")
         if expect == "converted":
             outcomes[name] = "converted" if r.returncode == 0 else r.stderr[-1500:]
@@ -1429,7 +1429,7 @@ def test_cog_and_kitchen_structures_that_used_to_be_tracebacks(tmp_path):
         src = tmp_path / f"{name}.npy"
         src.write_bytes(_npy_bytes(data))
         r = _run("convert", "--source.type=franka_kitchen", "--source.task=hinge", f"--source.path={src}",
-                 f"--root={tmp_path / name}", "--progress=false")
+                 f"--dataset.root={tmp_path / name}", "--progress=false")
         ok = _is_clean_error(r, "viva-convert", str(src)) and expect in r.stderr
         outcomes[name] = expect if ok else r.stderr[-1500:]
     wrong = {k: v for k, v in outcomes.items() if v not in ("converted", *(e for _, e in cases.values()),
@@ -1461,7 +1461,7 @@ def test_json_of_the_wrong_kind_is_one_line_naming_the_file(tmp_path, reference_
             shutil.copytree(pointmaze_small, d)
         (part / rel).write_text("[1, 2]")
         before = _tree(merged)
-        r = _run("merge_meta", f"--root={merged}", f"--parts=[{part}]")
+        r = _run("merge_meta", f"--dataset.root={merged}", f"--parts=[{part}]")
         assert _is_clean_error(r, "viva-merge-meta", str(part / rel)), (rel, r.stderr[-2000:])
         assert _tree(merged) == before, rel
 
@@ -1484,7 +1484,7 @@ def test_a_damaged_log_is_one_line_on_resume_and_nothing_is_written(tmp_path, re
     (rl / "log.jsonl").write_bytes(b'{"event": "start", "step": 0}\n\x89PNG garbage\n')
     before = _tree(rl)
     args = ["--method=sac", "--env.maze=umaze", "--env.episode_length=10", "--steps=20", "--start_training=10",
-            "--eval_every=20", "--eval_episodes=1", "--agent.num_critics=2", "--agent.hidden_dims=[16,16]",
+            "--eval_freq=20", "--eval_episodes=1", "--agent.num_critics=2", "--agent.hidden_dims=[16,16]",
             "--agent.batch_size=8", f"--output_dir={rl}", "--progress=false", "--resume=true"]
     r = _run("rl", *args)
     assert _is_clean_error(r, "viva-rl", str(rl / "log.jsonl")), r.stderr[-2000:]
@@ -1521,8 +1521,8 @@ def test_output_paths_that_cannot_be_written_are_one_line_before_anything_is_wri
              "below_file": (a_file / "ds", f"{a_file} is a file"), "unwritable": (unwritable / "ds", "/proc"),
              "glob": (tmp_path / "runs[1]" / "ds", "glob")}
     for name, (root, needle) in cases.items():
-        r = _run("convert", *small, f"--root={root}")
-        assert _is_clean_error(r, "viva-convert", "--root=") and needle in r.stderr, (name, r.stderr[-2000:])
+        r = _run("convert", *small, f"--dataset.root={root}")
+        assert _is_clean_error(r, "viva-convert", "--dataset.root=") and needle in r.stderr, (name, r.stderr[-2000:])
     for name in ("long", "below_file", "unwritable"):
         out, needle = cases[name]
         r = _run("train", f"--dataset.root={pointmaze_small}", f"--output_dir={out}", *TRAIN_ARGS, "--steps=2")
@@ -1536,7 +1536,7 @@ def test_output_paths_that_cannot_be_written_are_one_line_before_anything_is_wri
     ro.mkdir()
     src.mkdir()
     script = (f"mount --bind -o ro {src} {ro} && exec {PY} -m viva_lerobot.scripts.convert "
-              + " ".join(small) + f" --root={ro / 'ds'}")
+              + " ".join(small) + f" --dataset.root={ro / 'ds'}")
     probe = subprocess.run(["unshare", "-m", "sh", "-c", f"mount --bind -o ro {src} {ro}"], capture_output=True,
                            check=False)
     if probe.returncode != 0:
@@ -1586,7 +1586,7 @@ def test_a_flipped_byte_in_a_saved_value_is_one_line_naming_the_file(tmp_path, r
     weights.write_bytes(bytes(blob))
     with pytest.raises(VivaError, match=rf"{weights}: damaged \(its sha256"):
         ICVFValue.from_pretrained(bad)
-    r = _run("eval_value", f"--model_dir={bad}", f"--dataset.root={pointmaze_small}", f"--output_dir={tmp_path / 'e'}")
+    r = _run("eval_value", f"--value.path={bad}", f"--dataset.root={pointmaze_small}", f"--output_dir={tmp_path / 'e'}")
     assert _is_clean_error(r, "viva-eval-value", str(weights)) and "sha256" in r.stderr, r.stderr[-2000:]
     assert not (tmp_path / "e").exists()
     # The intact copy still loads, and so does a value saved before checksums existed.
@@ -1754,7 +1754,7 @@ def test_fuzz_train_and_rl_output_folders(tmp_path, reference_run, pointmaze_sma
             r = _run("train", f"--dataset.root={pointmaze_small}", f"--output_dir={run}", *TRAIN_ARGS, "--resume=true")
             results[f"train_{rel}_{name}"] = outcome("train_output", "viva-train", r, run, before, run / rel)
     rl_args = ["--method=sac", "--env.maze=umaze", "--env.episode_length=10", "--steps=20", "--start_training=10",
-               "--eval_every=20", "--eval_episodes=1", "--agent.num_critics=2", "--agent.hidden_dims=[16,16]",
+               "--eval_freq=20", "--eval_episodes=1", "--agent.num_critics=2", "--agent.hidden_dims=[16,16]",
                "--agent.batch_size=8", "--progress=false"]
     done = tmp_path / "rl_done"
     assert _run("rl", *rl_args, f"--output_dir={done}").returncode == 0

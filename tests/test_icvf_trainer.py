@@ -23,6 +23,7 @@ from viva_lerobot.icvf.config import (
     MLPEncoderConfig,
     MonolithicConfig,
     OptimizerConfig,
+    PretrainedValueConfig,
     TrainConfig,
 )
 from viva_lerobot.icvf.data import ArrayIndex
@@ -53,7 +54,7 @@ def chain_config(output_dir, **changes) -> TrainConfig:
         "icvf": ICVFConfig(discount=0.95, tau=0.05, p_trajgoal=0.8, p_randomgoal=0.1, p_currgoal=0.1,
                            intent_sametraj=True),
         "optimizer": OptimizerConfig(lr=1e-3, batch_size=128),
-        "steps": 600, "log_every": 50, "save_every": 300, "output_dir": str(output_dir), "tracker": "none",
+        "steps": 600, "log_freq": 50, "save_freq": 300, "output_dir": str(output_dir), "tracker": "none",
         "num_workers": 0, "torch_threads": 1,
     }
     fields.update(changes)
@@ -108,7 +109,7 @@ def update_then_maybe_die(*args):
     if calls[0] == {KILL_AT} + 1:  # during step KILL_AT + 1, after step KILL_AT was logged
         os.kill(os.getpid(), signal.SIGKILL)
 trainer.polyak_update = update_then_maybe_die
-trainer.train(t.chain_config(sys.argv[1], steps=200, log_every=10, save_every=100), t.chain_index())
+trainer.train(t.chain_config(sys.argv[1], steps=200, log_freq=10, save_freq=100), t.chain_index())
 """
 
 
@@ -122,7 +123,7 @@ def test_killed_run_resumes_to_the_same_step_count_and_loss_curve(tmp_path):
     before_kill = _log(out)
     assert before_kill[-1]["step"] == KILL_AT
 
-    metrics = train(chain_config(out, steps=200, log_every=10, save_every=100, resume=True), chain_index())
+    metrics = train(chain_config(out, steps=200, log_freq=10, save_freq=100, resume=True), chain_index())
     assert metrics["steps"] == 200 and metrics["start_step"] == 100
     resumed = _log(out)
     assert [r["step"] for r in resumed] == list(range(10, 201, 10))  # continues, no gap, no repeat
@@ -133,7 +134,7 @@ def test_killed_run_resumes_to_the_same_step_count_and_loss_curve(tmp_path):
         assert r_after["loss"] == pytest.approx(r_before["loss"], rel=1e-4)
     # ... and its whole curve is the one of a run that was never interrupted.
     reference_dir = tmp_path / "reference"
-    train(chain_config(reference_dir, steps=200, log_every=10, save_every=100), chain_index())
+    train(chain_config(reference_dir, steps=200, log_freq=10, save_freq=100), chain_index())
     reference = _log(reference_dir)
     np.testing.assert_allclose([r["loss"] for r in resumed], [r["loss"] for r in reference], rtol=1e-4)
     torch.testing.assert_close(ICVFValue.from_pretrained(out / "final").value(torch.eye(CHAIN_LEN), torch.eye(CHAIN_LEN)),
@@ -144,7 +145,7 @@ def test_killed_run_resumes_to_the_same_step_count_and_loss_curve(tmp_path):
 def test_non_finite_loss_stops_with_the_step_and_keeps_the_last_checkpoint(tmp_path):
     out = tmp_path / "diverged"
     # A learning rate of 1e30 makes the first update blow the value up: the loss of step 2 is inf.
-    cfg = chain_config(out, steps=50, save_every=1, log_every=1, optimizer=OptimizerConfig(lr=1e30, batch_size=64))
+    cfg = chain_config(out, steps=50, save_freq=1, log_freq=1, optimizer=OptimizerConfig(lr=1e30, batch_size=64))
     with pytest.raises(NonFiniteLossError, match=r"non-finite loss \(\w+\) at step 2\b.*checkpoints/000000001") as err:
         train(cfg, chain_index())
     assert err.value.step == 2
@@ -162,7 +163,7 @@ def test_cli_reports_a_missing_dataset_root_and_exits_non_zero(tmp_path, capsys)
 
 def test_refuses_to_overwrite_a_run_or_resume_nothing(tmp_path):
     out = tmp_path / "run"
-    train(chain_config(out, steps=20, save_every=10, log_every=10), chain_index())
+    train(chain_config(out, steps=20, save_freq=10, log_freq=10), chain_index())
     with pytest.raises(VivaError, match="resume"):
         train(chain_config(out, steps=20), chain_index())
     with pytest.raises(VivaError, match="does not exist"):
@@ -171,17 +172,17 @@ def test_refuses_to_overwrite_a_run_or_resume_nothing(tmp_path):
 
 def test_init_from_fine_tunes_and_reset_heads_keeps_only_the_encoder(tmp_path):
     pre = tmp_path / "pre"
-    cfg = chain_config(pre, steps=20, log_every=10, save_every=20,
+    cfg = chain_config(pre, steps=20, log_freq=10, save_freq=20,
                        model=MonolithicConfig(hidden_dims=[32], encoder=MLPEncoderConfig(hidden_dims=[8])))
     train(cfg, chain_index())
     pretrained = ICVFValue.from_pretrained(pre / "final").state_dict()
 
     frozen = OptimizerConfig(lr=0.0, batch_size=64)  # lr 0: the fine-tuned weights are what it started from
-    train(chain_config(tmp_path / "ft", steps=1, optimizer=frozen, init_from=str(pre / "final")), chain_index())
+    train(chain_config(tmp_path / "ft", steps=1, optimizer=frozen, value=PretrainedValueConfig(str(pre / "final"))), chain_index())
     kept = ICVFValue.from_pretrained(tmp_path / "ft" / "final").state_dict()
     assert all(torch.equal(kept[k], pretrained[k]) for k in pretrained)
 
-    train(chain_config(tmp_path / "reset", steps=1, optimizer=frozen, init_from=str(pre / "final"),
+    train(chain_config(tmp_path / "reset", steps=1, optimizer=frozen, value=PretrainedValueConfig(str(pre / "final")),
                        reset_heads=True), chain_index())
     reset = ICVFValue.from_pretrained(tmp_path / "reset" / "final").state_dict()
     assert all(torch.equal(reset[k], pretrained[k]) for k in pretrained if k.startswith("encoder."))
@@ -225,7 +226,7 @@ def test_image_training_runs_with_crop_augmentation(tmp_path):
     index = ArrayIndex({OBS_IMAGE: frames}, dones, name="tiny-video")
     from viva_lerobot.icvf.config import D4PGEncoderConfig
 
-    cfg = chain_config(tmp_path / "img", steps=4, log_every=2, save_every=4, crop_padding=2,
+    cfg = chain_config(tmp_path / "img", steps=4, log_freq=2, save_freq=4, crop_padding=2,
                        model=MonolithicConfig(encoder=D4PGEncoderConfig(channels=[8, 8]), hidden_dims=[16]),
                        optimizer=OptimizerConfig(lr=1e-3, batch_size=8))
     metrics = train(cfg, index)

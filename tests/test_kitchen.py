@@ -110,7 +110,7 @@ def test_failure_dataset_roundtrip_state_and_image(tmp_path):
     out = tmp_path / "hinge"
     convert("--source.type=franka_kitchen", "--source.task=hinge", "--source.failures=3", "--source.horizon=12",
             "--source.image_size=32", "--source.noise=0.3", "--source.shard_failures=2", "--source.num_workers=1",
-            "--repo_id=test/kitchen_hinge", f"--root={out}")
+            "--dataset.repo_id=test/kitchen_hinge", f"--dataset.root={out}")
     ds = LeRobotDataset("test/kitchen_hinge", root=out)
     assert ds.meta.total_episodes == 3 and ds.meta.total_frames == 36
     assert ds.meta.robot_type == "franka_kitchen"
@@ -162,7 +162,7 @@ def test_successes_are_dropped_and_a_hopeless_shard_says_so(tmp_path, capsys):
     out = tmp_path / "slide"
     err = convert_error(capsys, "--source.type=franka_kitchen", "--source.task=slide", "--source.failures=1",
                         "--source.noise=0", "--source.image_size=0", "--source.max_attempts=2",
-                        "--source.num_workers=1", f"--root={out}")
+                        "--source.num_workers=1", f"--dataset.root={out}")
     assert "found only 0 of 1 failures in 2 attempts at noise 0.0 (the expert succeeded 2 times)" in err
     assert not out.exists()
 
@@ -176,7 +176,7 @@ def test_successes_are_dropped_and_a_hopeless_shard_says_so(tmp_path, capsys):
 ])
 def test_bad_options_are_one_line_errors(tmp_path, capsys, args, needle):
     out = tmp_path / "x"
-    err = convert_error(capsys, "--source.type=franka_kitchen", *args, f"--root={out}")
+    err = convert_error(capsys, "--source.type=franka_kitchen", *args, f"--dataset.root={out}")
     assert needle in err, err
     assert not out.exists()
 
@@ -205,7 +205,7 @@ def test_method_npy_layout_roundtrip(tmp_path):
     obs = _method_file(src)
     out = tmp_path / "from_npy"
     convert("--source.type=franka_kitchen", "--source.task=hinge", f"--source.path={src}",
-            "--repo_id=test/kitchen_npy", f"--root={out}")
+            "--dataset.repo_id=test/kitchen_npy", f"--dataset.root={out}")
     ds = LeRobotDataset("test/kitchen_npy", root=out)
     assert ds.meta.total_episodes == 2 and ds.meta.total_frames == 10
     np.testing.assert_allclose(np.asarray(ds.hf_dataset.with_format("numpy")[F.OBS_STATE]), obs["state"], atol=1e-6)
@@ -224,7 +224,7 @@ def test_method_npy_that_runs_code_is_refused(tmp_path, capsys):
 
     src = tmp_path / "evil.npy"
     np.save(src, {"observations": Payload(), "actions": np.zeros((2, 9))}, allow_pickle=True)
-    err = convert_error(capsys, "--source.type=franka_kitchen", f"--source.path={src}", f"--root={tmp_path / 'o'}")
+    err = convert_error(capsys, "--source.type=franka_kitchen", f"--source.path={src}", f"--dataset.root={tmp_path / 'o'}")
     assert str(src) in err and "refused to unpickle" in err and "system" in err
     assert not (tmp_path / "pwned").exists()
 
@@ -246,7 +246,7 @@ def test_method_npy_bad_input(tmp_path, capsys, case, needle):
     elif case == "truncated":
         d["dones_float"] = np.zeros(n)
     np.save(src, d, allow_pickle=True)
-    err = convert_error(capsys, "--source.type=franka_kitchen", f"--source.path={src}", f"--root={tmp_path / 'o'}")
+    err = convert_error(capsys, "--source.type=franka_kitchen", f"--source.path={src}", f"--dataset.root={tmp_path / 'o'}")
     assert str(src) in err and needle in err, err
 
 
@@ -277,7 +277,7 @@ def test_kitchen_value_benchmark_end_to_end(tmp_path):
         data[task] = tmp_path / task
         convert("--source.type=franka_kitchen", f"--source.task={task}", "--source.failures=2",
                 "--source.horizon=12", "--source.image_size=32", "--source.noise=0.3", "--source.num_workers=1",
-                f"--repo_id=test/{task}", f"--root={data[task]}")
+                f"--dataset.repo_id=test/{task}", f"--dataset.root={data[task]}")
     spec = importlib.util.spec_from_file_location("kitchen_value", ROOT / "benchmarks" / "kitchen_value.py")
     bench = importlib.util.module_from_spec(spec)
     sys.modules["kitchen_value"] = bench  # its dataclasses look their module up

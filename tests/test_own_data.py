@@ -22,11 +22,11 @@ from viva_lerobot.icvf.model import ICVFValue
 from viva_lerobot.scripts.train import main as train_main
 
 FRONT, WRIST = "observation.images.front", "observation.images.wrist"
-TINY_IMAGE = [f"--config_path={ROOT / 'recipes' / 'icvf_video_cpu.yaml'}", "--steps=4", "--log_every=2",
-              "--save_every=4", "--eval.every=0", "--tracker=none", "--num_workers=0", "--torch_threads=1",
+TINY_IMAGE = [f"--config_path={ROOT / 'recipes' / 'icvf_video_cpu.yaml'}", "--steps=4", "--log_freq=2",
+              "--save_freq=4", "--eval.every=0", "--tracker=none", "--num_workers=0", "--torch_threads=1",
               "--mixed_precision='no'", "--model.encoder.channels=[8,16]", "--model.encoder.latent_dim=16",
               "--model.hidden_dims=[32,32]", "--optimizer.batch_size=8"]
-TINY_STATE = ["--model.type=monolithic", "--model.hidden_dims=[32,32]", "--steps=4", "--log_every=2", "--save_every=4", "--eval.every=0",
+TINY_STATE = ["--model.type=monolithic", "--model.hidden_dims=[32,32]", "--steps=4", "--log_freq=2", "--save_freq=4", "--eval.every=0",
               "--tracker=none", "--num_workers=0", "--torch_threads=1", "--mixed_precision='no'",
               "--optimizer.batch_size=16"]
 

@@ -172,8 +172,8 @@ def test_a_missing_simulator_is_one_line_naming_its_extra(tmp_path, monkeypatch,
     with pytest.raises(MissingExtra, match=r"pip install 'viva-lerobot\[roboverse\]'"):
         Client()
     with pytest.raises(SystemExit) as e:  # the command: one line, exit 2
-        main(["--source.type=pointmaze", "--source.episodes=2", "--source.episode_length=5", "--repo_id=t/x",
-              f"--root={tmp_path / 'data'}", "--progress=false"])
+        main(["--source.type=pointmaze", "--source.episodes=2", "--source.episode_length=5", "--dataset.repo_id=t/x",
+              f"--dataset.root={tmp_path / 'data'}", "--progress=false"])
     assert e.value.code == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("viva-convert: error: ") and "viva-lerobot[mazes]" in err[0], err

@@ -73,7 +73,7 @@ def good_bad_value(good_bad, tmp_path_factory) -> Path:
     main([f"--config_path={ROOT / 'recipes' / 'icvf_pointmaze_corrupt.yaml'}", f"--dataset.root={good_bad}",
           f"--dataset.cache_dir={out.parent / 'cache'}", f"--output_dir={out}", "--model.hidden_dims=[32,32]",
           "--mixed_precision='no'", "--optimizer.batch_size=64", "--optimizer.lr=1e-3", "--icvf.frame_stride=1",
-          "--steps=400", "--log_every=100", "--save_every=400", "--eval.every=0", "--tracker=none", "--num_workers=0",
+          "--steps=400", "--log_freq=100", "--save_freq=400", "--eval.every=0", "--tracker=none", "--num_workers=0",
           "--torch_threads=1"])
     return out / "final"
 
@@ -153,7 +153,7 @@ def test_lerobots_rabc_weights_follow_the_value(good_bad, good_bad_value, tmp_pa
     batches: frames of episodes that move toward the goal weigh more than uniform, the others less."""
     out = tmp_path / "p.parquet"
     # The goal: the last frame of a good episode, taken from the dataset itself.
-    P.main([f"--value.path={good_bad_value}", f"--dataset.root={good_bad}", f"--goal.dataset={good_bad}",
+    P.main([f"--value.path={good_bad_value}", f"--dataset.root={good_bad}", f"--goal.dataset.root={good_bad}",
             "--goal.episode=0", "--goal.frame=-1", f"--output_path={out}"])
     assert P.read_provenance(out)["goal"]["source"] == "dataset"
     ds = LeRobotDataset("test/good_bad", root=good_bad)
@@ -343,7 +343,7 @@ def test_an_image_value_on_a_camera_of_a_dataset_lerobot_wrote(foreign_dataset, 
     out = tmp_path / "run"
     main([f"--config_path={ROOT / 'recipes' / 'icvf_video_cpu.yaml'}", f"--dataset.root={foreign_dataset}",
           f"--dataset.obs_key={key}", f"--dataset.cache_dir={tmp_path / 'cache'}", f"--output_dir={out}",
-          "--steps=4", "--log_every=2", "--save_every=4", "--eval.every=0", "--tracker=none", "--num_workers=0",
+          "--steps=4", "--log_freq=2", "--save_freq=4", "--eval.every=0", "--tracker=none", "--num_workers=0",
           "--torch_threads=1", "--mixed_precision='no'", "--model.encoder.channels=[8,16]",
           "--model.encoder.latent_dim=16", "--model.hidden_dims=[32,32]", "--optimizer.batch_size=8"])
     value_dir = out / "final"
@@ -351,7 +351,7 @@ def test_an_image_value_on_a_camera_of_a_dataset_lerobot_wrote(foreign_dataset, 
     goal = index.get(key, np.array([index.ep_end[1] - 1]))[0]
     Image.fromarray(goal).save(tmp_path / "goal.png")
     a, b = tmp_path / "a.parquet", tmp_path / "b.parquet"
-    P.main([f"--value.path={value_dir}", f"--dataset.root={foreign_dataset}", f"--goal.dataset={foreign_dataset}",
+    P.main([f"--value.path={value_dir}", f"--dataset.root={foreign_dataset}", f"--goal.dataset.root={foreign_dataset}",
             "--goal.episode=1", f"--output_path={a}"])
     P.main([f"--value.path={value_dir}", f"--dataset.root={foreign_dataset}", f"--goal.file={tmp_path / 'goal.png'}",
             f"--output_path={b}"])

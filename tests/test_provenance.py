@@ -37,8 +37,8 @@ def d4rl_dataset(tmp_path_factory):
     src = tmp / "antmaze.hdf5"
     write_d4rl(src)
     root = tmp / "am"
-    convert_main(["--source.type=d4rl_maze", f"--source.path={src}", "--source.corrupt=true", "--repo_id=me/am",
-                  f"--root={root}", "--progress=false"])
+    convert_main(["--source.type=d4rl_maze", f"--source.path={src}", "--source.corrupt=true", "--dataset.repo_id=me/am",
+                  f"--dataset.root={root}", "--progress=false"])
     return src, root
 
 
@@ -136,7 +136,7 @@ def merged(tmp_path_factory):
     for seed, n in ((0, 3), (1, 2)):
         root = tmp / f"pm{seed}"
         convert_main(["--source.type=pointmaze", f"--source.episodes={n}", "--source.episode_length=30",
-                      "--source.corrupt=true", f"--source.seed={seed}", f"--repo_id=me/pm{seed}", f"--root={root}",
+                      "--source.corrupt=true", f"--source.seed={seed}", f"--dataset.repo_id=me/pm{seed}", f"--dataset.root={root}",
                       "--progress=false"])
         parts.append(root)
     out = tmp / "merged"
@@ -146,7 +146,7 @@ def merged(tmp_path_factory):
 
 
 def _eval(value, root, out) -> dict:
-    eval_main([f"--model_dir={value}", f"--dataset.root={root}", f"--output_dir={out}", "--num_pairs=100"])
+    eval_main([f"--value.path={value}", f"--dataset.root={root}", f"--output_dir={out}", "--num_pairs=100"])
     return json.loads((out / "value_metrics.json").read_text())
 
 
@@ -161,7 +161,7 @@ def test_merge_then_eval_says_why_then_rebuild_brings_metrics_back(merged, point
     assert "not computed: spearman_all:" in capsys.readouterr().out
     assert "not computed" in (value / "README.md").read_text()  # the card says so too
 
-    merge_meta_main([f"--root={root}", f"--parts=[{parts[0]},{parts[1]}]"])
+    merge_meta_main([f"--dataset.root={root}", f"--parts=[{parts[0]},{parts[1]}]"])
     meta = read_viva_meta(root)
     assert meta["episodes"] == 5 and meta["frames"] == 150 and meta["extra_conflicts"] == {}
     assert [(p["root"], p["episodes"], p["frames"], p["fingerprint"]) for p in meta["merged_from"]] == [
@@ -186,7 +186,7 @@ def test_merge_meta_refuses_wrong_parts_and_reports_what_cannot_merge(merged, po
 
     umaze = tmp_path / "pm_umaze"
     convert_main(["--source.type=pointmaze", "--source.maze=umaze", "--source.episodes=2", "--source.episode_length=20",
-                  "--repo_id=me/umaze", f"--root={umaze}", "--progress=false"])
+                  "--dataset.repo_id=me/umaze", f"--dataset.root={umaze}", "--progress=false"])
     mixed = tmp_path / "mixed"
     edit_dataset(EditDatasetConfig(operation=MergeConfig(repo_ids=["me/pm0", "me/umaze"], roots=[str(parts[0]), str(umaze)]),
                                    new_repo_id="me/mixed", new_root=str(mixed)))
@@ -203,5 +203,5 @@ def test_merge_meta_refuses_wrong_parts_and_reports_what_cannot_merge(merged, po
 
 
 def merge_meta_main_summary(root, parts):
-    merge_meta_main([f"--root={root}", f"--parts=[{','.join(map(str, parts))}]"])
+    merge_meta_main([f"--dataset.root={root}", f"--parts=[{','.join(map(str, parts))}]"])
     return read_viva_meta(root)

@@ -159,7 +159,7 @@ def test_image_value_with_a_dataset_frame_or_an_image_file_as_goal(foreign_datas
     out = tmp_path / "run"
     main([f"--config_path={ROOT / 'recipes' / 'icvf_video_cpu.yaml'}", f"--dataset.root={foreign_dataset}",
           f"--dataset.obs_key={key}", f"--dataset.cache_dir={tmp_path / 'cache'}", f"--output_dir={out}",
-          "--steps=4", "--log_every=2", "--save_every=4", "--eval.every=0", "--tracker=none", "--num_workers=0",
+          "--steps=4", "--log_freq=2", "--save_freq=4", "--eval.every=0", "--tracker=none", "--num_workers=0",
           "--torch_threads=1", "--mixed_precision='no'", "--model.encoder.channels=[8,16]",
           "--model.encoder.latent_dim=16", "--model.hidden_dims=[32,32]", "--optimizer.batch_size=8"])
     cfg = make_reward_model_config("viva_icvf", value_path=str(out / "final"), goal_dataset_root=str(foreign_dataset),

@@ -182,7 +182,7 @@ def test_lerobots_make_processors_gets_the_step_where_the_classifier_goes(pointm
 def test_viva_hilserl_command_line(pointmaze_value, capsys):
     from viva_lerobot.scripts import hilserl
 
-    ours, theirs = hilserl.split_args(["--config_path=x.json", "--viva_reward.beta=0.3", "--viva_reward.value_path",
+    ours, theirs = hilserl.split_args(["--config_path=x.json", "--viva_reward.beta=0.3", "--value.path",
                                        "v", "--policy.device=cpu"])
     assert ours == ["--beta=0.3", "--value_path", "v"] and theirs == ["--config_path=x.json", "--policy.device=cpu"]
     with pytest.raises(SystemExit) as e:
@@ -190,9 +190,9 @@ def test_viva_hilserl_command_line(pointmaze_value, capsys):
     assert e.value.code == 2 and "one of actor, gym_manipulator" in capsys.readouterr().err
     with pytest.raises(SystemExit) as e:
         hilserl.main(["actor", "--viva_reward.beta=0.3"])
-    assert e.value.code == 2 and "value_path" in capsys.readouterr().err
+    assert e.value.code == 2 and "--value.path" in capsys.readouterr().err
     with pytest.raises(SystemExit) as e:
-        hilserl.main(["actor", f"--viva_reward.value_path={pointmaze_value}", "--viva_reward.reward_form=squared"])
+        hilserl.main(["actor", f"--value.path={pointmaze_value}", "--viva_reward.reward_form=squared"])
     assert e.value.code == 2 and "reward_form" in capsys.readouterr().err
 
 
@@ -210,7 +210,7 @@ def test_relabel_writes_a_new_dataset_lerobot_reads(pointmaze_value, pointmaze_s
     index, goal = pm
     before = _tree_hash(pointmaze_small)
     out = tmp_path / "pm_viva"
-    args = [f"--dataset.root={pointmaze_small}", f"--output.root={out}", f"--viva_reward.value_path={pointmaze_value}",
+    args = [f"--dataset.root={pointmaze_small}", f"--output.root={out}", f"--value.path={pointmaze_value}",
             f"--viva_reward.goal_state={json.dumps(goal.tolist())}", f"--viva_reward.beta={BETA}",
             "--viva_reward.reward_form=potential", f"--viva_reward.gamma={GAMMA}", f"--viva_reward.reward_shift={SHIFT}"]
     main(args)
@@ -274,7 +274,7 @@ def test_image_value_step_and_relabel_of_a_dataset_without_rewards(foreign_datas
     out = tmp_path / "run"
     train([f"--config_path={ROOT / 'recipes' / 'icvf_video_cpu.yaml'}", f"--dataset.root={foreign_dataset}",
            f"--dataset.obs_key={key}", f"--dataset.cache_dir={tmp_path / 'cache'}", f"--output_dir={out}",
-           "--steps=4", "--log_every=2", "--save_every=4", "--eval.every=0", "--tracker=none", "--num_workers=0",
+           "--steps=4", "--log_freq=2", "--save_freq=4", "--eval.every=0", "--tracker=none", "--num_workers=0",
            "--torch_threads=1", "--mixed_precision='no'", "--model.encoder.channels=[8,16]",
            "--model.encoder.latent_dim=16", "--model.hidden_dims=[32,32]", "--optimizer.batch_size=8"])
     viva = VivaRewardStepConfig(value_path=str(out / "final"), goal_dataset_root=str(foreign_dataset), goal_episode=1,

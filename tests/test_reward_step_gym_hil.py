@@ -212,7 +212,7 @@ def test_viva_hilserl_records_gym_hil_with_lerobots_own_recorder(hil_value, tmp_
     main(["gym_manipulator", "--env.name=gym_hil", "--env.task=PandaPickCube-v0", f"--env.fps={FPS}",
           "--env.processor.reset.control_time_s=0.4", "--mode=record", "--dataset.repo_id=test/recorded",
           f"--dataset.root={root}", "--dataset.task=hold still", "--dataset.num_episodes_to_record=1",
-          f"--viva_reward.value_path={value_dir}", f"--viva_reward.goal_state={list(map(float, goal))}",
+          f"--value.path={value_dir}", f"--viva_reward.goal_state={list(map(float, goal))}",
           f"--viva_reward.beta={BETA}", f"--viva_reward.reward_shift={SHIFT}"])
     gc.collect()  # lerobot's control_loop leaves finalizing the dataset to its writer's __del__
     ds = LeRobotDataset("test/recorded", root=root)

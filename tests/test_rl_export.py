@@ -18,6 +18,7 @@ from test_rl_visual import TINY_PIXELS, reach_env, reach_prior  # noqa: F401  (r
 
 from viva_lerobot import features as F
 from viva_lerobot.errors import VivaError
+from viva_lerobot.refs import DatasetRef, ValueRef
 from viva_lerobot.rl import export, runner
 from viva_lerobot.rl.agent import SACRLPD, SACRLPDConfig
 from viva_lerobot.rl.config import RLConfig
@@ -27,8 +28,8 @@ from viva_lerobot.rl.runner import run
 
 
 def _cfg(out: Path, **kw) -> RLConfig:
-    cfg = RLConfig(method="sac", env=reach_env(policy_obs="state"), steps=300, start_training=100, eval_every=150,
-                   eval_episodes=10, checkpoint_every=10_000, output_dir=out, progress=False, seed=0,
+    cfg = RLConfig(method="sac", env=reach_env(policy_obs="state"), steps=300, start_training=100, eval_freq=150,
+                   eval_episodes=10, save_freq=10_000, output_dir=out, progress=False, seed=0,
                    reward_shift=0.0, record_dataset=True, keep_replay=True)
     cfg.agent = SACRLPDConfig(num_critics=2, critic_subset=2, hidden_dims=(32, 32), batch_size=32, precision="no")
     for k, v in kw.items():
@@ -51,12 +52,12 @@ def viva_run(tmp_path_factory, reach_prior):  # noqa: F811
 
     tmp = tmp_path_factory.mktemp("export")
     train([f"--dataset.root={reach_prior}", f"--output_dir={tmp / 'value'}", "--dataset.obs_key=observation.state",
-           "--model.type=monolithic", "--model.hidden_dims=[32,32]", "--steps=20", "--log_every=10",
+           "--model.type=monolithic", "--model.hidden_dims=[32,32]", "--steps=20", "--log_freq=10",
            "--optimizer.batch_size=32", "--tracker=none", "--num_workers=0", "--mixed_precision=no",
            f"--dataset.cache_dir={tmp / 'cache'}"])
     held_out = shutil.copytree(reach_prior, tmp / "held_out")
-    cfg = _cfg(tmp / "viva", method="viva", dataset_root=reach_prior, value_dir=tmp / "value" / "final", beta=0.5,
-               goal=GoalConfig(dataset=held_out, episode=0, frame=-1))
+    cfg = _cfg(tmp / "viva", method="viva", dataset=DatasetRef(reach_prior), value=ValueRef(tmp / "value" / "final"), beta=0.5,
+               goal=GoalConfig(dataset=DatasetRef(held_out), episode=0, frame=-1))
     live = {}
     save = runner.save_agent
 
@@ -182,7 +183,7 @@ def test_push_to_hub_offline_fails_with_a_clear_message(viva_run):
 
 
 def test_a_pixel_agent_round_trips_and_its_images_are_recorded(tmp_path):
-    cfg = _cfg(tmp_path / "pix", env=reach_env(policy_obs="image"), steps=60, start_training=60, eval_every=60,
+    cfg = _cfg(tmp_path / "pix", env=reach_env(policy_obs="image"), steps=60, start_training=60, eval_freq=60,
                eval_episodes=3)
     cfg.agent.pixels = TINY_PIXELS
     result = run(cfg)
@@ -204,7 +205,7 @@ def test_a_pixel_agent_round_trips_and_its_images_are_recorded(tmp_path):
 
 def test_resume_records_each_episode_once(tmp_path, monkeypatch):
     """Killed after a checkpoint: the resumed run drops the episodes recorded after it and runs them again."""
-    cfg = _cfg(tmp_path / "r", checkpoint_every=100)
+    cfg = _cfg(tmp_path / "r", save_freq=100)
     calls = {"n": 0}
     insert = runner.ReplayBuffer.insert
 
@@ -249,7 +250,7 @@ def test_a_maze_run_records_its_states_and_evaluates_again_alone(tmp_path):
     from viva_lerobot.rl.envs import MazeEnvConfig
 
     env = MazeEnvConfig(robot="point", maze="umaze", episode_length=100, start_cell=[1, 1], goal_cell=[1, 2])
-    cfg = _cfg(tmp_path / "maze", env=env, steps=300, start_training=200, eval_every=300, eval_episodes=2,
+    cfg = _cfg(tmp_path / "maze", env=env, steps=300, start_training=200, eval_freq=300, eval_episodes=2,
                reward_shift=-1.0)
     result = run(cfg)
     ds, cols = _read(tmp_path / "maze" / export.DATASET_DIR)

@@ -159,7 +159,7 @@ def _easy(tmp_path, name, **kw):
     # One cell from start to goal: a random policy gets there in about 17% of 100-step episodes.
     cfg = RLConfig(method="sac", env=MazeEnvConfig(robot="point", maze="umaze", episode_length=100,
                                                     start_cell=[1, 1], goal_cell=[1, 2]),
-                   steps=2500, start_training=300, eval_every=500, eval_episodes=10, checkpoint_every=1000,
+                   steps=2500, start_training=300, eval_freq=500, eval_episodes=10, save_freq=1000,
                    output_dir=tmp_path / name, progress=False, seed=0)
     cfg.agent.num_critics, cfg.agent.hidden_dims, cfg.agent.batch_size = 2, (64, 64), 128
     for k, v in kw.items():
@@ -199,7 +199,7 @@ def test_killed_run_resumes_to_the_same_step_count(tmp_path):
     out = tmp_path / "run"
     args = [sys.executable, "-m", "viva_lerobot.scripts.rl", "--method=sac", "--env.maze=umaze",
             "--env.episode_length=100", "--env.start_cell=[1,1]", "--env.goal_cell=[1,2]", "--steps=1600",
-            "--start_training=200", "--eval_every=200", "--eval_episodes=2", "--checkpoint_every=400",
+            "--start_training=200", "--eval_freq=200", "--eval_episodes=2", "--save_freq=400",
             "--agent.num_critics=2", "--agent.hidden_dims=[32,32]", "--agent.batch_size=64",
             f"--output_dir={out}", "--progress=false"]
     p = subprocess.Popen(args)

@@ -17,6 +17,7 @@ import torch
 
 from viva_lerobot import features as F
 from viva_lerobot.errors import VivaError
+from viva_lerobot.refs import DatasetRef, ValueRef
 from viva_lerobot.rl.agent import SACRLPD, SACRLPDConfig
 from viva_lerobot.rl.config import RLConfig
 from viva_lerobot.rl.envs import GymEnvConfig
@@ -185,12 +186,12 @@ def test_goal_frames_from_a_dataset_or_a_file(tmp_path, reach_prior):
 
     index = EpisodeIndex([reach_prior], keys=[F.OBS_IMAGE], progress=False)
     last = index.get(F.OBS_IMAGE, np.array([int(index.ep_end[2]) - 1]))[0]
-    g = goal_observation(GoalConfig(dataset=reach_prior, episode=2, frame=-1), F.OBS_IMAGE, (16, 16, 3), trained_on=[])
+    g = goal_observation(GoalConfig(dataset=DatasetRef(reach_prior), episode=2, frame=-1), F.OBS_IMAGE, (16, 16, 3), trained_on=[])
     np.testing.assert_array_equal(g, last)
     with pytest.raises(VivaError, match="training data"):
-        goal_observation(GoalConfig(dataset=reach_prior), F.OBS_IMAGE, (16, 16, 3), trained_on=[reach_prior])
+        goal_observation(GoalConfig(dataset=DatasetRef(reach_prior)), F.OBS_IMAGE, (16, 16, 3), trained_on=[reach_prior])
     with pytest.raises(VivaError, match=r"episode 2 .* has \d+ frames"):
-        goal_observation(GoalConfig(dataset=reach_prior, episode=2, frame=9), F.OBS_IMAGE, (16, 16, 3), trained_on=[])
+        goal_observation(GoalConfig(dataset=DatasetRef(reach_prior), episode=2, frame=9), F.OBS_IMAGE, (16, 16, 3), trained_on=[])
     png = tmp_path / "goal.png"
     cv2.imwrite(str(png), cv2.cvtColor(last, cv2.COLOR_RGB2BGR))
     np.testing.assert_array_equal(goal_observation(GoalConfig(file=png), F.OBS_IMAGE, (16, 16, 3), trained_on=[]), last)
@@ -207,8 +208,8 @@ def test_goal_frames_from_a_dataset_or_a_file(tmp_path, reach_prior):
 
 
 def _cfg(tmp_path, name, **kw) -> RLConfig:
-    cfg = RLConfig(method="sac", env=reach_env(policy_obs="image"), steps=1000, start_training=200, eval_every=250,
-                   eval_episodes=20, checkpoint_every=10_000, output_dir=tmp_path / name, progress=False, seed=0,
+    cfg = RLConfig(method="sac", env=reach_env(policy_obs="image"), steps=1000, start_training=200, eval_freq=250,
+                   eval_episodes=20, save_freq=10_000, output_dir=tmp_path / name, progress=False, seed=0,
                    reward_shift=0.0)
     cfg.agent = SACRLPDConfig(num_critics=2, critic_subset=2, hidden_dims=(64, 64), batch_size=64, init_temperature=0.1,
                               pixels=TINY_PIXELS, precision="no")
@@ -242,7 +243,7 @@ def _tiny_image_value(tmp_path: Path, prior: Path) -> Path:
     out = tmp_path / "value"
     main([f"--dataset.root={prior}", f"--output_dir={out}", "--dataset.obs_key=observation.image",
           "--model.type=monolithic", "--model.encoder.type=d4pg", "--model.encoder.channels=[8,8]",
-          "--model.encoder.latent_dim=16", "--model.hidden_dims=[32,32]", "--steps=30", "--log_every=10",
+          "--model.encoder.latent_dim=16", "--model.hidden_dims=[32,32]", "--steps=30", "--log_freq=10",
           "--optimizer.batch_size=32", "--tracker=none", "--num_workers=0", "--mixed_precision=no"])
     return out / "final"
 
@@ -252,8 +253,8 @@ def test_vptr_reads_the_frozen_encoder_and_viva_stores_image_values(tmp_path, re
 
     value_dir = _tiny_image_value(tmp_path, reach_prior)
     before = {k: v.clone() for k, v in ICVFValue.from_pretrained(value_dir).state_dict().items()}
-    cfg = _cfg(tmp_path, "vptr", method="vptr", dataset_root=reach_prior, value_dir=value_dir, steps=300,
-               start_training=100, eval_every=300, eval_episodes=4)
+    cfg = _cfg(tmp_path, "vptr", method="vptr", dataset=DatasetRef(reach_prior), value=ValueRef(value_dir), steps=300,
+               start_training=100, eval_freq=300, eval_episodes=4)
     result = run(cfg)
     assert result["method"] == "vptr" and len(result["history"]) == 1
     agent = json.loads((tmp_path / "vptr" / "agent_final" / "config.json").read_text())
@@ -263,8 +264,8 @@ def test_vptr_reads_the_frozen_encoder_and_viva_stores_image_values(tmp_path, re
     ev = evaluate_policy(SACRLPDPolicy.from_pretrained(tmp_path / "vptr" / "agent_final"))
     assert (ev["success"], ev["return"]) == (result["history"][-1]["success"], result["history"][-1]["return"])
     # With a state policy, V-PTR reads the same state as the other methods beside e(o): 2 + 16.
-    cfg = _cfg(tmp_path, "vptr_state", method="vptr", dataset_root=reach_prior, value_dir=value_dir, steps=200,
-               start_training=100, eval_every=200, eval_episodes=2, env=reach_env(policy_obs="state"))
+    cfg = _cfg(tmp_path, "vptr_state", method="vptr", dataset=DatasetRef(reach_prior), value=ValueRef(value_dir), steps=200,
+               start_training=100, eval_freq=200, eval_episodes=2, env=reach_env(policy_obs="state"))
     run(cfg)
     agent = json.loads((tmp_path / "vptr_state" / "agent_final" / "config.json").read_text())
     assert agent["obs_shape"] == [18]
@@ -275,12 +276,12 @@ def test_vptr_reads_the_frozen_encoder_and_viva_stores_image_values(tmp_path, re
 
     held_out = tmp_path / "held_out"
     shutil.copytree(reach_prior, held_out)
-    cfg = _cfg(tmp_path, "viva", method="viva", dataset_root=reach_prior, value_dir=value_dir, steps=300,
-               start_training=100, eval_every=300, eval_episodes=4, beta=0.1,
-               goal=GoalConfig(dataset=held_out, episode=0, frame=-1))
+    cfg = _cfg(tmp_path, "viva", method="viva", dataset=DatasetRef(reach_prior), value=ValueRef(value_dir), steps=300,
+               start_training=100, eval_freq=300, eval_episodes=4, beta=0.1,
+               goal=GoalConfig(dataset=DatasetRef(held_out), episode=0, frame=-1))
     result = run(cfg)
     assert "held_out" in result["goal"]
-    cfg.goal = GoalConfig(dataset=reach_prior, episode=0, frame=-1)
+    cfg.goal = GoalConfig(dataset=DatasetRef(reach_prior), episode=0, frame=-1)
     cfg.output_dir = tmp_path / "viva2"
     with pytest.raises(VivaError, match="training data"):
         run(cfg)
@@ -316,8 +317,8 @@ def test_jsrl_curriculum_needs_a_real_score_and_averages_a_window():
 def test_jsrl_hands_over_to_a_learner_that_then_solves_the_task_alone(tmp_path, reach_prior):
     """The guide (BC on expert data) solves PixelReach; the curriculum reaches h = 0 and the learner
     alone succeeds."""
-    cfg = _cfg(tmp_path, "jsrl", method="jsrl", dataset_root=reach_prior, env=reach_env(policy_obs="state"),
-               steps=1200, start_training=200, eval_every=200, eval_episodes=20)
+    cfg = _cfg(tmp_path, "jsrl", method="jsrl", dataset=DatasetRef(reach_prior), env=reach_env(policy_obs="state"),
+               steps=1200, start_training=200, eval_freq=200, eval_episodes=20)
     cfg.agent.batch_size = 128
     cfg.jsrl = JSRLConfig(bc_steps=400, stages=3, tolerance=0.8, window=1)
     result = run(cfg)

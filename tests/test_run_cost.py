@@ -16,6 +16,7 @@ import pytest
 import torch
 from test_rl_visual import reach_prior  # noqa: F401  (a fixture: expert PixelReach rollouts as a LeRobot dataset)
 
+from viva_lerobot.refs import DatasetRef, ValueRef
 from viva_lerobot.rl.config import RLConfig
 from viva_lerobot.rl.evaluation import eval_episodes_at
 from viva_lerobot.rl.runner import run
@@ -58,7 +59,7 @@ def test_a_state_run_on_roboverse_never_renders(tmp_path, count_roboverse_render
     from viva_lerobot.rl.envs import RoboverseEnvConfig
 
     cfg = RLConfig(method="sac", env=RoboverseEnvConfig(episode_length=10), steps=40, start_training=20,
-                   eval_every=20, eval_episodes=1, output_dir=tmp_path / "sac", progress=False, reward_shift=0.0,
+                   eval_freq=20, eval_episodes=1, output_dir=tmp_path / "sac", progress=False, reward_shift=0.0,
                    agent=SACRLPDConfig(num_critics=2, critic_subset=2, hidden_dims=(32, 32), batch_size=16,
                                        precision="no"))
     result = run(cfg)
@@ -70,10 +71,10 @@ def test_a_state_run_on_roboverse_never_renders(tmp_path, count_roboverse_render
 
 
 def test_the_evaluation_schedule():
-    cfg = RLConfig(steps=6000, eval_every=1000, eval_episodes=10, curve_episodes=3, eval_from=1500)
+    cfg = RLConfig(steps=6000, eval_freq=1000, eval_episodes=10, curve_episodes=3, eval_from=1500)
     points = {s: eval_episodes_at(cfg, s) for s in range(1, cfg.steps + 1) if eval_episodes_at(cfg, s)}
     assert points == {2000: 3, 3000: 10, 4000: 3, 5000: 3, 6000: 10}
-    old = RLConfig(steps=6000, eval_every=500, eval_episodes=5)  # the defaults keep the old rule
+    old = RLConfig(steps=6000, eval_freq=500, eval_episodes=5)  # the defaults keep the old rule
     assert [s for s in range(1, 6001) if eval_episodes_at(old, s)] == list(range(500, 6001, 500))
     assert all(eval_episodes_at(old, s) == 5 for s in range(500, 6001, 500))
 
@@ -134,7 +135,7 @@ def test_the_cost_changes_leave_the_training_transitions_and_updates_unchanged(t
     from viva_lerobot.scripts.train import main as train
 
     train([f"--dataset.root={reach_prior}", f"--output_dir={tmp_path / 'value'}", "--dataset.obs_key=observation.state",
-           "--model.type=monolithic", "--model.hidden_dims=[32,32]", "--steps=20", "--log_every=10", "--optimizer.batch_size=32", "--tracker=none",
+           "--model.type=monolithic", "--model.hidden_dims=[32,32]", "--steps=20", "--log_freq=10", "--optimizer.batch_size=32", "--tracker=none",
            "--num_workers=0", "--mixed_precision=no", f"--dataset.cache_dir={tmp_path / 'cache'}"])
     value_dir = tmp_path / "value" / "final"
     import shutil
@@ -143,10 +144,10 @@ def test_the_cost_changes_leave_the_training_transitions_and_updates_unchanged(t
     shutil.copytree(reach_prior, held_out)
     state = _cfg(tmp_path, "x").env
     state.policy_obs = "state"
-    common = dict(method="viva", env=state, dataset_root=reach_prior, value_dir=value_dir, steps=300, start_training=100,
-                  beta=0.1, goal=GoalConfig(dataset=held_out, episode=0, frame=-1), keep_replay=True)
-    old = run(_cfg(tmp_path, "old", legacy_costs=True, eval_every=50, eval_episodes=4, **common))
-    new = run(_cfg(tmp_path, "new", eval_every=50, eval_episodes=4, curve_episodes=1, eval_from=200, **common))
+    common = dict(method="viva", env=state, dataset=DatasetRef(reach_prior), value=ValueRef(value_dir), steps=300, start_training=100,
+                  beta=0.1, goal=GoalConfig(dataset=DatasetRef(held_out), episode=0, frame=-1), keep_replay=True)
+    old = run(_cfg(tmp_path, "old", legacy_costs=True, eval_freq=50, eval_episodes=4, **common))
+    new = run(_cfg(tmp_path, "new", eval_freq=50, eval_episodes=4, curve_episodes=1, eval_from=200, **common))
     assert [h["step"] for h in old["history"]] == list(range(50, 301, 50))
     assert [(h["step"], h["eval_episodes"]) for h in new["history"]] == [(150, 4), (200, 1), (250, 1), (300, 4)]
     # The tables' points are the same evaluations.

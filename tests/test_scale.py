@@ -65,7 +65,7 @@ def test_two_gloo_processes_on_their_shares_learn_like_one_process(tmp_path, poi
     from pathlib import Path
 
     root = Path(__file__).resolve().parents[1]
-    args = [f"--dataset.root={pointmaze_small}", "--steps=400", "--log_every=50", "--save_every=400",
+    args = [f"--dataset.root={pointmaze_small}", "--steps=400", "--log_freq=50", "--save_freq=400",
             "--tracker=none", "--model.type=monolithic", "--model.hidden_dims=[128,128]", "--optimizer.batch_size=128",
             "--num_workers=0", "--mixed_precision=no"]
     env = {**__import__("os").environ, "OMP_NUM_THREADS": "1", "ACCELERATE_USE_CPU": "true", "PYTHONPATH": str(root)}
@@ -107,9 +107,9 @@ def test_datatrove_conversion_with_two_tasks_equals_the_in_process_one(tmp_path)
             shutil.copy(videos / "real_robot" / f"{f}.mp4", folder / task / f"{f}.mp4")
     shutil.copy(videos / "generic" / "carphone_pristine.mp4", folder / "street" / "carphone.mp4")
     common = ["--source.type=video_folder", f"--source.root={folder}", "--source.fps=5", "--source.size=64",
-              "--source.shard_frames=10", "--repo_id=test/dt", "--progress=false"]
-    main([*common, f"--root={tmp_path / 'inproc'}", "--source.num_workers=1"])
-    main([*common, f"--root={tmp_path / 'dt'}", "--engine=datatrove", "--datatrove.tasks=2",
+              "--source.shard_frames=10", "--dataset.repo_id=test/dt", "--progress=false"]
+    main([*common, f"--dataset.root={tmp_path / 'inproc'}", "--source.num_workers=1"])
+    main([*common, f"--dataset.root={tmp_path / 'dt'}", "--engine=datatrove", "--datatrove.tasks=2",
           "--datatrove.workers=2"])
     a = EpisodeIndex([tmp_path / "inproc"], cache_dir=tmp_path / "c1", progress=False)
     b = EpisodeIndex([tmp_path / "dt"], cache_dir=tmp_path / "c2", progress=False)

@@ -76,12 +76,12 @@ def test_launch_false_tabulates_the_finished_runs_only(tmp_path):
 
 def test_variants_run_with_their_own_arguments():
     cfg = SweepConfig(recipe=Path("recipes/rl_pointmaze_corrupt.yaml"),
-                      variants={"viva_novideo": ["--method=viva", "--value_dir=elsewhere/final"]})
+                      variants={"viva_novideo": ["--method=viva", "--value.path=elsewhere/final"]})
     cmd = run_command(cfg, "viva_novideo", 3)
-    assert "--method=viva" in cmd and "--value_dir=elsewhere/final" in cmd and "--seed=3" in cmd
+    assert "--method=viva" in cmd and "--value.path=elsewhere/final" in cmd and "--seed=3" in cmd
     assert any(a.endswith("viva_novideo_seed3") for a in cmd)
     assert "--method=rlpd" in run_command(cfg, "rlpd", 0)
-    bad = SweepConfig(variants={"x": ["--value_dir=v"]})
+    bad = SweepConfig(variants={"x": ["--value.path=v"]})
     with pytest.raises(VivaError, match="no --method="):
         run_command(bad, "x", 0)
 

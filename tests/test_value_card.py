@@ -78,7 +78,7 @@ def test_save_pretrained_and_push_keep_the_card(value_dir, tmp_path, monkeypatch
 def test_eval_value_adds_its_metrics_to_the_card(value_dir, pointmaze_small, tmp_path):
     from viva_lerobot.scripts.eval_value import main
 
-    main([f"--model_dir={value_dir}", f"--dataset.root={pointmaze_small}", f"--output_dir={tmp_path / 'eval'}",
+    main([f"--value.path={value_dir}", f"--dataset.root={pointmaze_small}", f"--output_dir={tmp_path / 'eval'}",
           "--num_pairs=200"])
     metrics = json.loads((tmp_path / "eval" / "value_metrics.json").read_text())
     assert metrics["not_computed"] == {}
@@ -102,8 +102,8 @@ def test_a_fine_tuned_value_card_names_the_value_it_started_from(pointmaze_value
     from viva_lerobot.scripts.train import main
 
     out = tmp_path / "ft"
-    main([f"--config_path={RECIPE}", f"--dataset.root={pointmaze_small}", f"--init_from={pointmaze_value}",
-          f"--output_dir={out}", *TINY_STATE_VALUE, "--steps=2", "--save_every=2", "--log_every=1"])
+    main([f"--config_path={RECIPE}", f"--dataset.root={pointmaze_small}", f"--value.path={pointmaze_value}",
+          f"--output_dir={out}", *TINY_STATE_VALUE, "--steps=2", "--save_freq=2", "--log_freq=1"])
     info = json.loads((out / "final" / "value_card.json").read_text())
     assert info["steps"] == 2 and info["init_from"]["path"] == str(pointmaze_value)
     assert info["init_from"]["steps"] == 6 and info["init_from"]["datasets"][0]["repo_id"] == "test/pm_small"

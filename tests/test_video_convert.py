@@ -129,7 +129,7 @@ def convert(*args: str) -> None:
 
 
 def ego4d_args(root: Path, out: Path, *extra: str) -> list[str]:
-    return ["--source.type=ego4d", f"--source.root={root}", "--repo_id=local/ego4d_fixture", f"--root={out}",
+    return ["--source.type=ego4d", f"--source.root={root}", "--dataset.repo_id=local/ego4d_fixture", f"--dataset.root={out}",
             f"--source.fps={FPS}", f"--source.max_episode_frames={MAX_EP}", "--source.shard_frames=60",
             "--source.num_workers=1", *extra]
 
@@ -256,7 +256,7 @@ def test_video_folder_tasks_from_subfolders_and_manifest(tmp_path):
         shutil.copy(VIDEOS / rel, tree / dst)
     (tree / "notes.txt").write_text("not a video")
     out = tmp_path / "folder"
-    convert("--source.type=video_folder", f"--source.root={tree}", "--repo_id=local/folder", f"--root={out}",
+    convert("--source.type=video_folder", f"--source.root={tree}", "--dataset.repo_id=local/folder", f"--dataset.root={out}",
             "--source.num_workers=1", "--source.size=64")
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
@@ -267,7 +267,7 @@ def test_video_folder_tasks_from_subfolders_and_manifest(tmp_path):
     (tmp_path / "m.csv").write_text("file,task\nclose_drawer/a.mp4,close the drawer\nfold_towel/take1.mp4,fold the towel\n")
     out2 = tmp_path / "manifest"
     convert("--source.type=video_folder", f"--source.manifest={tmp_path / 'm.csv'}", f"--source.root={tree}",
-            "--repo_id=local/manifest", f"--root={out2}", "--source.num_workers=1", "--source.size=64")
+            "--dataset.repo_id=local/manifest", f"--dataset.root={out2}", "--source.num_workers=1", "--source.size=64")
     ds2 = LeRobotDataset("local/manifest", root=out2)
     assert [t[0] for t in ds2.meta.episodes["tasks"]] == ["close the drawer", "fold the towel"]
 
@@ -285,10 +285,10 @@ def test_clear_errors_name_the_file(ego4d_root, tmp_path, capsys):
     assert "c-not-downloaded.mp4" in err and "not downloaded" in err
     err = fails(capsys, *ego4d_args(ego4d_root, out, "--source.scenarios=[Skydiving]"))
     assert "Skydiving" in err
-    err = fails(capsys, "--source.type=video_folder", f"--source.root={tmp_path / 'nowhere'}", f"--root={out}")
+    err = fails(capsys, "--source.type=video_folder", f"--source.root={tmp_path / 'nowhere'}", f"--dataset.root={out}")
     assert "nowhere" in err
     (tmp_path / "m.csv").write_text("file,task\nmissing.mp4,x\n")
-    err = fails(capsys, "--source.type=video_folder", f"--source.manifest={tmp_path / 'm.csv'}", f"--root={out}")
+    err = fails(capsys, "--source.type=video_folder", f"--source.manifest={tmp_path / 'm.csv'}", f"--dataset.root={out}")
     assert "missing.mp4" in err and "m.csv" in err
     assert not out.exists()
 

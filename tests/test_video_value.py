@@ -49,7 +49,7 @@ def tiny_video_dataset(tmp_path_factory) -> Path:
     manifest.write_text("file,task\n" + "".join(f"{demo(d)},{d}\n" for d in DEMOS))
     root = tmp / "demos"
     main(["--source.type=video_folder", f"--source.manifest={manifest}", f"--source.size={SIZE}",
-          "--source.num_workers=1", "--repo_id=test/demos", f"--root={root}", "--progress=false"])
+          "--source.num_workers=1", "--dataset.repo_id=test/demos", f"--dataset.root={root}", "--progress=false"])
     return root
 
 
@@ -60,8 +60,8 @@ def tiny_value(tiny_video_dataset, tmp_path_factory) -> Path:
 
     out = tmp_path_factory.mktemp("tiny_value") / "run"
     main([f"--config_path={ROOT / 'recipes' / 'icvf_video_cpu.yaml'}", f"--dataset.root={tiny_video_dataset}",
-          f"--dataset.cache_dir={out.parent / 'cache'}", f"--output_dir={out}", "--steps=8", "--log_every=4",
-          "--save_every=8", "--eval.every=0", "--tracker=none", "--num_workers=0", "--torch_threads=1",
+          f"--dataset.cache_dir={out.parent / 'cache'}", f"--output_dir={out}", "--steps=8", "--log_freq=4",
+          "--save_freq=8", "--eval.every=0", "--tracker=none", "--num_workers=0", "--torch_threads=1",
           *TINY_MODEL])
     return out / "final"
 
@@ -70,7 +70,7 @@ def test_eval_value_video_writes_curve(tiny_value, tmp_path):
     from viva_lerobot.scripts.eval_value import main
 
     out = tmp_path / "eval"
-    main([f"--model_dir={tiny_value}", f"--video={demo('push_bottle')}", f"--output_dir={out}"])
+    main([f"--value.path={tiny_value}", f"--video={demo('push_bottle')}", f"--output_dir={out}"])
     metrics = json.loads((out / "value_curve.json").read_text())
     assert math.isfinite(metrics["spearman_time"]) and -1 <= metrics["spearman_time"] <= 1
     curve = metrics["curve"]
@@ -84,7 +84,7 @@ def test_eval_value_video_writes_curve(tiny_value, tmp_path):
 
     # The CLI's preprocessing and goal options reach the curve: 10 fps gives 20 frames, goal frame 14.
     out2 = tmp_path / "eval2"
-    main([f"--model_dir={tiny_value}", f"--video={demo('push_bottle')}", f"--output_dir={out2}",
+    main([f"--value.path={tiny_value}", f"--video={demo('push_bottle')}", f"--output_dir={out2}",
           "--video_fps=10", "--video_goal_index=-6"])
     curve2 = json.loads((out2 / "value_curve.json").read_text())["curve"]
     assert curve2["preprocessing"]["fps"] == 10 and curve2["num_sampled_frames"] == 20
@@ -102,7 +102,7 @@ def test_eval_value_video_writes_the_value_video(tiny_value, tmp_path):
     from viva_lerobot.value_curve import video_value_curve
 
     out = tmp_path / "eval"
-    main([f"--model_dir={tiny_value}", f"--video={demo('push_bottle')}", f"--output_dir={out}", "--video_fps=10"])
+    main([f"--value.path={tiny_value}", f"--video={demo('push_bottle')}", f"--output_dir={out}", "--video_fps=10"])
     metrics = json.loads((out / "value_curve.json").read_text())
     info = metrics["value_video"]
     with av.open(str(out / "value_video.mp4")) as container:

@@ -24,7 +24,7 @@ from viva_lerobot.data.writer import VIVA_META_FILE, _json_default, dataset_card
 from viva_lerobot.errors import VivaError
 from viva_lerobot.scripts.cli import command_line
 
-REBUILD_HINT = "viva-merge-meta --root=<merged> --parts='[<part>, ...]' rebuilds it from the merged parts"
+REBUILD_HINT = "viva-merge-meta --dataset.root=<merged> --parts='[<part>, ...]' rebuilds it from the merged parts"
 
 
 def _episodes(root: Path) -> tuple[np.ndarray, np.ndarray | None, dict]:

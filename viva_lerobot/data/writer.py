@@ -179,11 +179,11 @@ def check_output_folder(root: Path, overwrite: bool) -> None:
     `--overwrite=true` replaces a dataset; it must never empty a folder of someone's other files. A root
     that could not be written (names too long, below a file, a read-only folder) or read back (glob
     characters) is refused here too, before anything is written."""
-    check_output_path(root, "--root", beside=True, no_glob=True)
+    check_output_path(root, "--dataset.root", beside=True, no_glob=True)
     if not root.exists() and not root.is_symlink():
         return
     if not root.is_dir():
-        raise VivaError(f"{root}: exists and is not a folder; choose another --root")
+        raise VivaError(f"{root}: exists and is not a folder; choose another --dataset.root")
     if not overwrite:
         raise VivaError(f"{root}: output folder already exists (pass --overwrite=true to replace it)")
     _check_replaceable(root)
@@ -198,7 +198,7 @@ def _check_replaceable(root: Path) -> None:
         shown = ", ".join(foreign) if foreign else ", ".join(sorted(p.name for p in root.iterdir())[:3])
         raise VivaError(f"{root}: --overwrite=true replaces only a LeRobot dataset (meta/, data/, videos/, images/, "
                         f"README.md) or an empty folder, and this one holds other files ({shown}); nothing was "
-                        "changed: choose another --root or move those files yourself")
+                        "changed: choose another --dataset.root or move those files yourself")
 
 
 def _pid_alive(pid: int) -> bool:

@@ -37,7 +37,7 @@ def dataset_licence(root: Path) -> str | None:
 def training_info(cfg, index, metrics: dict, command: str, init_card: dict | None = None) -> dict:
     """What the card says about a run: data (repo ids, roots, fingerprints, licences), recipe,
     resolved config, steps and the final loss; with `init_card` (the card record of the value it
-    was fine-tuned from, `--init_from`) that value's path, data and steps too."""
+    was fine-tuned from, `--value.path`) that value's path, data and steps too."""
     from viva_lerobot.provenance import recipe_of, resolved_config
 
     datasets = []
@@ -63,8 +63,8 @@ def training_info(cfg, index, metrics: dict, command: str, init_card: dict | Non
         "final_loss": metrics.get("final_loss"),
         "obs_key": metrics.get("obs_key"),
         "model_type": metrics.get("model_type"),
-        "init_from": None if cfg.init_from is None else {
-            "path": str(cfg.init_from), "reset_heads": cfg.reset_heads,
+        "init_from": None if cfg.value.path is None else {
+            "path": str(cfg.value.path), "reset_heads": cfg.reset_heads,
             "datasets": (init_card or {}).get("datasets"), "steps": (init_card or {}).get("steps")},
         "evaluations": {},
     }
@@ -135,7 +135,7 @@ def model_card_text(info: dict, model_config: dict, repo_id: str | None = None) 
     evaluations = info.get("evaluations") or {}
     lines += ["", "## Value metrics", ""]
     if not evaluations:
-        lines.append("Not evaluated yet (`viva-eval-value --model_dir=<this folder> ...` adds them here).")
+        lines.append("Not evaluated yet (`viva-eval-value --value.path=<this folder> ...` adds them here).")
     for name, ev in evaluations.items():
         lines += [f"### {name}", ""]
         for k, v in ev.get("metrics", {}).items():

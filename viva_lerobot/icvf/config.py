@@ -236,6 +236,23 @@ TRACKERS = ("tensorboard", "wandb", "none")
 
 
 @dataclass
+class PretrainedValueConfig:
+    """The value a run starts from (`--value.path`), as `lerobot-train --policy.path` starts from a saved policy."""
+
+    path: str | None = None  # a value (viva-train's <output_dir>/final, or a hub repo id) to fine-tune
+
+
+@dataclass
+class WandBConfig:
+    """Weights & Biases, named as lerobot-train names it (`--wandb.enable=true`, the same as `--tracker=wandb`)."""
+
+    enable: bool = False
+    project: str = "icvf"
+    entity: str | None = None
+    mode: str | None = None  # online | offline | disabled (None: wandb's default, online)
+
+
+@dataclass
 class TrainConfig:
     dataset: DatasetConfig = field(default_factory=DatasetConfig)
     model: ICVFModelConfig = field(default_factory=MonolithicConfig)
@@ -243,30 +260,35 @@ class TrainConfig:
     optimizer: OptimizerConfig = field(default_factory=OptimizerConfig)
     eval: EvalConfig = field(default_factory=EvalConfig)
     steps: int = 100_000  # final step count (also when resuming)
-    log_every: int = 100
-    save_every: int = 10_000  # checkpoint period; a checkpoint is also written at the last step
+    log_freq: int = 100  # steps between loss log lines (lerobot-train's name)
+    save_freq: int = 10_000  # steps between checkpoints; a checkpoint is also written at the last step
     seed: int = 0
     output_dir: str | None = None  # None: outputs/icvf/<date>_<time>
     resume: bool = False  # continue from output_dir/checkpoints/last
     overwrite: bool = False  # replace a finished run's final/ and metrics.json in output_dir (no checkpoints)
-    init_from: str | None = None  # a pretrained value (folder or hub id) to fine-tune
-    reset_heads: bool = False  # with init_from: keep the encoder, re-initialise the value heads
+    value: PretrainedValueConfig = field(default_factory=PretrainedValueConfig)  # a value to fine-tune
+    reset_heads: bool = False  # with --value.path: keep the encoder, re-initialise the value heads
     # auto (bf16 only where the CPU has AMX / AVX512-BF16 or the GPU has bf16) | no (float32) | bf16 | fp16 (GPU)
     mixed_precision: str = "auto"
     num_workers: int = 1  # DataLoader worker processes that sample and fetch batches (0: in-process)
     crop_padding: int = 0  # images: random crop with this much edge padding, per image (0: off)
-    tracker: str = "tensorboard"
+    tracker: str = "tensorboard"  # tensorboard | wandb (= --wandb.enable=true) | none
+    wandb: WandBConfig = field(default_factory=WandBConfig)
     torch_threads: int | None = None  # intra-op threads of the training process (None: torch's default)
 
     def __post_init__(self):
         self.mixed_precision = normalize_precision(self.mixed_precision, "mixed_precision")
         if self.tracker not in TRACKERS:
             raise VivaError(f"tracker must be one of {TRACKERS}, got {self.tracker!r}")
-        for name in ("steps", "log_every", "save_every"):
+        # One setting, two names: --wandb.enable=true (LeRobot's) is --tracker=wandb.
+        if self.wandb.enable:
+            self.tracker = "wandb"
+        self.wandb.enable = self.tracker == "wandb"
+        for name in ("steps", "log_freq", "save_freq"):
             if getattr(self, name) <= 0:
                 raise VivaError(f"{name} must be positive, got {getattr(self, name)}")
-        if self.reset_heads and self.init_from is None:
-            raise VivaError("reset_heads=true needs init_from=<pretrained value>")
+        if self.reset_heads and self.value.path is None:
+            raise VivaError("reset_heads=true needs --value.path=<pretrained value>")
         if self.output_dir is None:
             self.output_dir = f"outputs/icvf/{dt.datetime.now():%Y-%m-%d_%H-%M-%S}"
 

@@ -283,7 +283,7 @@ class ICVFValue(
         return x
 
     def reset_heads(self) -> None:
-        """Re-initialise the value heads (keep the encoder): fine-tuning with init_from + reset_heads."""
+        """Re-initialise the value heads (keep the encoder): fine-tuning with --value.path + --reset_heads."""
         for module in self.heads.modules():
             if isinstance(module, (EnsembleLinear, EnsembleLayerNorm)):
                 module.reset_parameters()

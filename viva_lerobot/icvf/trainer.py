@@ -164,7 +164,7 @@ def train(cfg: TrainConfig, index: FrameIndex | None = None) -> dict:
     if not cfg.resume and (out / CHECKPOINTS_DIR).is_dir() and any((out / CHECKPOINTS_DIR).iterdir()):
         raise VivaError(f"{out} already holds checkpoints: pass --resume=true to continue that run, or choose "
                         "another --output_dir")
-    # A finished run without checkpoints (save_every past --steps, or checkpoints moved away): its final/
+    # A finished run without checkpoints (save_freq past --steps, or checkpoints moved away): its final/
     # and metrics.json would be replaced by this run's, so ask first, as the converters' --overwrite does.
     finished = [n for n in (FINAL_DIR, METRICS_FILE) if (out / n).exists()]
     if finished and not cfg.resume and not cfg.overwrite:
@@ -205,14 +205,14 @@ def train(cfg: TrainConfig, index: FrameIndex | None = None) -> dict:
         start_step, model, target, optim_state, rng_state = loaded
         log.info("resuming %s from step %d", out, start_step)
     else:
-        if cfg.init_from is not None:
-            model = ICVFValue.from_pretrained(cfg.init_from)
+        if cfg.value.path is not None:
+            model = ICVFValue.from_pretrained(cfg.value.path)
             if model.config.obs_key != obs_key or list(model.config.obs_shape) != obs_shape:
-                raise VivaError(f"init_from {cfg.init_from} reads {model.config.obs_key!r} {model.config.obs_shape}, "
+                raise VivaError(f"--value.path={cfg.value.path} reads {model.config.obs_key!r} {model.config.obs_shape}, "
                                 f"but this dataset's observation is {obs_key!r} {obs_shape}")
             if cfg.reset_heads:
                 model.reset_heads()
-            log.info("initialised from %s (its architecture and normalisation; --model is ignored)", cfg.init_from)
+            log.info("initialised from %s (its architecture and normalisation; --model is ignored)", cfg.value.path)
         else:
             model = ICVFValue(dataclasses.replace(cfg.model, obs_key=obs_key, obs_shape=obs_shape))
             if not model.is_image:
@@ -239,8 +239,10 @@ def train(cfg: TrainConfig, index: FrameIndex | None = None) -> dict:
             draccus.dump(cfg, f)
         log_path.write_text("".join(line + "\n" for line in kept_log))
     if cfg.tracker != "none":
-        init_kwargs = {"wandb": {"dir": str(out)}} if cfg.tracker == "wandb" else {}
-        accelerator.init_trackers("icvf", config=flat_config(draccus.encode(cfg)), init_kwargs=init_kwargs)
+        wandb = {k: v for k, v in (("entity", cfg.wandb.entity), ("mode", cfg.wandb.mode)) if v is not None}
+        init_kwargs = {"wandb": {"dir": str(out), **wandb}} if cfg.tracker == "wandb" else {}
+        project = cfg.wandb.project if cfg.tracker == "wandb" else "icvf"
+        accelerator.init_trackers(project, config=flat_config(draccus.encode(cfg)), init_kwargs=init_kwargs)
 
     stream = BatchStream(index, sampler, obs_key, batch_size, cfg.seed, accelerator.process_index, start_step,
                          cfg.crop_padding)
@@ -265,7 +267,7 @@ def train(cfg: TrainConfig, index: FrameIndex | None = None) -> dict:
         window.append(loss_value)
         pbar.update(1)
 
-        if step % cfg.log_every == 0 or step == cfg.steps:
+        if step % cfg.log_freq == 0 or step == cfg.steps:
             now = time.perf_counter()
             record = {"step": step, "loss": loss_value, "loss_avg": float(np.mean(window)),
                       **{k: v.item() for k, v in metrics.items() if k != "loss"},
@@ -283,7 +285,7 @@ def train(cfg: TrainConfig, index: FrameIndex | None = None) -> dict:
                     f.write(json.dumps(record) + "\n")
             pbar.set_postfix(loss=f"{record['loss_avg']:.4f}", sps=f"{record['steps_per_s']:.1f}")
 
-        if step % cfg.save_every == 0 or step == cfg.steps:
+        if step % cfg.save_freq == 0 or step == cfg.steps:
             if main:
                 # The loss over the steps since the last log line (just logged: that line's average).
                 loss_avg = float(np.mean(window)) if window else last_record.get("loss_avg", loss_value)
@@ -311,7 +313,7 @@ def train(cfg: TrainConfig, index: FrameIndex | None = None) -> dict:
         from viva_lerobot.icvf.card import training_info
         from viva_lerobot.scripts.cli import command_line
 
-        init_card = unwrapped.card_info if cfg.init_from is not None else None  # read by from_pretrained
+        init_card = unwrapped.card_info if cfg.value.path is not None else None  # read by from_pretrained
         unwrapped.card_info = training_info(cfg, index, metrics_out, command_line(), init_card)  # the model card's record
         save_final(out, unwrapped)
         (out / METRICS_FILE).write_text(json.dumps(metrics_out, indent=2))

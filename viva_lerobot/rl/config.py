@@ -9,6 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from viva_lerobot.refs import DatasetRef, ValueRef
 from viva_lerobot.rl.agent import SACRLPDConfig
 from viva_lerobot.rl.envs import EnvConfig, MazeEnvConfig
 from viva_lerobot.rl.jsrl import JSRLConfig
@@ -35,8 +36,8 @@ class RLConfig:
     method: str = "viva"
     env: EnvConfig = field(default_factory=MazeEnvConfig)
     agent: SACRLPDConfig = field(default_factory=SACRLPDConfig)
-    dataset_root: Path | None = None  # prior data (a LeRobot dataset); unused by `sac`
-    value_dir: Path | None = None  # a frozen value saved by viva-train (`<output_dir>/final`); viva and vptr
+    dataset: DatasetRef = field(default_factory=DatasetRef)  # the prior data (a LeRobot dataset); unused by `sac`
+    value: ValueRef = field(default_factory=ValueRef)  # the frozen value (viva-train's `<output_dir>/final`); viva, vptr
     goal: GoalConfig = field(default_factory=GoalConfig)  # the goal observation of V(s, g)
     beta: float = 0.01  # weight of the value term
     # "value": r + beta V(x, g), x = s or s' (--value_of); "potential": r + beta (gamma V(s', g) - V(s, g))
@@ -51,17 +52,17 @@ class RLConfig:
     start_training: int = 1000  # env steps of random actions before the first update
     # The evaluation schedule. The tables read two points, halfway (the last curve point at or before
     # steps // 2: `halfway_step`) and final, always
-    # evaluated with `eval_episodes`; the curves also get a point every `eval_every` steps from `eval_from` on,
+    # evaluated with `eval_episodes`; the curves also get a point every `eval_freq` steps from `eval_from` on,
     # with `curve_episodes` episodes (0: eval_episodes). Evaluation episodes are seeded 10_000 + step, so a
     # point's first k episodes are the same whatever k is, and nothing here changes the training transitions.
-    eval_every: int = 2000
+    eval_freq: int = 2000
     eval_episodes: int = 10
     curve_episodes: int = 0
     eval_from: int = 0  # no curve point before this env step (e.g. start_training: the untrained policy)
     # Mazes: the final agent is also evaluated from this many start cells spread over the maze (at least
     # 6 moves from the goal), 2 episodes each, beside the paper's single start (0: off).
     final_eval_starts: int = 0
-    checkpoint_every: int = 5000
+    save_freq: int = 5000  # env steps between checkpoints (lerobot-train's name)
     replay_capacity: int = 1_000_000
     jsrl: JSRLConfig = field(default_factory=JSRLConfig)
     dreamer: DreamerConfig = field(default_factory=DreamerConfig)  # --method=dreamerv2 only

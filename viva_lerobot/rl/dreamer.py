@@ -14,7 +14,7 @@ then `pip install --no-deps sheeprl==0.8.4`, see pyproject.toml for why the two 
   (`--steps`, `--start_training` as `algo.learning_starts`), seed, device and threads, one env, no prior
   data (as in the paper), and `--dreamer.overrides` for anything else (model sizes, batch, replay ratio);
 - the evaluation: sheeprl has no periodic evaluation, so the adapter's checkpoint callback (sheeprl's
-  `CheckpointCallback`, which also saves the checkpoint, every `--eval_every` env steps and at the end)
+  `CheckpointCallback`, which also saves the checkpoint, every `--eval_freq` env steps and at the end)
   plays `--eval_episodes` deterministic (greedy) episodes of the checkpointed agent on a fresh env, with
   viva-rl's evaluation seeds (10_000 + step + episode), and appends the figures to `log.jsonl`;
   `metrics.json` has viva-rl's keys (`final_*`, `halfway_*`, `steps_to_0.8`, `history`, `metric`), so
@@ -168,13 +168,13 @@ def sheeprl_overrides(cfg, config_path: Path, sheeprl_dir: Path, precision: str)
         "algo.run_test=False",  # the callback evaluates, with viva-rl's protocol
         f"buffer.size={min(cfg.replay_capacity, cfg.steps)}",
         "buffer.checkpoint=False",
-        f"checkpoint.every={cfg.eval_every}",
+        f"checkpoint.every={cfg.eval_freq}",
         "checkpoint.save_last=True",
         f"fabric.accelerator={accelerator}",
         f"fabric.precision={precision}",
         f"fabric.callbacks={callback}",
         "model_manager.disabled=True",
-        f"metric.log_every={cfg.eval_every}",
+        f"metric.log_every={cfg.eval_freq}",
         f"seed={cfg.seed}",
         f"num_threads={cfg.torch_threads or 1}",
         f"log_root='{sheeprl_dir.parent}'",  # sheeprl logs in <output_dir>/sheeprl/run/version_0
@@ -211,8 +211,8 @@ def run_dreamer(cfg) -> dict:
     from viva_lerobot.rl.metrics import write_run_metrics
 
     cfg.env.check()
-    if cfg.eval_every < 1 or cfg.steps < 1 or cfg.eval_episodes < 1:
-        raise VivaError("--steps, --eval_every and --eval_episodes must be positive")
+    if cfg.eval_freq < 1 or cfg.steps < 1 or cfg.eval_episodes < 1:
+        raise VivaError("--steps, --eval_freq and --eval_episodes must be positive")
     out = Path(cfg.output_dir).resolve()
     if (out / "metrics.json").exists():
         if not cfg.resume:

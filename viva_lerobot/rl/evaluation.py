@@ -65,9 +65,9 @@ def eval_diagnostics(su: Setup, agent, runs: list[dict]) -> dict:
 
 
 def halfway_step(cfg: RLConfig) -> int:
-    """The env step of the tables' halfway point: the last multiple of eval_every at or before steps // 2
+    """The env step of the tables' halfway point: the last multiple of eval_freq at or before steps // 2
     (what `halfway` reads); 0 when there is none (then the run has no halfway figure, as before)."""
-    return (cfg.steps // 2) // cfg.eval_every * cfg.eval_every
+    return (cfg.steps // 2) // cfg.eval_freq * cfg.eval_freq
 
 
 def eval_episodes_at(cfg: RLConfig, step: int) -> int:
@@ -75,14 +75,14 @@ def eval_episodes_at(cfg: RLConfig, step: int) -> int:
     `eval_episodes` at the tables' two points (halfway and final), `curve_episodes` at the other curve points."""
     if step in (halfway_step(cfg), cfg.steps):
         return cfg.eval_episodes
-    if step % cfg.eval_every == 0 and step >= cfg.eval_from:
+    if step % cfg.eval_freq == 0 and step >= cfg.eval_from:
         return cfg.curve_episodes or cfg.eval_episodes
     return 0
 
 
 def check_schedule(cfg: RLConfig) -> None:
     """One-line errors for a budget or schedule that cannot run."""
-    for name in ("steps", "eval_every", "eval_episodes"):
+    for name in ("steps", "eval_freq", "eval_episodes"):
         if getattr(cfg, name) < 1:
             raise VivaError(f"--{name} must be a positive integer, got {getattr(cfg, name)}")
     for name in ("curve_episodes", "eval_from", "start_training"):

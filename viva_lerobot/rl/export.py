@@ -36,6 +36,7 @@ from torch import nn
 from viva_lerobot import __version__
 from viva_lerobot import features as F
 from viva_lerobot.errors import VivaError
+from viva_lerobot.renames import rename_mapping
 from viva_lerobot.rl.agent import SACRLPD, SACRLPDConfig
 from viva_lerobot.rl.pixels import PixelConfig
 from viva_lerobot.rl.reward import viva_reward
@@ -102,6 +103,7 @@ class SACRLPDPolicy(
         run = dict(self.config.get("run") or {})
         if not run:
             raise VivaError("this agent's config.json records no run config, so it cannot be evaluated alone")
+        run = rename_mapping(RLConfig, run, "the agent's run config", warn=False)  # saved before the renames
         known = {f.name for f in fields(RLConfig)}
         return draccus.decode(RLConfig, {k: v for k, v in run.items() if k in known})
 
@@ -223,6 +225,9 @@ def save_agent(out: Path, agent: SACRLPD, cfg, final: dict | None = None, goal: 
 
 def model_card_text(config: dict, repo_id: str | None = None) -> str:
     run, card = config.get("run") or {}, config.get("card") or {}
+    from viva_lerobot.rl.config import RLConfig
+
+    run = rename_mapping(RLConfig, run, "the agent's run config", warn=False)  # saved before the renames
     env = run.get("env") or {}
     task = env.get("id") or (f"{env.get('robot', '')}maze {env.get('maze', '')}".strip() if env.get("type") == "maze"
                              else env.get("type", "?"))
@@ -238,12 +243,12 @@ def model_card_text(config: dict, repo_id: str | None = None) -> str:
               f"actions: {config.get('action_dim')} in [-1, 1]"),
              f"- episode length: {env.get('episode_length', '?')}"]
     if run.get("method") in ("viva", "vptr"):
-        lines.append(f"- frozen value: `{run.get('value_dir')}`")
+        lines.append(f"- frozen value: `{(run.get('value') or {}).get('path')}`")
     if run.get("method") == "viva":
         lines.append(f"- reward: `{run.get('reward_form')}` form, beta {run.get('beta')}, scale "
                      f"{run.get('reward_scale')}, shift {run.get('reward_shift')}; goal: {card.get('goal')}")
-    if run.get("dataset_root"):
-        lines.append(f"- prior data: `{run.get('dataset_root')}`")
+    if (run.get("dataset") or {}).get("root"):
+        lines.append(f"- prior data: `{run['dataset']['root']}`")
     if card.get("online_dataset"):
         lines.append(f"- its training episodes: the LeRobot dataset `{card['online_dataset']}` beside this folder")
     lines += ["", "## Final evaluation", ""]
@@ -272,9 +277,9 @@ class Observer:
         self.cfg = cfg
         self.value = None
         if cfg.method == "vptr":  # the agent reads the frozen value's encoder features
-            if cfg.value_dir is None:
-                raise VivaError("a V-PTR agent reads its value's encoder, and its run config names no value_dir")
-            self.value = FrozenValue(Path(cfg.value_dir), device)
+            if cfg.value.path is None:
+                raise VivaError("a V-PTR agent reads its value's encoder, and its run config names no value.path")
+            self.value = FrozenValue(Path(cfg.value.path), device)
 
     def __call__(self, obs: dict) -> np.ndarray:
         from viva_lerobot.rl.run_setup import Setup
@@ -402,7 +407,7 @@ class OnlineRecorder:
 
         prov = Provenance(converter="viva-rl (online episodes)",
                           extra={"method": cfg.method, "seed": cfg.seed, "env": _jsonable(draccus.encode(cfg.env)),
-                                 "value_dir": str(cfg.value_dir) if cfg.value_dir else None,
+                                 "value_dir": str(cfg.value.path) if cfg.value.path else None,
                                  "columns": {VALUE: "V(s, g) of the frame, as the run stored it",
                                              NEXT_VALUE: "V(s', g) of the next observation",
                                              VIVA_REWARD: "the reward the agent trained on (rl/reward.py)",

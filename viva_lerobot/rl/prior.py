@@ -10,7 +10,7 @@ rows) or images (uint8 frames of the dataset's frame cache, referred to by index
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -18,12 +18,13 @@ import numpy as np
 from viva_lerobot import features as F
 from viva_lerobot.data.index import EpisodeIndex
 from viva_lerobot.errors import VivaError
+from viva_lerobot.refs import DatasetRef
 from viva_lerobot.rl.envs import EnvConfig, MazeEnvConfig, dataset_key
 from viva_lerobot.rl.replay import ACTION_CLIP, OfflineData
 
 
-def open_prior(root: Path | str, env: EnvConfig) -> EpisodeIndex:
-    index = EpisodeIndex([root], progress=False)
+def open_prior(root: Path | str, env: EnvConfig, repo_id: str | None = None) -> EpisodeIndex:
+    index = EpisodeIndex([root], repo_ids=[repo_id] if repo_id else None, progress=False)
     if F.ACTION not in index.keys:
         raise VivaError(f"{root}: prior data for RL needs actions ({F.ACTION}); it has {sorted(index.keys)}")
     if isinstance(env, MazeEnvConfig):
@@ -89,10 +90,10 @@ def goal_state(states: np.ndarray, goal_xy: np.ndarray, seed: int = 0) -> np.nda
 class GoalConfig:
     """The goal observation g of V(s, g) (`--goal.*`). Mazes default to the task's goal cell (a dataset
     state with the goal's xy); image tasks need one of: a frame of a LeRobot dataset that neither the
-    value nor the agent trains on (`dataset`, `episode`, `frame`), or an image file (`file`: png, jpg,
+    value nor the agent trains on (`dataset.root`, `episode`, `frame`), or an image file (`file`: png, jpg,
     or a .npy array)."""
 
-    dataset: Path | None = None
+    dataset: DatasetRef = field(default_factory=DatasetRef)  # the goal frame's dataset (`--goal.dataset.root`)
     episode: int = 0
     frame: int = -1  # negative: from the end of the episode
     file: Path | None = None
@@ -101,11 +102,15 @@ class GoalConfig:
     def describe(self) -> str:
         if self.file is not None:
             return f"file {self.file}"
-        if self.dataset is not None:
-            return f"dataset {self.dataset}, episode {self.episode}, frame {self.frame}"
+        if self.dataset.is_set():
+            return f"dataset {self.dataset.root}, episode {self.episode}, frame {self.frame}"
         if self.state is not None:
             return f"state {self.state}"
         return "default"
+
+    def is_given(self) -> bool:
+        """Whether any goal is given (a dataset frame, a file or a state)."""
+        return self.dataset.is_set() or self.file is not None or self.state is not None
 
 
 def goal_observation(goal: GoalConfig, value_key: str, shape: tuple[int, ...], *, trained_on: list[Path]) -> np.ndarray:
@@ -121,13 +126,17 @@ def goal_observation(goal: GoalConfig, value_key: str, shape: tuple[int, ...], *
         return g
     if goal.file is not None:
         return _goal_from_file(Path(goal.file), shape)
-    if goal.dataset is not None:
-        root = Path(goal.dataset).expanduser().resolve()
+    if goal.dataset.is_set():
+        if goal.dataset.root is None:
+            raise VivaError(f"--goal.dataset.repo_id={goal.dataset.repo_id}: give the goal dataset's folder, "
+                            "--goal.dataset.root=<LeRobot dataset>")
+        root = Path(goal.dataset.root).expanduser().resolve()
         used = {Path(p).expanduser().resolve() for p in trained_on}
         if root in used:
-            raise VivaError(f"--goal.dataset={goal.dataset}: that dataset is training data of the value or the agent; "
+            raise VivaError(f"--goal.dataset.root={goal.dataset.root}: that dataset is training data of the value or the agent; "
                             "take the goal frame from data kept out of training")
-        index = EpisodeIndex([root], keys=[value_key], progress=False)
+        index = EpisodeIndex([root], repo_ids=[goal.dataset.repo_id] if goal.dataset.repo_id else None,
+                             keys=[value_key], progress=False)
         if not 0 <= goal.episode < index.num_episodes:
             raise VivaError(f"--goal.episode={goal.episode}: {root} has {index.num_episodes} episodes")
         start, end = int(index.ep_start[goal.episode]), int(index.ep_end[goal.episode])
@@ -138,7 +147,7 @@ def goal_observation(goal: GoalConfig, value_key: str, shape: tuple[int, ...], *
         if g.shape != tuple(shape):
             raise VivaError(f"goal frame from {root} has shape {g.shape}, the value reads {tuple(shape)}")
         return g
-    raise VivaError("this task needs a goal observation for the value: --goal.dataset=<LeRobot dataset kept out of "
+    raise VivaError("this task needs a goal observation for the value: --goal.dataset.root=<LeRobot dataset kept out of "
                     "training> --goal.episode=E --goal.frame=F, or --goal.file=<image>")
 
 

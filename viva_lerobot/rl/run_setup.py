@@ -36,11 +36,11 @@ class Setup:
         self.index = None
         self.value: FrozenValue | None = None
         if cfg.method in ("viva", "vptr"):
-            if cfg.value_dir is None:
-                raise VivaError(f"--method={cfg.method} needs a frozen value: --value_dir=<viva-train output>/final")
-            self.value = FrozenValue(Path(cfg.value_dir), cfg.device)
+            if cfg.value.path is None:
+                raise VivaError(f"--method={cfg.method} needs a frozen value: --value.path=<viva-train output>/final")
+            self.value = FrozenValue(Path(cfg.value.path), cfg.device)
             if cfg.method == "vptr" and self.value.kind != "image":
-                raise VivaError(f"--method=vptr reads a frozen image encoder, but {cfg.value_dir} reads {self.value.key}")
+                raise VivaError(f"--method=vptr reads a frozen image encoder, but {cfg.value.path} reads {self.value.key}")
         # Rendering is the costliest part of an image task's step: an env renders only where someone reads
         # the images (the agent, V-PTR's encoder, or an image value in the training env).
         images_train = cfg.env.policy_obs == "image" or (self.value is not None and self.value.kind == "image")
@@ -60,7 +60,7 @@ class Setup:
         if self.value is not None:
             env_shape = tuple(space.spaces[self.value.kind].shape)
             if env_shape != self.value.shape:
-                raise VivaError(f"{cfg.value_dir}: the value reads {self.value.key} of shape {self.value.shape}, "
+                raise VivaError(f"{cfg.value.path}: the value reads {self.value.key} of shape {self.value.shape}, "
                                 f"the env gives {env_shape}")
         self.offline = None
         if cfg.method in PRIOR_METHODS:
@@ -80,21 +80,21 @@ class Setup:
         from viva_lerobot.rl.replay import OfflineData
 
         cfg = self.cfg
-        if cfg.dataset_root is None:
-            raise VivaError(f"--method={cfg.method} needs prior data: --dataset_root=<LeRobot dataset>")
-        self.index = open_prior(cfg.dataset_root, cfg.env)
+        if cfg.dataset.root is None:
+            raise VivaError(f"--method={cfg.method} needs prior data: --dataset.root=<LeRobot dataset>")
+        self.index = open_prior(cfg.dataset.root, cfg.env, cfg.dataset.repo_id)
         if cfg.method == "vptr":  # the agent reads e(o): features of every frame, once
             from viva_lerobot import features as F
 
             if self.value.key not in self.index.keys:
-                raise VivaError(f"{cfg.dataset_root}: V-PTR's encoder reads {self.value.key}; the dataset has "
+                raise VivaError(f"{cfg.dataset.root}: V-PTR's encoder reads {self.value.key}; the dataset has "
                                 f"{sorted(self.index.keys)}")
             feats = per_frame(self.value.features, self.index, self.value.key)
             # With a state policy V-PTR reads what every other method reads (the env's state keys) plus e(o);
             # with an image policy, e(o) alone.
             with_state = cfg.env.policy_obs == "state"
             base_keys = None if with_state else ([F.OBS_STATE] if F.OBS_STATE in self.index.keys else [self.value.key])
-            base, _ = load_prior(cfg.dataset_root, cfg.env, base_keys, cfg.agent.action_clip, cfg.seed, index=self.index)
+            base, _ = load_prior(cfg.dataset.root, cfg.env, base_keys, cfg.agent.action_clip, cfg.seed, index=self.index)
             rows = transition_rows(self.index)
             obs_now, obs_next = feats[rows], feats[rows + 1]
             if with_state:
@@ -103,29 +103,29 @@ class Setup:
             self.offline = OfflineData(obs_now, base.actions, base.rewards, obs_next, 1 - base.masks,
                                        action_clip=None, seed=cfg.seed)
         else:
-            self.offline, _ = load_prior(cfg.dataset_root, cfg.env, None, cfg.agent.action_clip, cfg.seed,
+            self.offline, _ = load_prior(cfg.dataset.root, cfg.env, None, cfg.agent.action_clip, cfg.seed,
                                          index=self.index)
         obs, _ = self.eval_env.reset(seed=0)
         env_shape = tuple(np.asarray(self.policy_obs(obs)).shape)
         if cfg.method != "vptr" and not self.offline.is_image and self.offline.observations.shape[1:] != env_shape:
-            raise VivaError(f"{cfg.dataset_root}: prior observations {cfg.env.policy_keys()} have shape "
+            raise VivaError(f"{cfg.dataset.root}: prior observations {cfg.env.policy_keys()} have shape "
                             f"{self.offline.observations.shape[1:]} but the {cfg.env.type} env gives {env_shape}")
 
     def _set_goal(self) -> None:
         from viva_lerobot.rl.prior import goal_observation, goal_state
 
         cfg, value = self.cfg, self.value
-        given = any(x is not None for x in (cfg.goal.dataset, cfg.goal.file, cfg.goal.state))
+        given = cfg.goal.is_given()
         if isinstance(cfg.env, MazeEnvConfig) and not given:
             from viva_lerobot import features as F
 
             states = self.index.get(F.OBS_STATE, np.arange(self.index.num_frames)) if self.index else None
             if states is None:
-                raise VivaError("the maze goal is a dataset state with the goal's xy: --dataset_root is needed")
+                raise VivaError("the maze goal is a dataset state with the goal's xy: --dataset.root is needed")
             self.goal = goal_state(states, cfg.env.goal_xy())
             self.goal_source = f"the maze's goal cell {list(cfg.env.cells()[1])}: the prior state nearest it, with its xy"
         else:
-            trained = [Path(cfg.dataset_root)] if cfg.dataset_root else []
+            trained = [Path(cfg.dataset.root)] if cfg.dataset.root else []
             self.goal = goal_observation(cfg.goal, value.key, value.shape, trained_on=trained + value.training_roots())
             self.goal_source = cfg.goal.describe()
         log.info("goal of V(s, g): %s", self.goal_source)

@@ -20,7 +20,7 @@ what it was trained on (`observation.state` or `observation.image`); the goal of
 (at load time for the prior data, per frame; at the env step online).
 
 Checkpoints (agent, replay buffer, RNG and loop state) are written atomically every
-`checkpoint_every` env steps; `--resume=true` continues from the last one (the interrupted
+`save_freq` env steps; `--resume=true` continues from the last one (the interrupted
 episode is restarted: a simulator's state is not checkpointed).
 
 The final agent is `<output_dir>/agent_final/` in the hub's folder format; `--record_dataset=true` also
@@ -210,7 +210,7 @@ def run(cfg: RLConfig) -> dict:
             with (out / "log.jsonl").open("a") as f:
                 f.write(json.dumps(ev) + "\n")
             bar.set_postfix(success=ev["success"], ret=round(ev["return"], 2))
-        if step % cfg.checkpoint_every == 0 and step < cfg.steps:
+        if step % cfg.save_freq == 0 and step < cfg.steps:
             st = {"step": step, "history": history, "episodes": episodes, "train_successes": train_successes,
                   "rng": rng.bit_generator.state,
                   "replay_rng": replay.rng.bit_generator.state,

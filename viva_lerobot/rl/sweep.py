@@ -8,7 +8,7 @@ the task's (`EnvConfig.metric`): success rate for mazes, return for COG and Fran
 already finished (their metrics.json exists) are reused.
 
 A method name is a `viva-rl --method`, or a variant defined in `variants` with its own arguments,
-e.g. `viva_novideo: [--method=viva, --value_dir=outputs/icvf/cog_scratch/final]`.
+e.g. `viva_novideo: [--method=viva, --value.path=outputs/icvf/cog_scratch/final]`.
 """
 
 from __future__ import annotations
@@ -251,7 +251,13 @@ def plot_curves(results: dict[str, list[dict]], path: Path, title: str) -> None:
 
 
 def sweep(cfg: SweepConfig) -> list[dict]:
-    cfg = replace(cfg, recipe=recipe_path(cfg.recipe))  # a file, else the packaged recipe of that name
+    from viva_lerobot.renames import rename_args
+    from viva_lerobot.rl.config import RLConfig
+
+    # A file, else the packaged recipe of that name; viva-rl's old setting names in the overrides and variants
+    # are written with their new names (a warning here, once, not in every run's log).
+    cfg = replace(cfg, recipe=recipe_path(cfg.recipe), overrides=rename_args(RLConfig, cfg.overrides, "--overrides"),
+                  variants={k: rename_args(RLConfig, v, f"--variants.{k}") for k, v in cfg.variants.items()})
     if not Path(cfg.recipe).exists():
         raise VivaError(f"{cfg.recipe}: recipe not found")
     if not cfg.launch:

@@ -8,6 +8,8 @@
   (`--agent.hidden_dims 256 256`), as `256,256`, and as draccus's own `'[256,256]'`.
 - `--config_path` takes any recipe file, or the name of a packaged recipe (`rl_pointmaze_corrupt`,
   `recipes/rl_pointmaze_corrupt.yaml` outside the clone): viva_lerobot.recipe_files.
+- Renamed settings (viva_lerobot.renames): an old name on the command line or in a recipe file is read
+  as its new, LeRobot name, with a warning naming the new flag.
 - Ctrl-C and SIGTERM both stop the run through the same path (exit 130 / 143), so the
   `finally` and `except BaseException` clean-ups (temporary folders, writer threads) run for
   both. Only SIGKILL leaves debris; the next run cleans it (see writer.clean_stale_temporaries).
@@ -28,6 +30,7 @@ from typing import TypeVar
 
 import draccus
 
+from viva_lerobot import renames
 from viva_lerobot.errors import VivaError
 
 T = TypeVar("T")
@@ -166,8 +169,12 @@ def _packaged_recipes(argv: list[str]) -> list[str]:
 def parse(name: str, config_class: type[T], argv: list[str] | None) -> T:
     """The config from the command line; a bad setting exits 2 with one line naming it."""
     captured = io.StringIO()
-    args = _bracket_number_lists(config_class, _packaged_recipes(list(sys.argv[1:] if argv is None else argv)))
+    args = list(sys.argv[1:] if argv is None else argv)
+    args = renames.rename_args(config_class, _packaged_recipes(args))
+    recipe_copy = None
     try:
+        args, recipe_copy = _recipe_with_new_names(config_class, args)
+        args = _bracket_number_lists(config_class, args)
         # argparse prints the whole usage (hundreds of lines for a nested config) before its error
         # line: keep only the error line. --help goes to stdout and is left alone.
         with contextlib.redirect_stderr(captured):
@@ -182,7 +189,64 @@ def parse(name: str, config_class: type[T], argv: list[str] | None) -> T:
     except _config_errors() as e:
         text = _one_line(e)
         _fail(name, text if isinstance(e, VivaError) or "Underlying error" in str(e) else f"bad setting: {text}")
+    finally:
+        if recipe_copy is not None:
+            recipe_copy.unlink(missing_ok=True)
     raise AssertionError("unreachable")
+
+
+def _config_path_arg(args: list[str]) -> tuple[int, str] | None:
+    """(position, value) of `--config_path=X` / `--config_path X` in args."""
+    for i, arg in enumerate(args):
+        if arg.startswith("--config_path="):
+            return i, arg.split("=", 1)[1]
+        if arg == "--config_path" and i + 1 < len(args):
+            return i + 1, args[i + 1]
+    return None
+
+
+def _read_recipe(path: str) -> dict | None:
+    """A recipe file's mapping (None: not a readable mapping, left for draccus's own error)."""
+    from draccus.cfgparsing import load_config
+
+    try:
+        with open(path, encoding="utf-8") as f:
+            data = load_config(f, file=path)
+    except Exception:  # noqa: BLE001  (a missing or bad file: draccus reports it, as before)
+        return None
+    return data if isinstance(data, dict) else None
+
+
+def _recipe_with_new_names(config_class: type, args: list[str]):
+    """(args, temporary file): a recipe file that uses old setting names is read through a copy with the
+    new names (a warning for each); one without any is passed on as it is (None)."""
+    import json
+    import os
+    import tempfile
+    from pathlib import Path
+
+    import yaml
+
+    found = _config_path_arg(args)
+    if found is None or not renames.renames(config_class):
+        return args, None
+    i, path = found
+    data = _read_recipe(path)
+    if data is None:
+        return args, None
+    new = renames.rename_mapping(config_class, data, path)
+    if new == data:
+        return args, None
+    suffix = Path(path).suffix.lower()
+    fd, tmp = tempfile.mkstemp(prefix=".viva-recipe-", suffix=suffix if suffix in (".json", ".yaml", ".yml") else ".yaml")
+    with os.fdopen(fd, "w", encoding="utf-8") as f:
+        if suffix == ".json":
+            json.dump(new, f)
+        else:
+            yaml.safe_dump(new, f, sort_keys=False)
+    out = list(args)
+    out[i] = f"--config_path={tmp}" if out[i].startswith("--config_path=") else tmp
+    return out, Path(tmp)
 
 
 def _fail(name: str, message: str, code: int = EXIT_USER_ERROR):

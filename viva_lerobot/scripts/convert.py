@@ -1,7 +1,7 @@
 """`viva-convert`: turn a data source into a LeRobot dataset.
 
-    viva-convert --source.type=pointmaze --source.maze=medium --source.corrupt=true --repo_id=local/pm
-    viva-convert --source.type=d4rl_maze --source.path=antmaze-large-diverse-v2.hdf5 --root=out/am
+    viva-convert --source.type=pointmaze --source.maze=medium --source.corrupt=true --dataset.repo_id=local/pm
+    viva-convert --source.type=d4rl_maze --source.path=antmaze-large-diverse-v2.hdf5 --dataset.root=out/am
     viva-convert --config_path=recipes/data_pointmaze_medium_corrupt.yaml
 """
 
@@ -29,12 +29,19 @@ ENGINES = ("inprocess", "datatrove")
 
 
 @dataclass
-class ConvertConfig:
-    source: SourceConfig = field(default_factory=PointMazeSource)
+class ConvertDatasetConfig:
+    """The dataset written (`--dataset.repo_id`, `--dataset.root`, as lerobot-record names its output)."""
+
     repo_id: str = "local/pointmaze_medium"
     # Where the dataset is written; default: lerobot's own location ($HF_LEROBOT_HOME/<repo_id>),
     # where `LeRobotDataset(repo_id)` finds it without being told.
     root: Path | None = None
+
+
+@dataclass
+class ConvertConfig:
+    source: SourceConfig = field(default_factory=PointMazeSource)
+    dataset: ConvertDatasetConfig = field(default_factory=ConvertDatasetConfig)
     overwrite: bool = False
     push_to_hub: bool = False
     private: bool = False
@@ -54,7 +61,7 @@ def dataset_root(repo_id: str, root: Path | None) -> Path:
 
 
 def convert(cfg: ConvertConfig) -> Path:
-    root = dataset_root(cfg.repo_id, cfg.root)
+    root = dataset_root(cfg.dataset.repo_id, cfg.dataset.root)
     if cfg.engine not in ENGINES:
         raise VivaError(f"--engine must be one of {ENGINES}, got {cfg.engine!r}")
     check_output_folder(root, cfg.overwrite)  # before the source is read (again when writing)
@@ -70,7 +77,7 @@ def convert(cfg: ConvertConfig) -> Path:
         if not isinstance(conv.episodes, ShardedEpisodes):
             raise VivaError(f"--engine=datatrove runs the sharded sources (ego4d, video_folder); "
                             f"--source.type={cfg.source.type} converts in one process")
-        write_with_datatrove(conv.episodes, repo_id=cfg.repo_id, root=root, fps=conv.fps, features=conv.features,
+        write_with_datatrove(conv.episodes, repo_id=cfg.dataset.repo_id, root=root, fps=conv.fps, features=conv.features,
                              provenance=conv.provenance, robot_type=conv.robot_type, overwrite=cfg.overwrite,
                              cfg=cfg.datatrove)
         if cfg.datatrove.executor == "slurm":
@@ -80,7 +87,7 @@ def convert(cfg: ConvertConfig) -> Path:
         return root
     write_dataset(
         conv.episodes,
-        repo_id=cfg.repo_id,
+        repo_id=cfg.dataset.repo_id,
         root=root,
         fps=conv.fps,
         features=conv.features,
@@ -92,8 +99,8 @@ def convert(cfg: ConvertConfig) -> Path:
     )
     print(describe(root))
     if cfg.push_to_hub:
-        push_to_hub(root, cfg.repo_id, private=cfg.private)
-        print(f"pushed to the hub as {cfg.repo_id}")
+        push_to_hub(root, cfg.dataset.repo_id, private=cfg.private)
+        print(f"pushed to the hub as {cfg.dataset.repo_id}")
     return root
 
 

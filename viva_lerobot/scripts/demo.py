@@ -65,20 +65,20 @@ def demo(cfg: DemoConfig) -> Path:
     t_start = time.time()
     if not (data / "meta" / "viva.json").exists():
         _run("data: generate, corrupt, convert", ["viva_lerobot.scripts.convert", f"--config_path={cfg.data_recipe}",
-                                                  f"--root={data}", "--overwrite=true"], log)
+                                                  f"--dataset.root={data}", "--overwrite=true"], log)
     if not (value / "final" / "config.json").exists():
         resume = (value / "checkpoints").is_dir() and any((value / "checkpoints").iterdir())
         _run("value: ICVF training", ["viva_lerobot.scripts.train", f"--config_path={cfg.icvf_recipe}",
                                       f"--dataset.root={data}", f"--output_dir={value}", f"--steps={cfg.icvf_steps}",
                                       f"--resume={str(resume).lower()}"], log)
     if not (evald / "value_metrics.json").exists():
-        _run("value: heatmap and rank correlation", ["viva_lerobot.scripts.eval_value", f"--model_dir={value / 'final'}",
+        _run("value: heatmap and rank correlation", ["viva_lerobot.scripts.eval_value", f"--value.path={value / 'final'}",
                                                      f"--dataset.root={data}", f"--output_dir={evald}"], log)
     _run("RL: ViVa and RLPD, one seed", [
         "viva_lerobot.scripts.sweep", f"--recipe={cfg.rl_recipe}", f"--methods=[{','.join(cfg.methods)}]",
         f"--seeds=[{cfg.seed}]", f"--results_dir={out / 'results'}", f"--runs_dir={out / 'runs'}",
         "--overrides=[" + ",".join(([f"--steps={cfg.rl_steps}"] if cfg.rl_steps else [])
-                                   + [f"--dataset_root={data}", f"--value_dir={value / 'final'}"]
+                                   + [f"--dataset.root={data}", f"--value.path={value / 'final'}"]
                                    + list(cfg.rl_overrides)) + "]"], log)
     report = write_report(cfg, out, data, evald, time.time() - t_start)
     print(f"\nreport: {report}")

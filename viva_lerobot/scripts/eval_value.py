@@ -1,6 +1,6 @@
 """`viva-eval-value`: diagnostics of a trained value on a dataset (or a video).
 
-    viva-eval-value --model_dir=runs/icvf/final --dataset.root=data/pm --output_dir=runs/icvf/eval
+    viva-eval-value --value.path=runs/icvf/final --dataset.root=data/pm --output_dir=runs/icvf/eval
 
 Writes `value_metrics.json` (for mazes `spearman_all` and `spearman_removed`), `value_heatmap.png`
 (mazes) and `value_curves.png` (V along an episode for goals at its start, middle and end).
@@ -8,7 +8,7 @@ Metrics it cannot compute are listed with the reason under `not_computed` (and p
 dataset without usable `meta/viva.json` (e.g. merged by lerobot-edit-dataset), not a maze,
 merged parts from different mazes, an image value, no corruption. With `--video=FILE`:
 `value_curve.json`, `value_curve.png` and `value_video.mp4` (the frames beside the curve).
-Each run adds its metrics and figures to the value's model card (`<model_dir>/README.md`).
+Each run adds its metrics and figures to the value's model card (`<value.path>/README.md`).
 """
 
 from __future__ import annotations
@@ -22,21 +22,16 @@ import numpy as np
 
 from viva_lerobot import features as F
 from viva_lerobot.errors import VivaError
+from viva_lerobot.refs import DatasetRef, ValueRef
 from viva_lerobot.scripts import cli
 
 log = logging.getLogger(__name__)
 
 
 @dataclass
-class EvalDatasetConfig:
-    root: Path | None = None
-    repo_id: str | None = None
-
-
-@dataclass
 class EvalValueConfig:
-    model_dir: Path | None = None
-    dataset: EvalDatasetConfig = field(default_factory=EvalDatasetConfig)
+    value: ValueRef = field(default_factory=ValueRef)  # a folder written by viva-train (<output_dir>/final)
+    dataset: DatasetRef = field(default_factory=DatasetRef)
     output_dir: Path = Path("outputs/eval_value")
     obs_key: str | None = None  # default: the model's observation key
     goal: list[float] | None = None  # heatmap goal xy; default: the corruption goal (or the eval goal)
@@ -57,7 +52,7 @@ def load_value(model_dir: Path, device: str = "cpu"):
     from viva_lerobot.icvf.model import ICVFValue
 
     if model_dir is None:
-        raise VivaError("--model_dir is required (a folder written by viva-train, e.g. <output_dir>/final)")
+        raise VivaError("--value.path is required (a folder written by viva-train, e.g. <output_dir>/final)")
     model_dir = Path(model_dir)
     if not (model_dir / "config.json").exists():
         raise VivaError(f"{model_dir}: not a saved value (no config.json); viva-train writes <output_dir>/final")
@@ -105,11 +100,12 @@ def evaluate(cfg: EvalValueConfig) -> dict:
     from viva_lerobot import diagnostics as D
     from viva_lerobot.data.index import EpisodeIndex
 
-    model = load_value(cfg.model_dir, cfg.device)
+    model_dir = Path(cfg.value.path) if cfg.value.path is not None else None
+    model = load_value(model_dir, cfg.device)
     out_dir = Path(cfg.output_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     value_fn = value_fn_of(model)
-    metrics: dict = {"model_dir": str(cfg.model_dir)}
+    metrics: dict = {"model_dir": str(model_dir)}
     if cfg.video is not None:
         from viva_lerobot.curve_video import write_value_video
         from viva_lerobot.provenance import file_sha256
@@ -125,7 +121,7 @@ def evaluate(cfg: EvalValueConfig) -> dict:
         metrics.update({"video": str(cfg.video), "spearman_time": curve["spearman_time"], "value_video": video,
                         "curve": curve})
         (out_dir / "value_curve.json").write_text(json.dumps(metrics, indent=2))
-        _update_card(cfg.model_dir, f"video {Path(cfg.video).name}", {"spearman_time": curve["spearman_time"]},
+        _update_card(model_dir, f"video {Path(cfg.video).name}", {"spearman_time": curve["spearman_time"]},
                      [out_dir / "value_curve.png"],
                      evaluated_on={"video": str(cfg.video), "sha256": file_sha256(cfg.video)})
         print(f"value curve of {cfg.video}: spearman_time = {curve['spearman_time']:.3f} -> {out_dir} "
@@ -171,7 +167,7 @@ def evaluate(cfg: EvalValueConfig) -> dict:
     part = index.parts[0]
     figures = [out_dir / "value_heatmap.png"] * (why_all is None) + [out_dir / f"value_curves_ep{e}.png" for e in curves]
     card_keys = ("spearman", "greedy_eval_goal", "greedy_random_goals")
-    _update_card(cfg.model_dir, f"dataset {part.repo_id}",
+    _update_card(model_dir, f"dataset {part.repo_id}",
                  {k: v for k, v in metrics.items() if k.startswith(card_keys) and isinstance(v, (int, float))},
                  figures, not_computed,
                  evaluated_on={"repo_id": part.repo_id, "root": str(part.root), "fingerprint": part.fingerprint})

@@ -1,13 +1,14 @@
 r"""`viva-hilserl`: lerobot 0.6.1's own RL programs with the ViVa reward in their env pipeline.
 
     viva-hilserl actor --config_path=train_config.json \
-        --viva_reward.value_path=outputs/icvf/run/final --viva_reward.goal_image=goal.png \
+        --value.path=outputs/icvf/run/final --viva_reward.goal_image=goal.png \
         --viva_reward.beta=0.5 --viva_reward.reward_form=potential --viva_reward.gamma=0.99
-    viva-hilserl gym_manipulator --config_path=env_config.json --mode=record --viva_reward.value_path=...
+    viva-hilserl gym_manipulator --config_path=env_config.json --mode=record --value.path=...
 
 The first word picks lerobot's program: `actor` (`python -m lerobot.rl.actor`) or `gym_manipulator`
 (`python -m lerobot.rl.gym_manipulator`: record or replay episodes; recorded `next.reward` is then
-the ViVa reward). Every `--viva_reward.<setting>` (the fields of
+the ViVa reward). `--value.path` is the value (viva-train's `<output_dir>/final`: the step's
+`value_path`). Every `--viva_reward.<setting>` (the fields of
 `viva_lerobot.rewards.reward_step.VivaRewardStepConfig`; `--viva_reward.config_path=FILE` reads
 them from a YAML / JSON file) sets the ViVa reward step; every other argument goes to lerobot's
 program unchanged. The learner needs nothing: it trains on the rewards the actor sends (run
@@ -25,16 +26,24 @@ from viva_lerobot.errors import VivaError
 from viva_lerobot.scripts import cli
 
 PREFIX = "--viva_reward."
+VALUE_FLAG = "--value.path"  # the step's value_path, named as every command names a value
 PROGRAMS = ("actor", "gym_manipulator")
 NAME = "viva-hilserl"
 
 
 def split_args(argv: list[str]) -> tuple[list[str], list[str]]:
-    """(the ViVa step's flags without their prefix, lerobot's arguments)."""
+    """(the ViVa step's flags without their prefix, lerobot's arguments); `--value.path` is the step's
+    `--value_path` (its old name `--viva_reward.value_path` is read too, with a warning)."""
+    from viva_lerobot.renames import warn_renamed
+
     ours, theirs = [], []
     i = 0
     while i < len(argv):
         arg = argv[i]
+        if arg.split("=", 1)[0] == f"{PREFIX}value_path":
+            warn_renamed(f"{PREFIX}value_path", VALUE_FLAG.removeprefix("--"), "the command line")
+        if arg.split("=", 1)[0] == VALUE_FLAG:
+            arg = f"{PREFIX}value_path" + arg[len(VALUE_FLAG):]
         if arg.startswith(PREFIX):
             flag = "--" + arg[len(PREFIX):]
             if "=" not in arg and i + 1 < len(argv) and not argv[i + 1].startswith("--"):
@@ -56,7 +65,7 @@ def parse_viva(args: list[str]):
     try:
         check_reward_form(viva.reward_form, viva.value_of)
         if viva.value_path is None and viva.pretrained_path is None:
-            raise VivaError(f"{PREFIX}value_path=<viva-train output_dir>/final (or {PREFIX}pretrained_path= a saved "
+            raise VivaError(f"{VALUE_FLAG}=<viva-train output_dir>/final (or {PREFIX}pretrained_path= a saved "
                             "viva_icvf reward model) is required")
         viva.reward_model_config().check()  # the goal options, before lerobot starts anything
     except VivaError as e:
@@ -69,9 +78,10 @@ def usage() -> str:
 
     from viva_lerobot.rewards.reward_step import VivaRewardStepConfig
 
-    settings = "\n".join(f"  {PREFIX}{f.name}  (default: {f.default!r})"
+    settings = "\n".join(f"  {VALUE_FLAG if f.name == 'value_path' else PREFIX + f.name}  (default: {f.default!r})"
                          for f in dataclasses.fields(VivaRewardStepConfig))
-    return (f"usage: {NAME} {{{','.join(PROGRAMS)}}} [{PREFIX}<setting>=VALUE ...] [lerobot's arguments ...]\n"
+    return (f"usage: {NAME} {{{','.join(PROGRAMS)}}} [{VALUE_FLAG}=VALUE] [{PREFIX}<setting>=VALUE ...] "
+            "[lerobot's arguments ...]\n"
             f"{__doc__}\nThe step's settings:\n{settings}\n\n"
             f"`{NAME} actor --help` prints lerobot's own help for its arguments.")
 

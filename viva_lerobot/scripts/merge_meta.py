@@ -2,7 +2,7 @@
 
     lerobot-edit-dataset --new_repo_id=me/mazes --new_root=data/mazes --operation.type=merge \
         --operation.repo_ids='[me/a, me/b]' --operation.roots='[data/a, data/b]'
-    viva-merge-meta --root=data/mazes --parts='[data/a, data/b]'
+    viva-merge-meta --dataset.root=data/mazes --parts='[data/a, data/b]'
 
 lerobot's merge does not carry `meta/viva.json`; this rebuilds it from the parts (in the order
 they were merged; checked against the merged episode lengths). See `viva_lerobot.data.merge`.
@@ -11,26 +11,25 @@ they were merged; checked against the merged episode lengths). See `viva_lerobot
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from pathlib import Path
 
 from viva_lerobot.errors import VivaError
+from viva_lerobot.refs import DatasetRef
 from viva_lerobot.scripts import cli
 
 
 @dataclass
 class MergeMetaConfig:
-    root: Path | None = None  # the merged dataset
+    dataset: DatasetRef = field(default_factory=DatasetRef)  # the merged dataset (repo_id default: its own)
     parts: list[str] = field(default_factory=list)  # the datasets it was merged from, in order
-    repo_id: str | None = None  # default: the merged dataset's own
 
 
 def merge_meta(cfg: MergeMetaConfig) -> dict:
     from viva_lerobot.data.merge import rebuild_merged_meta
 
-    if cfg.root is None:
-        raise VivaError("--root=<merged dataset> is required")
-    summary = rebuild_merged_meta(cfg.root, cfg.parts, cfg.repo_id)
-    print(f"{cfg.root}: meta/viva.json and README.md rebuilt from {len(cfg.parts)} parts "
+    if cfg.dataset.root is None:
+        raise VivaError("--dataset.root=<merged dataset> is required")
+    summary = rebuild_merged_meta(cfg.dataset.root, cfg.parts, cfg.dataset.repo_id)
+    print(f"{cfg.dataset.root}: meta/viva.json and README.md rebuilt from {len(cfg.parts)} parts "
           f"({summary['episodes']} episodes, {summary['frames']} frames)")
     for key, why in summary["extra_conflicts"].items():
         print(f"  not merged: extra.{key}: {why}")

@@ -12,7 +12,7 @@ lerobot 0.6.1's `RABCWeights` (lerobot/rewards/sarm/rabc.py) reads: columns `ind
 `progress_dense` (float32; the same numbers, since a value has one head: either
 `--sample_weighting.head_mode` reads it). The goal g (`--goal.*`, `viva_lerobot.rl.prior.GoalConfig`):
 by default each episode's own last frame; or one goal for every episode: a frame of a LeRobot
-dataset (`--goal.dataset`, `--goal.episode`, `--goal.frame`), an image or .npy file
+dataset (`--goal.dataset.root`, `--goal.episode`, `--goal.frame`), an image or .npy file
 (`--goal.file`) or a state (`--goal.state`). The parquet's schema metadata holds
 `reward_model_path` (the key lerobot's own writers use) and `viva_progress` (JSON: the value,
 the goal, the dataset and its fingerprint, the normalisation, the toolkit version, the command).
@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from viva_lerobot.errors import VivaError
+from viva_lerobot.refs import DatasetRef, ValueRef
 from viva_lerobot.rl.prior import GoalConfig
 from viva_lerobot.scripts import cli
 
@@ -43,21 +44,14 @@ NORMALISATION = ("min-max within each episode (lerobot.rewards.topreward.compute
                  "one frame or a constant value: 1)")
 
 
-@dataclass
-class ValuePathConfig:
-    path: Path | None = None  # a folder written by viva-train (<output_dir>/final)
-
-
-@dataclass
-class ProgressDatasetConfig:
-    root: Path | None = None
-    repo_id: str | None = None  # default: the dataset's own (meta/viva.json) or local/<folder name>
+ValuePathConfig = ValueRef  # the names these had before viva_lerobot.refs
+ProgressDatasetConfig = DatasetRef
 
 
 @dataclass
 class ProgressConfig:
-    value: ValuePathConfig = field(default_factory=ValuePathConfig)
-    dataset: ProgressDatasetConfig = field(default_factory=ProgressDatasetConfig)
+    value: ValueRef = field(default_factory=ValueRef)  # a folder written by viva-train (<output_dir>/final)
+    dataset: DatasetRef = field(default_factory=DatasetRef)
     # Default (none of dataset / file / state given): each episode's own last frame.
     goal: GoalConfig = field(default_factory=GoalConfig)
     output_path: Path | None = None  # default: <dataset.root>/viva_progress.parquet
@@ -82,8 +76,8 @@ def goal_source(goal: GoalConfig) -> dict:
         path = Path(goal.file)
         return {"source": "file", "file": str(path.resolve()),
                 "sha256": file_sha256(path) if path.is_file() else None}
-    if goal.dataset is not None:
-        return {"source": "dataset", "dataset": str(Path(goal.dataset).expanduser().resolve()),
+    if goal.dataset.is_set():
+        return {"source": "dataset", "dataset": str(Path(goal.dataset.root).expanduser().resolve()),
                 "episode": goal.episode, "frame": goal.frame}
     return {"source": "episode_end", "description": "each episode's own last frame"}
 
@@ -92,7 +86,7 @@ def fixed_goal(goal: GoalConfig, value) -> np.ndarray | None:
     """The one goal of every episode, or None for each episode's own last frame."""
     from viva_lerobot.rl.prior import goal_observation
 
-    if goal.state is None and goal.file is None and goal.dataset is None:
+    if not goal.is_given():
         return None
     # No dataset is refused as the goal's source: weighting imitation data by progress toward a
     # frame of that same data (a successful demonstration's end) is what RA-BC is for.

@@ -1,10 +1,11 @@
 r"""`viva-relabel`: a new LeRobot dataset whose `next.reward` is the ViVa reward (the source is never changed).
 
     viva-relabel --dataset.root=data/demos --output.root=data/demos_viva \
-        --viva_reward.value_path=outputs/icvf/run/final --viva_reward.goal_image=goal.png \
+        --value.path=outputs/icvf/run/final --viva_reward.goal_image=goal.png \
         --viva_reward.beta=0.5 --viva_reward.reward_form=potential --viva_reward.gamma=0.99
 
-The `--viva_reward.*` settings are those of `viva-hilserl` (the `viva_reward` processor step,
+`--value.path` is the value (the step's `value_path`); the `--viva_reward.*` settings are those of
+`viva-hilserl` (the `viva_reward` processor step,
 `viva_lerobot.rewards.reward_step.VivaRewardStepConfig`), so an offline dataset for lerobot.rl's
 learner and the actor's online transitions carry the same reward. What is computed and how the
 dataset is written: `viva_lerobot.rewards.relabel`. An existing `--output.root` is refused unless
@@ -17,14 +18,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from viva_lerobot.errors import VivaError
+from viva_lerobot.refs import DatasetRef, ValueRef
 from viva_lerobot.rewards.reward_step import VivaRewardStepConfig
 from viva_lerobot.scripts import cli
-
-
-@dataclass
-class RelabelDatasetConfig:
-    root: Path | None = None  # the source LeRobot dataset (read only)
-    repo_id: str | None = None  # default: the dataset's own (meta/viva.json) or local/<folder name>
 
 
 @dataclass
@@ -35,8 +31,10 @@ class RelabelOutputConfig:
 
 @dataclass
 class RelabelConfig:
-    dataset: RelabelDatasetConfig = field(default_factory=RelabelDatasetConfig)
+    dataset: DatasetRef = field(default_factory=DatasetRef)  # the source LeRobot dataset (read only)
     output: RelabelOutputConfig = field(default_factory=RelabelOutputConfig)
+    # The value (viva-train's <output_dir>/final), the reward step's value_path; or --viva_reward.pretrained_path.
+    value: ValueRef = field(default_factory=ValueRef)
     viva_reward: VivaRewardStepConfig = field(default_factory=VivaRewardStepConfig)
     overwrite: bool = False
     batch_size: int = 4096
@@ -49,8 +47,10 @@ def relabel(cfg: RelabelConfig) -> dict:
         raise VivaError("--dataset.root is required (the LeRobot dataset to relabel; it is not changed)")
     if cfg.output.root is None:
         raise VivaError("--output.root is required (the new dataset)")
+    if cfg.value.path is not None:
+        cfg.viva_reward.value_path = str(cfg.value.path)
     if cfg.viva_reward.value_path is None and cfg.viva_reward.pretrained_path is None:
-        raise VivaError("--viva_reward.value_path=<viva-train output_dir>/final (or --viva_reward.pretrained_path= a "
+        raise VivaError("--value.path=<viva-train output_dir>/final (or --viva_reward.pretrained_path= a "
                         "saved viva_icvf reward model) is required")
     out = relabel_dataset(cfg.dataset.root, cfg.output.root, cfg.viva_reward, repo_id=cfg.dataset.repo_id,
                           output_repo_id=cfg.output.repo_id, overwrite=cfg.overwrite, batch_size=cfg.batch_size,

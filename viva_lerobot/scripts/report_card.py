@@ -1,6 +1,6 @@
 """`viva-report-card`: how a value (or any LeRobot reward model) scores held-out episodes, before any RL.
 
-    viva-report-card --value.path=outputs/icvf/run/final --goal.dataset=data/goal --goal.episode=0 \
+    viva-report-card --value.path=outputs/icvf/run/final --goal.dataset.root=data/goal --goal.episode=0 \
         --dataset.root=data/held_out --output_dir=outputs/card
     viva-report-card --reward_model.path=outputs/sarm --dataset.root=data/held_out   # a saved LeRobot reward model
     viva-report-card --reward_model.type=viva_icvf --reward_model.value_path=... --reward_model.goal_state=[...] ...
@@ -36,9 +36,9 @@ from lerobot.configs.rewards import RewardModelConfig
 import viva_lerobot.rewards  # noqa: F401  (registers viva_icvf as a RewardModelConfig choice)
 from viva_lerobot import features as F
 from viva_lerobot.errors import VivaError
+from viva_lerobot.refs import DatasetRef, ValueRef
 from viva_lerobot.rl.prior import GoalConfig
 from viva_lerobot.scripts import cli
-from viva_lerobot.scripts.progress import ProgressDatasetConfig, ValuePathConfig
 
 log = logging.getLogger(__name__)
 NAME = "viva-report-card"
@@ -50,9 +50,9 @@ class ReportCardConfig:
     # (a saved one: its config.json, overridden by any other --reward_model.* flag), as lerobot-train.
     reward_model: RewardModelConfig | None = None
     # Or a value saved by viva-train, scored as viva_icvf toward the goal --goal.*.
-    value: ValuePathConfig = field(default_factory=ValuePathConfig)
+    value: ValueRef = field(default_factory=ValueRef)
     goal: GoalConfig = field(default_factory=GoalConfig)
-    dataset: ProgressDatasetConfig = field(default_factory=ProgressDatasetConfig)
+    dataset: DatasetRef = field(default_factory=DatasetRef)
     episodes: list[int] | None = None  # the held-out episodes (default: all of the dataset's)
     success_key: str = F.SUCCESS
     success_episodes: list[int] | None = None  # explicit labels: these succeeded, the others failed
@@ -77,11 +77,14 @@ def viva_config_from_value(value_path: Path, goal: GoalConfig, device: str = "cp
             kwargs["goal_state"] = g.astype(np.float64).tolist()
         else:
             kwargs["goal_image"] = str(goal.file)
-    elif goal.dataset is not None:
-        kwargs.update(goal_dataset_root=str(goal.dataset), goal_episode=goal.episode, goal_frame=goal.frame)
+    elif goal.dataset.is_set():
+        if goal.dataset.root is None:
+            raise VivaError("--goal.dataset.root=<LeRobot dataset> is required with --goal.dataset.repo_id")
+        kwargs.update(goal_dataset_root=str(goal.dataset.root), goal_dataset_repo_id=goal.dataset.repo_id,
+                      goal_episode=goal.episode, goal_frame=goal.frame)
     else:
         raise VivaError("the report card scores every episode toward one goal: give --goal.state=[...], "
-                        "--goal.file=<image> or --goal.dataset=<LeRobot dataset> --goal.episode=E --goal.frame=F")
+                        "--goal.file=<image> or --goal.dataset.root=<LeRobot dataset> --goal.episode=E --goal.frame=F")
     return VivaICVFConfig(value_path=str(value_path), device=device, **kwargs)
 
 

@@ -1,0 +1,30 @@
+"""The two artefacts every command names the same way, as LeRobot names them.
+
+- A LeRobot dataset: `--dataset.root` (its folder) and `--dataset.repo_id` (`DatasetRef`), as
+  `lerobot-train --dataset.repo_id=... --dataset.root=...`; a goal frame's dataset is
+  `--goal.dataset.root` / `--goal.dataset.repo_id`.
+- A value saved by viva-train: `--value.path` (`ValueRef`), as `lerobot-train --policy.path=...`
+  loads a saved policy. viva-train's `--value.path` is the value it starts from (fine-tuning),
+  the way `--policy.path` is for lerobot-train; every other command reads the value it is given.
+
+The old names of these settings are still read for one release (viva_lerobot.renames).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+
+@dataclass
+class DatasetRef:
+    root: Path | None = None  # the dataset's folder
+    repo_id: str | None = None  # default: the dataset's own (meta/viva.json) or local/<folder name>
+
+    def is_set(self) -> bool:
+        return self.root is not None or self.repo_id is not None
+
+
+@dataclass
+class ValueRef:
+    path: str | None = None  # a value written by viva-train (<output_dir>/final)
