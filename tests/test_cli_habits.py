@@ -1,12 +1,15 @@
-"""LeRobot's command-line habits (issue 28, item 5): one name per artefact, old names as warned aliases.
+"""LeRobot's command-line habits (issue 28, item 5): one name per artefact, old names as warned aliases,
+scoped --help, --<field>.discover_packages_path, the GPU by default, one set of defaults for the ViVa reward.
 
 Everything here parses configs and prints help; nothing trains.
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import importlib
+import io
 import json
 import sys
 import types
@@ -191,6 +194,95 @@ def test_viva_hilserl_takes_value_path_and_reads_its_old_name():
     with pytest.warns(RenamedSettingWarning, match="--value.path"):
         old = hilserl.split_args(["--viva_reward.value_path=v", "--viva_reward.beta=0.3", "--policy.device=cpu"])
     assert old == new
+
+
+# --- scoped --help -------------------------------------------------------------------------------------------
+
+def _help(module: str, *args: str) -> str:
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out), pytest.raises(SystemExit) as e:
+        importlib.import_module(f"viva_lerobot.scripts.{module}").main([*args, "--help"])
+    assert e.value.code == 0
+    return out.getvalue()
+
+
+COMMANDS = ["convert", "train", "eval_value", "rl", "sweep", "eval_policy", "progress", "report_card", "relabel",
+            "demo", "merge_meta"]
+
+
+@pytest.mark.parametrize("module", COMMANDS)
+def test_every_help_is_short_and_starts_with_its_usage(module):
+    text = _help(module)
+    assert text.startswith("usage: viva-"), text[:200]
+    assert len(text.splitlines()) < 200, (module, len(text.splitlines()))  # each was up to 418 lines before
+
+
+def test_help_shows_the_chosen_choice_only_and_lists_the_others():
+    text = _help("rl")
+    assert "--env.type: maze, gym, roboverse, franka_kitchen" in text
+    for other in ("--env.robot", "--env.task", "--jsrl.stages", "--dreamer.size"):  # a choice's or method's own
+        assert other not in text, other
+    assert "--jsrl.*: only with --method=jsrl" in text
+    assert "--dataset_root -> --dataset.root" in text and "--value_dir -> --value.path" in text
+    scoped = _help("rl", "--env.type=maze", "--method=jsrl")
+    assert "--env.robot" in scoped and "--jsrl.stages" in scoped
+    assert "--env.task" not in scoped and "--dreamer.size" not in scoped
+    # The recipe's choices count as given: rl_cog_pickplace is a roboverse task.
+    recipe = _help("rl", "--config_path=rl_cog_pickplace")
+    assert "--env.prior_reward" in recipe and "--env.robot" not in recipe
+
+
+def test_help_of_other_commands_is_scoped_the_same_way():
+    convert = _help("convert")
+    assert "--source.type: " in convert and "--datatrove.tasks" not in convert
+    assert "--datatrove.tasks" in _help("convert", "--engine=datatrove")
+    assert "--source.maze" in _help("convert", "--source.type=pointmaze")
+    card = _help("report_card")
+    assert "--reward_model.type: viva_icvf" in card and "--reward_model.value_path" not in card
+    assert "--reward_model.value_path" in _help("report_card", "--reward_model.type=viva_icvf")
+    train = _help("train")
+    assert "--model.type: monolithic, multilinear" in train and "--model.encoder.channels" not in train
+    assert "--model.encoder.channels" in _help("train", "--model.type=monolithic", "--model.encoder.type=impala")
+
+
+# --- --<field>.discover_packages_path -------------------------------------------------------------------------
+
+@pytest.fixture
+def env_plugin(tmp_path, monkeypatch):
+    """A third-party package that registers an env choice when imported."""
+    from viva_lerobot.rl.envs import EnvConfig
+
+    pkg = tmp_path / "viva_env_plugin"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text("")
+    (pkg / "envs.py").write_text(
+        "from dataclasses import dataclass\n"
+        "from viva_lerobot.rl.envs import EnvConfig, MazeEnvConfig\n\n"
+        "@EnvConfig.register_subclass('plugin_maze')\n@dataclass\n"
+        "class PluginMaze(MazeEnvConfig):\n    plugin_setting: int = 3\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    yield "viva_env_plugin"
+    EnvConfig._choice_registry.pop("plugin_maze", None)
+    for name in [m for m in sys.modules if m.startswith("viva_env_plugin")]:
+        del sys.modules[name]
+
+
+def test_discover_packages_path_imports_a_plugin_before_parsing(env_plugin):
+    with pytest.raises(SystemExit), contextlib.redirect_stderr(io.StringIO()):
+        _parse(RLConfig, ["--env.type=plugin_maze"])  # not registered yet
+    cfg = _parse(RLConfig, [f"--env.discover_packages_path={env_plugin}", "--env.type=plugin_maze",
+                            "--env.plugin_setting=5"])
+    assert cfg.env.type == "plugin_maze" and cfg.env.plugin_setting == 5
+    assert "plugin_maze" in _help("rl", f"--env.discover_packages_path={env_plugin}")
+
+
+def test_discover_packages_path_errors_are_one_line(env_plugin, capsys):
+    for args, needle in ((["--agent.discover_packages_path=x"], "not a field with choices"),
+                         (["--env.discover_packages_path=no_such_package_here"], "no_such_package_here")):
+        with pytest.raises(SystemExit) as e:
+            _parse(RLConfig, args)
+        err = capsys.readouterr().err.strip()
+        assert e.value.code == 2 and len(err.splitlines()) == 1 and needle in err, err
 
 
 def test_an_old_flag_is_read_when_the_command_runs_as_a_module(tmp_path):

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import ClassVar
 
 from viva_lerobot.refs import DatasetRef, ValueRef
 from viva_lerobot.rl.agent import SACRLPDConfig
@@ -33,6 +34,10 @@ class DreamerConfig:
 
 @dataclass
 class RLConfig:
+    # --help shows these groups only for these methods (viva_lerobot.scripts.cli.help_text).
+    HELP_ONLY_WITH: ClassVar[dict[str, tuple[str, tuple[str, ...]]]] = {
+        "jsrl": ("method", ("jsrl",)), "dreamer": ("method", ("dreamerv2",))}
+
     method: str = "viva"
     env: EnvConfig = field(default_factory=MazeEnvConfig)
     agent: SACRLPDConfig = field(default_factory=SACRLPDConfig)

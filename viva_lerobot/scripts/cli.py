@@ -10,6 +10,13 @@
   `recipes/rl_pointmaze_corrupt.yaml` outside the clone): viva_lerobot.recipe_files.
 - Renamed settings (viva_lerobot.renames): an old name on the command line or in a recipe file is read
   as its new, LeRobot name, with a warning naming the new flag.
+- `--<field>.discover_packages_path=PKG`, as LeRobot's parser has it: for a field that is a registry
+  of choices (`--env.type`, `--source.type`, `--model.type`, `--reward_model.type`), PKG and its
+  submodules are imported before parsing (lerobot.configs.parser.load_plugin), so a third-party
+  package registers more choices.
+- `--help` is scoped, as LeRobot's: the options of the choices given (`--env.type=roboverse`, in the
+  recipe or on the command line; `--method=jsrl` adds `--jsrl.*`), otherwise each choice field's list
+  with how to see one, and the renamed settings.
 - Ctrl-C and SIGTERM both stop the run through the same path (exit 130 / 143), so the
   `finally` and `except BaseException` clean-ups (temporary folders, writer threads) run for
   both. Only SIGKILL leaves debris; the next run cleans it (see writer.clean_stale_temporaries).
@@ -25,6 +32,7 @@ import re
 import shlex
 import signal
 import sys
+import textwrap
 from collections.abc import Callable
 from typing import TypeVar
 
@@ -170,13 +178,17 @@ def parse(name: str, config_class: type[T], argv: list[str] | None) -> T:
     """The config from the command line; a bad setting exits 2 with one line naming it."""
     captured = io.StringIO()
     args = list(sys.argv[1:] if argv is None else argv)
+    args = _load_plugins(name, config_class, args)
     args = renames.rename_args(config_class, _packaged_recipes(args))
+    if "--help" in args or "-h" in args:
+        print_help(name, config_class, args)
+        raise SystemExit(0)
     recipe_copy = None
     try:
         args, recipe_copy = _recipe_with_new_names(config_class, args)
         args = _bracket_number_lists(config_class, args)
         # argparse prints the whole usage (hundreds of lines for a nested config) before its error
-        # line: keep only the error line. --help goes to stdout and is left alone.
+        # line: keep only the error line.
         with contextlib.redirect_stderr(captured):
             return draccus.parse(config_class=config_class, args=args)
     except SystemExit as e:
@@ -247,6 +259,152 @@ def _recipe_with_new_names(config_class: type, args: list[str]):
     out = list(args)
     out[i] = f"--config_path={tmp}" if out[i].startswith("--config_path=") else tmp
     return out, Path(tmp)
+
+
+# --- plugins: --<field>.discover_packages_path ---------------------------------------------------------
+
+def choice_fields(config_class: type, prefix: str = "") -> dict[str, tuple[type, str | None]]:
+    """{dotted field: (its choice registry, the default choice's name or None)} of every field of
+    `config_class` that is a draccus choice registry (`--<field>.type=...`), nested ones included (those
+    inside a registry: of its base class)."""
+    import dataclasses
+    import types
+    import typing
+
+    out: dict[str, tuple[type, str | None]] = {}
+    try:
+        hints = typing.get_type_hints(config_class)
+    except Exception:  # noqa: BLE001
+        return out
+    for f in dataclasses.fields(config_class):
+        hint = hints.get(f.name)
+        if typing.get_origin(hint) in (typing.Union, types.UnionType):
+            args = [a for a in typing.get_args(hint) if a is not type(None)]
+            hint = args[0] if len(args) == 1 else None
+        if not (isinstance(hint, type) and dataclasses.is_dataclass(hint)):
+            continue
+        dotted = f"{prefix}{f.name}"
+        if issubclass(hint, draccus.ChoiceRegistry):
+            default = None
+            if f.default_factory is not dataclasses.MISSING:
+                with contextlib.suppress(Exception):
+                    default = hint.get_choice_name(type(f.default_factory()))
+            out[dotted] = (hint, default)
+        if hint is not config_class:
+            out.update(choice_fields(hint, dotted + "."))
+    return out
+
+
+def _load_plugins(name: str, config_class: type, args: list[str]) -> list[str]:
+    """Import the package of every `--<field>.discover_packages_path=PKG` (LeRobot's flag and loader) and
+    drop the flag; a field that is not a choice of this command, or a package that does not import, is
+    one line and exit 2."""
+    from lerobot.configs import parser as lerobot_parser
+
+    plugins = lerobot_parser.parse_plugin_args(lerobot_parser.PLUGIN_DISCOVERY_SUFFIX, args)
+    if not plugins:
+        return args
+    fields = choice_fields(config_class)
+    for flag, package in plugins.items():
+        field = flag.removesuffix("." + lerobot_parser.PLUGIN_DISCOVERY_SUFFIX)
+        if field not in fields:
+            have = ", ".join(f"--{f}.{lerobot_parser.PLUGIN_DISCOVERY_SUFFIX}" for f in fields) or "none"
+            _fail(name, f"--{flag}: {field!r} is not a field with choices here (this command's: {have})")
+        try:
+            lerobot_parser.load_plugin(package)
+        except lerobot_parser.PluginLoadError as e:
+            _fail(name, f"--{flag}={package}: {_one_line(e)}")
+        args = lerobot_parser.filter_arg(flag, args)
+    return args
+
+
+# --- scoped --help -------------------------------------------------------------------------------------
+
+def _chosen(config_class: type, args: list[str], fields: dict) -> dict[str, str]:
+    """{dotted setting: value} of the choices that scope --help: each choice field's `type` and each
+    setting named in the config's HELP_ONLY_WITH, from the command line, else the recipe file."""
+    wanted = [f"{f}.type" for f in fields] + sorted({s for s, _ in getattr(config_class, "HELP_ONLY_WITH", {}).values()})
+    found = _config_path_arg(args)
+    recipe = renames.rename_mapping(config_class, _read_recipe(found[1]) or {}, found[1]) if found else {}
+    chosen = {}
+    for dotted in wanted:
+        for i, arg in enumerate(args):
+            if arg.startswith(f"--{dotted}="):
+                chosen[dotted] = arg.split("=", 1)[1]
+            elif arg == f"--{dotted}" and i + 1 < len(args):
+                chosen[dotted] = args[i + 1]
+        if dotted not in chosen:
+            value = renames._parent(recipe, dotted.split("."))
+            if isinstance(value, (str, int, float)):
+                chosen[dotted] = str(value)
+    return chosen
+
+
+def help_text(name: str, config_class: type, args: list[str]) -> str:
+    """The --help of a command: LeRobot's scoped help (lerobot.configs.parser: a choice field's options
+    only for the choice given) with this toolkit's usage line and a closing list of the choices and
+    the renamed settings."""
+    import dataclasses
+    import warnings
+
+    from draccus.help_formatter import SimpleHelpFormatter
+    from draccus.wrappers import DataclassWrapper
+    from draccus.wrappers.suppressing_argparse import SuppressingArgumentParser
+    from lerobot.configs.parser import PLUGIN_DISCOVERY_SUFFIX
+
+    try:  # lerobot 0.6's own scoped registration (a choice field: only the chosen choice's options)
+        from lerobot.configs.parser import _register_scoped_actions
+    except ImportError:  # a lerobot without it: every option, as draccus prints them
+        def _register_scoped_actions(wrapper, parser, cli_args):
+            wrapper.register_actions(parser)
+
+    fields = choice_fields(config_class)
+    with warnings.catch_warnings(), contextlib.redirect_stderr(io.StringIO()):
+        warnings.simplefilter("ignore")
+        logging.disable(logging.WARNING)
+        try:
+            chosen = _chosen(config_class, args, fields)
+        finally:
+            logging.disable(logging.NOTSET)
+    only_with = getattr(config_class, "HELP_ONLY_WITH", {})
+    defaults = {f.name: f.default for f in dataclasses.fields(config_class)}
+    hidden = {group for group, (setting, values) in only_with.items()
+              if chosen.get(setting, defaults.get(setting)) not in values}
+    wrapper = DataclassWrapper(config_class)
+    wrapper._children = [c for c in wrapper._children if c.name not in hidden]
+    parser = SuppressingArgumentParser(
+        prog=name, formatter_class=SimpleHelpFormatter,
+        usage=f"{name} [--config_path=RECIPE] [--<setting>=VALUE ...]")
+    parser.add_argument("--config_path", type=str,
+                        help="a recipe file, or the name of a packaged recipe (recipes/*.yaml); flags override it")
+    scoped = [f"--{k}={v}" for k, v in chosen.items()]
+    _register_scoped_actions(wrapper, parser, scoped)
+    out = io.StringIO()
+    parser.print_help(out)
+    notes = []
+    open_choices = [(f, reg, d) for f, (reg, d) in fields.items() if f"{f}.type" not in chosen]
+    if open_choices:
+        notes.append("choices (`--<field>.type=<choice> --help` shows that choice's options):")
+        for f, reg, default in open_choices:
+            notes.append(f"  --{f}.type: {', '.join(reg.get_known_choices())}"
+                         + (f" (default: {default})" if default else ""))
+    for group in sorted(hidden):
+        setting, values = only_with[group]
+        notes.append(f"--{group}.*: only with --{setting}={' or '.join(values)} (add it to --help to see them)")
+    if fields:
+        notes.append(f"plugins: --<field>.{PLUGIN_DISCOVERY_SUFFIX}=PKG imports PKG first, so that its choices "
+                     f"register (fields: {', '.join(fields)})")
+    wrapped = [textwrap.fill(n, 100, subsequent_indent="    ", break_on_hyphens=False, break_long_words=False)
+               for n in notes]
+    table = renames.renames(config_class)
+    if table:
+        wrapped.append(f"renamed (the old names are read, with a warning, until {renames.REMOVAL}):")
+        wrapped += [f"  --{old} -> --{new}" for old, new in table.items()]
+    return out.getvalue().rstrip() + ("\n\n" + "\n".join(wrapped) if wrapped else "") + "\n"
+
+
+def print_help(name: str, config_class: type, args: list[str]) -> None:
+    print(help_text(name, config_class, args), end="")
 
 
 def _fail(name: str, message: str, code: int = EXIT_USER_ERROR):

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import ClassVar
 
 import viva_lerobot.converters  # noqa: F401  (registers every --source.type)
 from viva_lerobot.converters.base import SourceConfig
@@ -40,6 +41,9 @@ class ConvertDatasetConfig:
 
 @dataclass
 class ConvertConfig:
+    # --help shows the datatrove settings only with --engine=datatrove (viva_lerobot.scripts.cli.help_text).
+    HELP_ONLY_WITH: ClassVar[dict[str, tuple[str, tuple[str, ...]]]] = {"datatrove": ("engine", ("datatrove",))}
+
     source: SourceConfig = field(default_factory=PointMazeSource)
     dataset: ConvertDatasetConfig = field(default_factory=ConvertDatasetConfig)
     overwrite: bool = False
