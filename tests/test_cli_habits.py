@@ -292,3 +292,41 @@ def test_an_old_flag_is_read_when_the_command_runs_as_a_module(tmp_path):
     r = subprocess.run([sys.executable, "-m", "viva_lerobot.scripts.eval_value", f"--model_dir={tmp_path / 'v'}"],
                        capture_output=True, text=True, cwd=ROOT, timeout=300, check=False)
     assert r.returncode == 2 and "--value.path" in r.stderr and "not a saved value" in r.stderr, r.stderr[-2000:]
+
+
+# --- --device: the GPU when there is one ---------------------------------------------------------------------
+
+@pytest.mark.parametrize("cuda, mps, expected", [(True, True, "cuda"), (False, True, "mps"), (False, False, "cpu")])
+def test_the_device_is_the_gpu_when_there_is_one(monkeypatch, cuda, mps, expected):
+    import torch
+
+    from viva_lerobot.device import default_device
+    from viva_lerobot.rewards.reward_step import VivaRewardStepConfig
+    from viva_lerobot.scripts.eval_policy import EvalPolicyConfig
+
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: cuda)
+    monkeypatch.setattr(torch.backends.mps, "is_available", lambda: mps)
+    assert default_device() == expected
+    for cls in (RLConfig, EvalValueConfig, ProgressConfig, ReportCardConfig, EvalPolicyConfig):
+        assert _parse(cls, []).device == expected, cls
+        assert _parse(cls, ["--device=cpu"]).device == "cpu", cls  # a device given is kept
+    step = VivaRewardStepConfig(value_path="v", goal_state=[0.0])
+    assert step.reward_model_config().device == expected  # the value of the reward step, outside a pipeline
+    assert step.reward_model_config(device="cpu").device == "cpu"  # the pipeline's device when it has one
+    train = _parse(TrainConfig, ["--output_dir=o"])
+    assert train.device is None  # accelerate's choice, which is the GPU when there is one
+    assert _parse(TrainConfig, ["--output_dir=o", "--device=cpu"]).device == "cpu"
+
+
+def test_viva_train_refuses_a_device_accelerate_does_not_give(tmp_path, capsys):
+    import torch
+
+    from viva_lerobot.scripts.train import main
+
+    if torch.cuda.is_available():
+        pytest.skip("this machine has the GPU asked for")
+    with pytest.raises(SystemExit) as e:
+        main([f"--output_dir={tmp_path / 'run'}", f"--dataset.root={tmp_path / 'none'}", "--device=cuda",
+              "--tracker=none"])
+    err = capsys.readouterr().err
+    assert e.value.code == 2 and "--device=cuda" in err and "on cpu" in err, err

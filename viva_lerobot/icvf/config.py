@@ -275,9 +275,13 @@ class TrainConfig:
     tracker: str = "tensorboard"  # tensorboard | wandb (= --wandb.enable=true) | none
     wandb: WandBConfig = field(default_factory=WandBConfig)
     torch_threads: int | None = None  # intra-op threads of the training process (None: torch's default)
+    # None: accelerate's choice, the GPU when there is one (cuda, else mps), else cpu; cpu: the CPU even then.
+    device: str | None = None
 
     def __post_init__(self):
         self.mixed_precision = normalize_precision(self.mixed_precision, "mixed_precision")
+        if self.device in ("", "auto"):
+            self.device = None
         if self.tracker not in TRACKERS:
             raise VivaError(f"tracker must be one of {TRACKERS}, got {self.tracker!r}")
         # One setting, two names: --wandb.enable=true (LeRobot's) is --tracker=wandb.

@@ -138,7 +138,11 @@ def train(cfg: TrainConfig, index: FrameIndex | None = None) -> dict:
     check_output_path(out, "--output_dir")
     # The process state first (as Accelerator would make it: ACCELERATE_USE_CPU selects gloo on CPU), to
     # check the launch and choose threads and precision before the Accelerator exists.
-    state = PartialState(cpu=parse_flag_from_env("ACCELERATE_USE_CPU"))
+    force_cpu = parse_flag_from_env("ACCELERATE_USE_CPU") or cfg.device == "cpu"
+    state = PartialState(cpu=force_cpu)
+    if cfg.device not in (None, "cpu") and state.device.type != torch.device(cfg.device).type:
+        raise VivaError(f"--device={cfg.device}, but accelerate runs this process on {state.device} (leave --device "
+                        "out for accelerate's choice, the GPU when there is one; --device=cpu for the CPU)")
     check_launch(state)
     threads = threads_per_process(state, cfg.torch_threads)
     if threads:
@@ -154,6 +158,7 @@ def train(cfg: TrainConfig, index: FrameIndex | None = None) -> dict:
     AcceleratorState._reset_state()
     accelerator = Accelerator(
         mixed_precision=chosen.name,
+        cpu=force_cpu,
         log_with=None if cfg.tracker == "none" else cfg.tracker,
         project_dir=str(out),
     )

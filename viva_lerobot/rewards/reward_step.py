@@ -53,6 +53,7 @@ from lerobot.processor import (
     TransitionKey,
 )
 
+from viva_lerobot.device import default_device
 from viva_lerobot.errors import VivaError
 from viva_lerobot.rewards.configuration_viva_icvf import CHOICE_NAME, VivaICVFConfig
 from viva_lerobot.rl.reward import check_reward_form, viva_reward
@@ -98,7 +99,9 @@ class VivaRewardStepConfig:
     reward_scale: float = 1.0
     value_of: str = "state"  # the value form adds V(s) ("state") or V(s') ("next_state"), as viva-rl's --value_of
     terminal_potential: bool = True  # the potential of a terminal state is 0 (viva-rl's --terminal_potential)
-    device: str | None = None  # the value's device; None: the pipeline's (make_processors' device), else cpu
+    # The value's device; None: the pipeline's (make_processors' device), else the GPU when there is one
+    # (cuda, else mps), else cpu (viva_lerobot.device).
+    device: str | None = None
 
     def settings(self) -> dict[str, Any]:
         """Every setting, JSON-serialisable (what get_config and provenance records hold)."""
@@ -117,7 +120,7 @@ class VivaRewardStepConfig:
         return make_reward_model_config(
             CHOICE_NAME, value_path=self.value_path, pretrained_path=self.pretrained_path, obs_key=self.obs_key,
             beta=self.beta, reward_form=self.reward_form, gamma=self.gamma, reward_shift=self.reward_shift,
-            device=device or self.device or "cpu", **goal)
+            device=device or self.device or default_device(), **goal)
 
     def build_reward_model(self, device: str | None = None):
         """The `viva_icvf` reward model (lerobot's `make_reward_model`), in eval mode."""

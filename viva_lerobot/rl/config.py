@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import ClassVar
 
+from viva_lerobot.device import resolve_device
 from viva_lerobot.refs import DatasetRef, ValueRef
 from viva_lerobot.rl.agent import SACRLPDConfig
 from viva_lerobot.rl.envs import EnvConfig, MazeEnvConfig
@@ -74,7 +75,7 @@ class RLConfig:
     seed: int = 0
     output_dir: Path = Path("outputs/rl")
     resume: bool = False
-    device: str = "cpu"
+    device: str | None = None  # None: the GPU when there is one (cuda, else mps), else cpu (viva_lerobot.device)
     torch_threads: int = 0  # 0: leave torch's default
     progress: bool = True
     # benchmarks/rl_run_cost.py only: the costs before they were cut (RoboVerse and the toy env render at every
@@ -84,3 +85,6 @@ class RLConfig:
     keep_replay: bool = False  # also write the final replay buffer (replay.npz) beside agent_final/
     # Also write every finished training episode as a LeRobot dataset, <output_dir>/online_dataset (rl/export.py).
     record_dataset: bool = False
+
+    def __post_init__(self):
+        self.device = resolve_device(self.device)

@@ -15,6 +15,7 @@ import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from viva_lerobot.device import resolve_device
 from viva_lerobot.errors import VivaError
 from viva_lerobot.scripts import cli
 
@@ -31,7 +32,10 @@ class EvalPolicyConfig:
     seed: int | None = None  # the first episode's seed; default: 10_000 + the run's steps (its final evaluation)
     final_eval_starts: int | None = None  # mazes: start cells spread over the maze; default: the run's
     output_dir: Path | None = None  # eval_metrics.json there (default: only printed)
-    device: str = "cpu"
+    device: str | None = None  # None: the GPU when there is one (cuda, else mps), else cpu (viva_lerobot.device)
+
+    def __post_init__(self):
+        self.device = resolve_device(self.device)
 
 
 def evaluate_saved(cfg: EvalPolicyConfig) -> dict:

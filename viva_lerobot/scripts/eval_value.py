@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from viva_lerobot import features as F
+from viva_lerobot.device import resolve_device
 from viva_lerobot.errors import VivaError
 from viva_lerobot.refs import DatasetRef, ValueRef
 from viva_lerobot.scripts import cli
@@ -45,7 +46,10 @@ class EvalValueConfig:
     video_crop: int | None = None
     video_goal_index: int | None = None
     seed: int = 0
-    device: str = "cpu"
+    device: str | None = None  # None: the GPU when there is one (cuda, else mps), else cpu (viva_lerobot.device)
+
+    def __post_init__(self):
+        self.device = resolve_device(self.device)
 
 
 def load_value(model_dir: Path, device: str = "cpu"):

@@ -30,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
+from viva_lerobot.device import resolve_device
 from viva_lerobot.errors import VivaError
 from viva_lerobot.refs import DatasetRef, ValueRef
 from viva_lerobot.rl.prior import GoalConfig
@@ -56,7 +57,10 @@ class ProgressConfig:
     goal: GoalConfig = field(default_factory=GoalConfig)
     output_path: Path | None = None  # default: <dataset.root>/viva_progress.parquet
     batch_size: int = 4096
-    device: str = "cpu"
+    device: str | None = None  # None: the GPU when there is one (cuda, else mps), else cpu (viva_lerobot.device)
+
+    def __post_init__(self):
+        self.device = resolve_device(self.device)
 
 
 def episode_progress(values: np.ndarray) -> np.ndarray:

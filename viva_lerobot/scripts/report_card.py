@@ -35,6 +35,7 @@ from lerobot.configs.rewards import RewardModelConfig
 
 import viva_lerobot.rewards  # noqa: F401  (registers viva_icvf as a RewardModelConfig choice)
 from viva_lerobot import features as F
+from viva_lerobot.device import resolve_device
 from viva_lerobot.errors import VivaError
 from viva_lerobot.refs import DatasetRef, ValueRef
 from viva_lerobot.rl.prior import GoalConfig
@@ -58,7 +59,10 @@ class ReportCardConfig:
     success_episodes: list[int] | None = None  # explicit labels: these succeeded, the others failed
     output_dir: Path = Path("outputs/report_card")
     batch_size: int = 64
-    device: str = "cpu"
+    device: str | None = None  # None: the GPU when there is one (cuda, else mps), else cpu (viva_lerobot.device)
+
+    def __post_init__(self):
+        self.device = resolve_device(self.device)
 
 
 def viva_config_from_value(value_path: Path, goal: GoalConfig, device: str = "cpu"):
