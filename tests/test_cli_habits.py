@@ -330,3 +330,30 @@ def test_viva_train_refuses_a_device_accelerate_does_not_give(tmp_path, capsys):
               "--tracker=none"])
     err = capsys.readouterr().err
     assert e.value.code == 2 and "--device=cuda" in err and "on cpu" in err, err
+
+
+# --- one formula, one set of defaults -------------------------------------------------------------------------
+
+def test_viva_rl_the_reward_model_and_the_reward_step_share_the_formulas_defaults():
+    from viva_lerobot.rewards import VivaICVFConfig
+    from viva_lerobot.rewards.reward_step import VivaRewardStepConfig
+    from viva_lerobot.rl import reward as R
+    from viva_lerobot.rl.agent import SACRLPDConfig
+
+    defaults = {"beta": R.DEFAULT_BETA, "reward_form": R.DEFAULT_REWARD_FORM, "reward_shift": R.DEFAULT_REWARD_SHIFT,
+                "reward_scale": R.DEFAULT_REWARD_SCALE, "value_of": R.DEFAULT_VALUE_OF,
+                "terminal_potential": R.DEFAULT_TERMINAL_POTENTIAL, "gamma": R.DEFAULT_GAMMA}
+    # viva-rl's defaults are the ones every result here used; the potential form's gamma is the agent's discount.
+    assert (R.DEFAULT_BETA, R.DEFAULT_REWARD_SHIFT, R.DEFAULT_REWARD_SCALE, R.DEFAULT_VALUE_OF) == (0.01, -1.0, 1.0, "state")
+    rl, agent = RLConfig(), SACRLPDConfig()
+    step = VivaRewardStepConfig()
+    model = VivaICVFConfig(value_path="v", goal_state=[0.0], device="cpu")
+    for name, value in defaults.items():
+        got_rl = agent.gamma if name == "gamma" else getattr(rl, name)
+        assert got_rl == value and getattr(step, name) == value, name
+        if hasattr(model, name):  # the reward model has no scale, value_of or terminal flag: 1, V(s), its batch's
+            assert getattr(model, name) == value, name
+    # The step builds the reward model with its own settings, so a reward model from the step's defaults is
+    # the reward model's defaults.
+    built = dataclasses.replace(step, value_path="v", goal_state=[0.0]).reward_model_config("cpu")
+    assert all(getattr(built, k) == getattr(model, k) for k in ("beta", "reward_form", "gamma", "reward_shift"))

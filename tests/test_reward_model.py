@@ -60,7 +60,7 @@ def pm_goal(pointmaze_small):
 def test_factory_builds_viva_icvf_value_form(pointmaze_value, pointmaze_small, pm_goal):
     index, goal = pm_goal
     cfg = make_reward_model_config("viva_icvf", value_path=str(pointmaze_value), goal_state=goal.tolist(),
-                                   beta=BETA, device="cpu")
+                                   beta=BETA, reward_shift=0.0, device="cpu")
     assert isinstance(cfg, VivaICVFConfig) and cfg.type == "viva_icvf"
     assert get_reward_model_class("viva_icvf") is VivaICVFRewardModel
     batch = _batch(pointmaze_small, cfg)
@@ -79,7 +79,7 @@ def test_factory_builds_viva_icvf_value_form(pointmaze_value, pointmaze_small, p
     np.testing.assert_allclose(_rewards(cfg, bumped)[1].numpy(), expected + np.arange(16.0), rtol=1e-5, atol=1e-5)
     # The value term alone when no reward is read:
     cfg0 = make_reward_model_config("viva_icvf", value_path=str(pointmaze_value), goal_state=goal.tolist(),
-                                    beta=BETA, reward_key=None, device="cpu")
+                                    beta=BETA, reward_shift=0.0, reward_key=None, device="cpu")
     np.testing.assert_allclose(_rewards(cfg0, batch)[1].numpy(), BETA * v.numpy(), rtol=1e-5, atol=1e-5)
 
 
@@ -163,7 +163,8 @@ def test_image_value_with_a_dataset_frame_or_an_image_file_as_goal(foreign_datas
           "--torch_threads=1", "--mixed_precision='no'", "--model.encoder.channels=[8,16]",
           "--model.encoder.latent_dim=16", "--model.hidden_dims=[32,32]", "--optimizer.batch_size=8"])
     cfg = make_reward_model_config("viva_icvf", value_path=str(out / "final"), goal_dataset_root=str(foreign_dataset),
-                                   goal_episode=1, goal_frame=-1, beta=BETA, reward_key=None, device="cpu")
+                                   goal_episode=1, goal_frame=-1, beta=BETA, reward_shift=0.0, reward_key=None,
+                                   device="cpu")
     batch = _batch(foreign_dataset, cfg, batch_size=12)
     assert batch[key].shape == (12, 3, 48, 64) and batch[key].dtype == torch.float32
     model, r = _rewards(cfg, batch)
@@ -176,7 +177,7 @@ def test_image_value_with_a_dataset_frame_or_an_image_file_as_goal(foreign_datas
     # The same frame saved as an image file gives the same goal and rewards.
     Image.fromarray(goal).save(tmp_path / "goal.png")
     cfg_img = make_reward_model_config("viva_icvf", value_path=str(out / "final"), goal_image=str(tmp_path / "goal.png"),
-                                       beta=BETA, reward_key=None, device="cpu")
+                                       beta=BETA, reward_shift=0.0, reward_key=None, device="cpu")
     np.testing.assert_allclose(_rewards(cfg_img, batch)[1].numpy(), r.numpy(), rtol=1e-5, atol=1e-6)
     Image.fromarray(np.zeros((50, 50, 3), np.uint8)).save(tmp_path / "square.png")
     with pytest.raises(VivaError, match="another aspect"):

@@ -113,7 +113,7 @@ def test_truncation_resets_the_episode_and_keeps_v_next(pointmaze_value, pm):
     index, goal = pm
     value = ICVFValue.from_pretrained(pointmaze_value)
     step = VivaRewardProcessorStep(value_path=str(pointmaze_value), goal_state=goal.tolist(), beta=BETA,
-                                   reward_form="potential", gamma=GAMMA)
+                                   reward_form="potential", gamma=GAMMA, reward_shift=0.0)
     pipeline = _pipeline(step, max_steps=5)
     states = index.get(F.OBS_STATE, np.arange(index.ep_start[1], index.ep_start[1] + 9))
     pipeline.reset()

@@ -16,6 +16,7 @@ from pathlib import Path
 
 from lerobot.configs.rewards import RewardModelConfig
 
+import viva_lerobot.rl.reward as R
 from viva_lerobot.errors import VivaError
 from viva_lerobot.files import read_json_object
 from viva_lerobot.rl.reward import check_reward_form
@@ -37,13 +38,14 @@ class VivaICVFConfig(RewardModelConfig):
     value_path: str | None = None
     # The batch key the value reads; None: the key it was trained on (its config's obs_key).
     obs_key: str | None = None
-    beta: float = 1.0
-    reward_form: str = "value"  # "value" | "potential" (`viva_lerobot.rl.reward.REWARD_FORMS`)
-    gamma: float = 0.99  # the discount of the potential form
+    # The formula's settings; their defaults are viva-rl's (viva_lerobot.rl.reward.DEFAULT_*).
+    beta: float = R.DEFAULT_BETA
+    reward_form: str = R.DEFAULT_REWARD_FORM  # "value" | "potential" (`viva_lerobot.rl.reward.REWARD_FORMS`)
+    gamma: float = R.DEFAULT_GAMMA  # the discount of the potential form
     # r: the batch's reward column; None: the value term alone. LeRobot's processor fills a
     # missing `next.reward` with 0, so a batch without rewards gets the value term alone too.
     reward_key: str | None = "next.reward"
-    reward_shift: float = 0.0  # added to every reward (viva-rl's recipes use -1)
+    reward_shift: float = R.DEFAULT_REWARD_SHIFT  # added to every reward
     # The potential form reads s' this many frames after s: LeRobot's dataset stacks [s, s'] on
     # dim 1 through `observation_delta_indices` (lerobot.datasets.factory.resolve_delta_timestamps).
     next_frame_offset: int = 1

@@ -53,6 +53,7 @@ from lerobot.processor import (
     TransitionKey,
 )
 
+import viva_lerobot.rl.reward as R
 from viva_lerobot.device import default_device
 from viva_lerobot.errors import VivaError
 from viva_lerobot.rewards.configuration_viva_icvf import CHOICE_NAME, VivaICVFConfig
@@ -64,11 +65,6 @@ STEP_NAME = "viva_reward"
 # What the step adds to the transition's info (lerobot.rl's actor logs info, the learner never reads it).
 INFO_VALUE = "viva_value"  # V(s', g) of the transition's observation
 INFO_ENV_REWARD = "viva_env_reward"  # the reward before the ViVa reward replaced it
-
-
-def _icvf_default(name: str):
-    """The reward model's default, so the step and `viva_icvf` agree on the same formula's settings."""
-    return VivaICVFConfig.__dataclass_fields__[name].default
 
 
 @dataclass
@@ -91,14 +87,16 @@ class VivaRewardStepConfig:
     goal_dataset_repo_id: str | None = None
     goal_episode: int = 0
     goal_frame: int = -1
-    # The formula (viva_lerobot.rl.reward.viva_reward): scale * (r + bonus) + shift.
-    beta: float = _icvf_default("beta")
-    reward_form: str = _icvf_default("reward_form")  # "value" | "potential"
-    gamma: float = _icvf_default("gamma")  # the potential form's discount: set it to the agent's (SAC discount)
-    reward_shift: float = _icvf_default("reward_shift")
-    reward_scale: float = 1.0
-    value_of: str = "state"  # the value form adds V(s) ("state") or V(s') ("next_state"), as viva-rl's --value_of
-    terminal_potential: bool = True  # the potential of a terminal state is 0 (viva-rl's --terminal_potential)
+    # The formula (viva_lerobot.rl.reward.viva_reward): scale * (r + bonus) + shift; the defaults are viva-rl's
+    # and the reward model's (viva_lerobot.rl.reward.DEFAULT_*).
+    beta: float = R.DEFAULT_BETA
+    reward_form: str = R.DEFAULT_REWARD_FORM  # "value" | "potential"
+    gamma: float = R.DEFAULT_GAMMA  # the potential form's discount: set it to the agent's (SAC discount)
+    reward_shift: float = R.DEFAULT_REWARD_SHIFT
+    reward_scale: float = R.DEFAULT_REWARD_SCALE
+    # The value form adds V(s) ("state") or V(s') ("next_state"), as viva-rl's --value_of.
+    value_of: str = R.DEFAULT_VALUE_OF
+    terminal_potential: bool = R.DEFAULT_TERMINAL_POTENTIAL  # a terminal state's potential is 0 (viva-rl's)
     # The value's device; None: the pipeline's (make_processors' device), else the GPU when there is one
     # (cuda, else mps), else cpu (viva_lerobot.device).
     device: str | None = None

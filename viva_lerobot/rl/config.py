@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import ClassVar
 
+import viva_lerobot.rl.reward as R
 from viva_lerobot.device import resolve_device
 from viva_lerobot.refs import DatasetRef, ValueRef
 from viva_lerobot.rl.agent import SACRLPDConfig
@@ -45,15 +46,16 @@ class RLConfig:
     dataset: DatasetRef = field(default_factory=DatasetRef)  # the prior data (a LeRobot dataset); unused by `sac`
     value: ValueRef = field(default_factory=ValueRef)  # the frozen value (viva-train's `<output_dir>/final`); viva, vptr
     goal: GoalConfig = field(default_factory=GoalConfig)  # the goal observation of V(s, g)
-    beta: float = 0.01  # weight of the value term
+    # The reward's settings; their defaults are the formula's, shared with the reward model (rl/reward.py).
+    beta: float = R.DEFAULT_BETA  # weight of the value term
     # "value": r + beta V(x, g), x = s or s' (--value_of); "potential": r + beta (gamma V(s', g) - V(s, g))
-    reward_form: str = "value"
-    value_of: str = "state"  # state | next_state: which V the value form adds (the method's code: next_state)
-    reward_scale: float = 1.0  # the shaped reward is reward_scale * (r + bonus) + reward_shift
-    reward_shift: float = -1.0  # added to every reward of the batch at update time (rlpd.md, antmaze)
+    reward_form: str = R.DEFAULT_REWARD_FORM
+    value_of: str = R.DEFAULT_VALUE_OF  # state | next_state: which V the value form adds (the method's code: next_state)
+    reward_scale: float = R.DEFAULT_REWARD_SCALE  # the shaped reward is reward_scale * (r + bonus) + reward_shift
+    reward_shift: float = R.DEFAULT_REWARD_SHIFT  # added to every reward of the batch at update time (rlpd.md, antmaze)
     # The potential form: a terminal state's potential is 0 (gamma * mask * V(s')), as potential-based shaping
     # needs (rl/reward.py); false gives the form as it was before (V(s') kept at terminals).
-    terminal_potential: bool = True
+    terminal_potential: bool = R.DEFAULT_TERMINAL_POTENTIAL
     steps: int = 20000  # env steps
     start_training: int = 1000  # env steps of random actions before the first update
     # The evaluation schedule. The tables read two points, halfway (the last curve point at or before

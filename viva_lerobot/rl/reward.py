@@ -13,6 +13,25 @@ from viva_lerobot.errors import VivaError
 REWARD_FORMS = ("value", "potential")
 VALUE_OF = ("state", "next_state")
 
+# The formula's defaults, the same wherever it is configured: viva-rl (RLConfig: --beta, ...; the potential
+# form's gamma is the agent's discount, --agent.gamma, whose default is this gamma), the LeRobot reward model
+# viva_icvf (VivaICVFConfig) and the viva_reward processor step (VivaRewardStepConfig, viva-relabel and
+# viva-hilserl). They are viva-rl's, which every run in results/ used:
+# - the value form with V of the state, unscaled: r + beta * V(s, g), the paper's form as it writes it;
+# - beta 0.01: the method's AntMaze code uses 0.001 with a value of discount 0.999, whose values span about
+#   1 / (1 - 0.999) = 1000; the toolkit's default value discount is 0.99 (span about 100), so 0.01 weighs the
+#   value term the same (docs/training.md, recipes/sweep_pointmaze_corrupt.yaml);
+# - shift -1: the method's (rlpd.md, AntMaze), 0 at the goal and -1 elsewhere, as the ICVF reward itself.
+# The method's whole AntMaze form is --reward_form=value --value_of=next_state --beta=0.001 --reward_scale=10
+# --reward_shift=-1 (with a value of discount 0.999: recipes/rl_antmaze_large_corrupt.yaml).
+DEFAULT_REWARD_FORM = "value"
+DEFAULT_BETA = 0.01
+DEFAULT_GAMMA = 0.99
+DEFAULT_REWARD_SCALE = 1.0
+DEFAULT_REWARD_SHIFT = -1.0
+DEFAULT_VALUE_OF = "state"
+DEFAULT_TERMINAL_POTENTIAL = True
+
 
 def viva_reward(rewards: torch.Tensor, shift: float, beta: float = 0.0, form: str = "value",
                 gamma: float = 0.99, v: torch.Tensor | None = None, v_next: torch.Tensor | None = None,
