@@ -35,7 +35,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from viva_lerobot.refs import ValueRef  # noqa: E402  (after the clone is on the path)
+from viva_lerobot.refs import ValueRef  # after the clone is on the path
 
 
 @dataclass
