@@ -113,7 +113,7 @@ def test_truncation_resets_the_episode_and_keeps_v_next(pointmaze_value, pm):
     index, goal = pm
     value = ICVFValue.from_pretrained(pointmaze_value)
     step = VivaRewardProcessorStep(value_path=str(pointmaze_value), goal_state=goal.tolist(), beta=BETA,
-                                   reward_form="potential", gamma=GAMMA)
+                                   reward_form="potential", gamma=GAMMA, reward_shift=0.0)
     pipeline = _pipeline(step, max_steps=5)
     states = index.get(F.OBS_STATE, np.arange(index.ep_start[1], index.ep_start[1] + 9))
     pipeline.reset()
@@ -182,7 +182,7 @@ def test_lerobots_make_processors_gets_the_step_where_the_classifier_goes(pointm
 def test_viva_hilserl_command_line(pointmaze_value, capsys):
     from viva_lerobot.scripts import hilserl
 
-    ours, theirs = hilserl.split_args(["--config_path=x.json", "--viva_reward.beta=0.3", "--viva_reward.value_path",
+    ours, theirs = hilserl.split_args(["--config_path=x.json", "--viva_reward.beta=0.3", "--value.path",
                                        "v", "--policy.device=cpu"])
     assert ours == ["--beta=0.3", "--value_path", "v"] and theirs == ["--config_path=x.json", "--policy.device=cpu"]
     with pytest.raises(SystemExit) as e:
@@ -190,9 +190,9 @@ def test_viva_hilserl_command_line(pointmaze_value, capsys):
     assert e.value.code == 2 and "one of actor, gym_manipulator" in capsys.readouterr().err
     with pytest.raises(SystemExit) as e:
         hilserl.main(["actor", "--viva_reward.beta=0.3"])
-    assert e.value.code == 2 and "value_path" in capsys.readouterr().err
+    assert e.value.code == 2 and "--value.path" in capsys.readouterr().err
     with pytest.raises(SystemExit) as e:
-        hilserl.main(["actor", f"--viva_reward.value_path={pointmaze_value}", "--viva_reward.reward_form=squared"])
+        hilserl.main(["actor", f"--value.path={pointmaze_value}", "--viva_reward.reward_form=squared"])
     assert e.value.code == 2 and "reward_form" in capsys.readouterr().err
 
 
@@ -210,7 +210,7 @@ def test_relabel_writes_a_new_dataset_lerobot_reads(pointmaze_value, pointmaze_s
     index, goal = pm
     before = _tree_hash(pointmaze_small)
     out = tmp_path / "pm_viva"
-    args = [f"--dataset.root={pointmaze_small}", f"--output.root={out}", f"--viva_reward.value_path={pointmaze_value}",
+    args = [f"--dataset.root={pointmaze_small}", f"--output.root={out}", f"--value.path={pointmaze_value}",
             f"--viva_reward.goal_state={json.dumps(goal.tolist())}", f"--viva_reward.beta={BETA}",
             "--viva_reward.reward_form=potential", f"--viva_reward.gamma={GAMMA}", f"--viva_reward.reward_shift={SHIFT}"]
     main(args)
