@@ -172,3 +172,24 @@ def test_an_interrupted_sweep_stops_its_runs_and_starts_no_more(tmp_path, monkey
     time.sleep(1.0)
     assert len(pids) == 2 and sorted(p.name for p in started.iterdir()) == ["rlpd1", "sac1"]  # no third run
     assert all(p.poll() is not None for p in pids)  # both stopped
+
+
+def test_a_ladder_of_budgets_gets_a_budget_column_and_every_table_its_cost(tmp_path):
+    """A pilot ladder (variants that differ in --steps) says each row's budget; every table says what a run
+    cost and on which CPU (the CPU model changes between machines)."""
+    def run(seed, steps, wall, cpu="AMD EPYC"):
+        return dict(_run(seed, 0.0, 0.0, "return"), steps=steps, wall_s=wall, cpu=cpu, torch_threads=1)
+
+    rows = summarize({"viva_6k": [run(100, 6000, 300.0)], "viva_20k": [run(100, 20000, 1200.0), run(101, 20000, 1320.0)]})
+    assert rows[1]["steps"] == [20000] and rows[1]["wall_min"] == pytest.approx(21.0)
+    write_table(rows, tmp_path, "pilots", "cmd")
+    md = (tmp_path / "table.md").read_text()
+    assert "| env steps |" in md and "| viva_6k | 6000 |" in md and "| viva_20k | 20000 |" in md
+    assert md.rstrip().endswith("| 21.0 |") and "| 5.0 |" in md
+    assert "on AMD EPYC, 1 thread(s)." in md
+    with (tmp_path / "table.csv").open() as f:  # the csv keeps the maze table's columns
+        assert next(csv.reader(f)) == ["method", "halfway_mean", "halfway_std", "final_mean", "final_std", "steps_to_0.8"]
+    one_budget = summarize({"viva": [run(1, 6000, 60.0, cpu=None)], "rlpd": [run(1, 6000, 120.0, cpu=None)]})
+    write_table(one_budget, tmp_path / "one", "t", "cmd")
+    md = (tmp_path / "one" / "table.md").read_text()
+    assert "| env steps |" not in md and "a CPU the runs did not record" in md and "| 2.0 |" in md

@@ -26,14 +26,20 @@ def halfway(history: list[dict], steps: int, key: str = "success") -> float | No
 def write_run_metrics(out: Path, cfg: RLConfig, history: list[dict], wall_s: float, precision: str,
                       goal: str | None, **extra) -> dict:
     """The one `metrics.json` of a run (viva-rl's agents and the DreamerV2 adapter alike; viva-sweep
-    reads it): the final and halfway figures of both success and return, written atomically."""
+    reads it): the final and halfway figures of both success and return, written atomically. `cpu` and
+    `torch_threads` say what the wall-clock was measured on (the CPU model changes between machines)."""
+    import torch
+
+    from viva_lerobot.precision import cpu_info
+
     result = {
         "method": cfg.method, "seed": cfg.seed, "steps": cfg.steps, "metric": cfg.env.metric, "env": cfg.env.type,
         "final_success": history[-1]["success"], "final_return": history[-1]["return"],
         "halfway_success": halfway(history, cfg.steps, "success"),
         "halfway_return": halfway(history, cfg.steps, "return"),
         "steps_to_0.8": steps_to(history, 0.8),
-        "history": history, "wall_s": round(wall_s, 1), "precision": precision, "goal": goal, **extra,
+        "history": history, "wall_s": round(wall_s, 1), "precision": precision, "goal": goal,
+        "cpu": cpu_info()[0], "torch_threads": torch.get_num_threads(), **extra,
     }
     tmp = out / "metrics.json.tmp"
     tmp.write_text(json.dumps(result, indent=2))

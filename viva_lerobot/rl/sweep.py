@@ -189,6 +189,10 @@ def summarize(results: dict[str, list[dict]]) -> list[dict]:
             "steps_to_0.8": float(np.mean(reached)) if reached else None,
             "seeds_reaching_0.8": f"{len(reached)}/{len(runs)}",
             "seeds": len(runs),
+            # the run's budget (a pilot ladder's variants differ in it) and what a run cost, on which CPU
+            "steps": sorted({int(r["steps"]) for r in runs if r.get("steps") is not None}),
+            "wall_min": float(np.mean([r["wall_s"] for r in runs])) / 60 if all(r.get("wall_s") for r in runs) else None,
+            "cpus": sorted({f"{r['cpu']}, {r.get('torch_threads', '?')} thread(s)" for r in runs if r.get("cpu")}),
         })
         multi = [r["final_multistart_success"] for r in runs if r.get("final_multistart_success") is not None]
         if len(multi) == len(runs):  # every seed's final learner evaluated from several start cells (--final_eval_starts)
@@ -208,17 +212,26 @@ def write_table(rows: list[dict], out_dir: Path, title: str, command: str) -> No
     metric = rows[0].get("metric", "success") if rows else "success"
     what = ("Success rate" if metric == "success" else "Return (the summed reward of an episode)")
     multi = bool(rows) and all("multistart_mean" in r for r in rows)  # a column only when every row has it
+    budgets = {tuple(r.get("steps") or ()) for r in rows}
+    ladder = len(budgets) > 1  # the rows differ in env steps (a pilot ladder): a column says each row's budget
+    cpus = sorted({c for r in rows for c in r.get("cpus", [])})
     lines = [f"# {title}", "", f"Made by: `{command}`", "",
              f"{what} over the deterministic evaluation episodes, mean +- sample std (ddof=1) over seeds."
              + (" 'final, several starts': the final learner evaluated from start cells spread over the maze "
                 "(--final_eval_starts), beside the task's own start." if multi else ""), "",
-             "| method | halfway | final | env steps to success 0.8 (seeds reaching it) |"
-             + (" final, several starts |" if multi else ""), "|---|---|---|---|" + ("---|" if multi else "")]
+             "Wall-clock: the mean over seeds of a run's time, on "
+             + (", ".join(cpus) if cpus else "a CPU the runs did not record") + ".", "",
+             "| method |" + (" env steps |" if ladder else "") + " halfway | final | env steps to success 0.8 (seeds reaching it) |"
+             + (" final, several starts |" if multi else "") + " wall-clock per run (min) |",
+             "|---|" + ("---|" if ladder else "") + "---|---|---|" + ("---|" if multi else "") + "---|"]
     for r in rows:
         steps = "never" if r["steps_to_0.8"] is None else f"{r['steps_to_0.8']:.0f}"
-        lines.append(f"| {r['method']} | {r['halfway_mean']:.2f} +- {r['halfway_std']:.2f} | "
+        budget = ", ".join(str(b) for b in r.get("steps") or ()) or "?"
+        wall = "?" if r.get("wall_min") is None else f"{r['wall_min']:.1f}"
+        lines.append(f"| {r['method']} |" + (f" {budget} |" if ladder else "")
+                     + f" {r['halfway_mean']:.2f} +- {r['halfway_std']:.2f} | "
                      f"{r['final_mean']:.2f} +- {r['final_std']:.2f} | {steps} ({r['seeds_reaching_0.8']}) |"
-                     + (f" {r['multistart_mean']:.2f} +- {r['multistart_std']:.2f} |" if multi else ""))
+                     + (f" {r['multistart_mean']:.2f} +- {r['multistart_std']:.2f} |" if multi else "") + f" {wall} |")
     (out_dir / "table.md").write_text("\n".join(lines) + "\n")
 
 
@@ -309,15 +322,17 @@ def tabulate(cfg: SweepConfig, results: dict[str, list[dict]]) -> list[dict]:
     name = recipe_name(cfg.recipe)
     out_dir = Path(cfg.results_dir) / name
     rows = summarize(results)
-    steps = next(iter(results.values()))[0]["steps"]
+    budgets = sorted({int(r["steps"]) for runs in results.values() for r in runs})
+    steps = (f"{budgets[0]} env steps" if len(budgets) == 1 else
+             "env steps " + ", ".join(str(b) for b in budgets) + " (a column says each row's)")
     counts = sorted({len(r) for r in results.values()})
     seeds = (f"{counts[0]} seeds" if len(counts) == 1 else
              "seeds per method: " + ", ".join(f"{m} {len(r)}" for m, r in results.items()))
-    title = f"{name}: {seeds}, {steps} env steps"
+    title = f"{name}: {seeds}, {steps}"
     write_table(rows, out_dir, title, command_line())
     plot_curves(results, out_dir / "curves.png", title)
     (out_dir / "runs.json").write_text(json.dumps(
-        {m: [{k: r.get(k) for k in ("seed", "final_success", "halfway_success", "steps_to_0.8", "wall_s")
+        {m: [{k: r.get(k) for k in ("seed", "steps", "final_success", "halfway_success", "steps_to_0.8", "wall_s", "cpu")
               + (("final_return", "halfway_return") if metric_of(runs) == "return" else ())
               + (("final_multistart_success",) if "final_multistart_success" in r else ())} for r in runs]
          for m, runs in results.items()}, indent=2))
