@@ -193,3 +193,26 @@ def test_a_ladder_of_budgets_gets_a_budget_column_and_every_table_its_cost(tmp_p
     write_table(one_budget, tmp_path / "one", "t", "cmd")
     md = (tmp_path / "one" / "table.md").read_text()
     assert "| env steps |" not in md and "a CPU the runs did not record" in md and "| 2.0 |" in md
+
+
+def test_the_ladder_reads_each_budget_off_the_runs_evaluations(tmp_path):
+    from viva_lerobot.rl.sweep import ladder_rows, write_ladder
+
+    def run(seed, returns, walls):
+        hist = [{"step": s, "success": 0.0, "return": r, "eval_episodes": 10, "wall_s": w}
+                for s, r, w in zip((2000, 4000, 6000), returns, walls)]
+        return {"seed": seed, "metric": "return", "history": hist, "steps": 6000, "cpu": "AMD EPYC", "torch_threads": 1}
+
+    results = {"viva": [run(100, [0, 0, 3.0], [60, 120, 180]), run(101, [0, 1.0, 5.0], [66, 132, 198])],
+               "rlpd": [run(100, [0, 0, 0], [30, 60, 90])]}
+    rows = ladder_rows(results, [6000, 2000])
+    assert [(r["budget"], r["method"]) for r in rows] == [(2000, "viva"), (2000, "rlpd"), (6000, "viva"), (6000, "rlpd")]
+    assert rows[2]["mean"] == pytest.approx(4.0) and rows[2]["std"] == pytest.approx(np.std([3.0, 5.0], ddof=1))
+    assert rows[2]["wall_min"] == pytest.approx(3.15) and rows[3]["wall_min"] == pytest.approx(1.5)
+    write_ladder(results, [2000, 6000], tmp_path, "cog_pickplace", "cmd")
+    md = (tmp_path / "ladder.md").read_text()
+    assert "| 6000 | viva | 4.00 +- 1.41 | 2 | 10 | 3.1 | AMD EPYC, 1 thread(s) |" in md
+    with (tmp_path / "ladder.csv").open() as f:
+        assert len(list(csv.reader(f))) == 5
+    with pytest.raises(VivaError, match="no evaluation at that env step"):
+        ladder_rows(results, [5000])

@@ -55,6 +55,13 @@ class SweepConfig:
     # false: start nothing; tabulate the runs that have finished (each method over the seeds it has), e.g. while
     # the rest of a long sweep still runs or when the compute ran out. The table says how many seeds each row has.
     launch: bool = True
+    # A pilot ladder: env-step budgets read off each run's evaluations (every budget must be an evaluation
+    # step of the runs, e.g. --overrides='[--steps=50000,--eval_freq=2000,--curve_episodes=10]' for
+    # [6000, 20000, 50000]); writes ladder.md and ladder.csv beside the table: the metric at each budget and
+    # the wall-clock to reach it. Nothing in a viva-rl agent depends on the total budget (no schedule reads
+    # --steps; the replay holds min(capacity, steps) and is not full before a smaller budget's end), so a
+    # run's evaluation at step B is what a run of budget B would give up to its evaluation episodes.
+    ladder: list[int] = field(default_factory=list)
 
 
 def recipe_name(recipe: Path) -> str:
@@ -336,5 +343,55 @@ def tabulate(cfg: SweepConfig, results: dict[str, list[dict]]) -> list[dict]:
               + (("final_return", "halfway_return") if metric_of(runs) == "return" else ())
               + (("final_multistart_success",) if "final_multistart_success" in r else ())} for r in runs]
          for m, runs in results.items()}, indent=2))
+    if cfg.ladder:
+        write_ladder(results, cfg.ladder, out_dir, name, command_line())
     print((out_dir / "table.md").read_text())
+    return rows
+
+
+def ladder_rows(results: dict[str, list[dict]], budgets: list[int]) -> list[dict]:
+    """One row per (budget, method): the task's metric at that env step over the seeds (mean, sample std),
+    the evaluation episodes behind it, and the mean wall-clock from the run's start to that evaluation."""
+    rows = []
+    for budget in sorted(budgets):
+        for method, runs in results.items():
+            metric = metric_of(runs)
+            at = [next((h for h in r["history"] if int(h["step"]) == budget), None) for r in runs]
+            if any(h is None for h in at):
+                missing = [r["seed"] for r, h in zip(runs, at) if h is None]
+                raise VivaError(f"ladder budget {budget}: {method} seed(s) {missing} have no evaluation at that env "
+                                f"step (their evaluation steps: {[h['step'] for h in runs[0]['history']]}); give budgets "
+                                "that are evaluation steps (--eval_freq) no larger than --steps")
+            values = np.array([h[metric] for h in at], dtype=np.float64)
+            walls = [h.get("wall_s") for h in at]
+            rows.append({"budget": budget, "method": method, "metric": metric, "mean": float(values.mean()),
+                         "std": sample_std(values), "seeds": len(runs),
+                         "episodes": sorted({int(h.get("eval_episodes", 0)) for h in at}),
+                         "wall_min": float(np.mean(walls)) / 60 if all(w is not None for w in walls) else None,
+                         "cpus": sorted({f"{r['cpu']}, {r.get('torch_threads', '?')} thread(s)" for r in runs
+                                         if r.get("cpu")})})
+    return rows
+
+
+def write_ladder(results: dict[str, list[dict]], budgets: list[int], out_dir: Path, name: str, command: str) -> list[dict]:
+    rows = ladder_rows(results, budgets)
+    with (out_dir / "ladder.csv").open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["budget", "method", "metric", "mean", "std", "seeds", "eval_episodes", "wall_min", "cpu"])
+        for r in rows:
+            w.writerow([r["budget"], r["method"], r["metric"], f"{r['mean']:.3f}", f"{r['std']:.3f}", r["seeds"],
+                        "/".join(map(str, r["episodes"])), "" if r["wall_min"] is None else f"{r['wall_min']:.1f}",
+                        "; ".join(r["cpus"])])
+    metric = rows[0]["metric"] if rows else "success"
+    lines = [f"# {name}: the pilot ladder", "", f"Made by: `{command}`", "",
+             f"{'Success rate' if metric == 'success' else 'Return'} at each budget (env steps), read off the runs' "
+             "evaluation at that step: mean +- sample std over seeds, with the evaluation episodes behind it; "
+             "wall-clock: from the run's start to that evaluation, mean over seeds.", "",
+             "| budget | method | " + metric + " | seeds | eval episodes | wall-clock (min) | CPU |",
+             "|---|---|---|---|---|---|---|"]
+    for r in rows:
+        wall = "?" if r["wall_min"] is None else f"{r['wall_min']:.1f}"
+        lines.append(f"| {r['budget']} | {r['method']} | {r['mean']:.2f} +- {r['std']:.2f} | {r['seeds']} | "
+                     f"{'/'.join(map(str, r['episodes']))} | {wall} | {'; '.join(r['cpus']) or 'not recorded'} |")
+    (out_dir / "ladder.md").write_text("\n".join(lines) + "\n")
     return rows
