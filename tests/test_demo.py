@@ -29,6 +29,12 @@ def test_demo_runs_every_stage_and_reports_their_figures(tmp_path, monkeypatch):
         run = json.loads((out / "runs" / "pointmaze_corrupt" / f"{method}_seed0" / "metrics.json").read_text())
         assert run["steps"] == 160 and [h["step"] for h in run["history"]] == [80, 160]
         assert f"| {method} |" in report
+    assert "**One seed** (seed 0" in report and f"**{metrics['greedy_eval_goal']:.2f}**" in report
+    from viva_lerobot.scripts.demo import sweep_rows
+
+    table, rows = sweep_rows(["viva", "rlpd"])  # the committed 5-seed table's rows, printed beside the one seed
+    assert table == ROOT / "results" / "pointmaze_corrupt" / "table.md" and len(rows) == 4
+    assert all(row in report for row in rows)
     assert (out / "eval_value" / "value_heatmap.png").stat().st_size > 0
     assert (out / "results" / "pointmaze_corrupt" / "curves.png").stat().st_size > 0
     stages = [json.loads(line)["stage"] for line in (out / "stages.jsonl").read_text().splitlines()]
@@ -46,3 +52,14 @@ def test_demo_runs_every_stage_and_reports_their_figures(tmp_path, monkeypatch):
     main(args)
     stages = [json.loads(line)["stage"] for line in (out / "stages.jsonl").read_text().splitlines()]
     assert len(stages) == 5 and stages[-1].startswith("RL")
+
+
+def test_the_sweep_rows_come_from_the_table_or_are_said_missing(tmp_path):
+    from viva_lerobot.scripts.demo import sweep_rows
+
+    t = tmp_path / "table.md"
+    t.write_text("# x\n\ntext\n\n| method | halfway | final |\n|---|---|---|\n| viva | 0.1 | 0.2 |\n"
+                 "| viva_value | 0 | 0 |\n| rlpd | 0 | 0 |\n")
+    assert sweep_rows(["viva", "rlpd"], t)[1] == ["| method | halfway | final |", "|---|---|---|",
+                                                  "| viva | 0.1 | 0.2 |", "| rlpd | 0 | 0 |"]
+    assert sweep_rows(["viva"], tmp_path / "absent.md") == (tmp_path / "absent.md", [])

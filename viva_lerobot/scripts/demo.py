@@ -86,6 +86,25 @@ def demo(cfg: DemoConfig) -> Path:
     return report
 
 
+# The committed 5-seed maze sweep (seeds 1-5, never the demo's tuning seed 0), in a source checkout.
+SWEEP_TABLE = Path("results/pointmaze_corrupt/table.md")
+
+
+def sweep_rows(methods: list[str], table: Path | None = None) -> tuple[Path, list[str]]:
+    """The committed sweep table's header and its rows of `methods` (no rows where the table is not there,
+    e.g. an installed wheel without the repository's results/)."""
+    table = table or Path(__file__).resolve().parents[2] / SWEEP_TABLE
+    if not table.exists():
+        return table, []
+    lines = table.read_text().splitlines()
+    head = [i for i, line in enumerate(lines) if line.startswith("| method |")]
+    if not head:
+        return table, []
+    rows = [line for line in lines[head[0] + 2:] if line.startswith("|")
+            and line.split("|")[1].strip() in methods]
+    return table, lines[head[0]:head[0] + 2] + rows if rows else []
+
+
 def write_report(cfg: DemoConfig, out: Path, data: Path, evald: Path, seconds: float) -> Path:
     from viva_lerobot.data.writer import read_viva_meta
 
@@ -106,10 +125,24 @@ def write_report(cfg: DemoConfig, out: Path, data: Path, evald: Path, seconds: f
         "## Value (ICVF)",
         f"- Spearman rank correlation of V(s, g) with minus the BFS distance over random pairs: "
         f"**{vm['spearman_all']:.3f}** over the whole maze, **{vm['spearman_removed']:.3f}** for goals in the "
-        f"removed region (targets 0.8 and 0.7)", "",
+        f"removed region (targets 0.8 and 0.75)",
+        f"- greedy ascent of V over the cell graph ends at the evaluation goal from "
+        f"**{vm['greedy_eval_goal']:.2f}** of the {vm['greedy_cells']} free cells and at random goals from "
+        f"**{vm['greedy_random_goals']:.2f}** (targets 1.0 and 0.9); false peaks at cells "
+        + (", ".join(f"({a}, {b})" for a, b in vm["false_peaks"]) or "none"), "",
         "![value heatmap](eval_value/value_heatmap.png)", "",
-        "## Online RL", "", table.split("\n", 2)[2] if table.startswith("#") else table, "",
+        "## Online RL", "",
+        f"**One seed** (seed {cfg.seed}; seed 0 is the tuning seed on which the maze recipe's settings were chosen): "
+        "this run shows that the pipeline works end to end, not how the method compares.", "",
+        table.split("\n", 2)[2] if table.startswith("#") else table, "",
         f"![learning curves](results/{name}/curves.png)", "",
+    ]
+    sweep_table, rows = sweep_rows(cfg.methods)
+    if rows:
+        lines += [f"The 5-seed sweep (seeds 1-5, the full recipe, `{SWEEP_TABLE}`), the same methods' rows:", "", *rows, ""]
+    else:
+        lines += [f"The 5-seed sweep (seeds 1-5) is in the repository's `{SWEEP_TABLE}` (not found at {sweep_table}).", ""]
+    lines += [
         "## Commands", "",
     ]
     lines += [f"- {s['stage']} ({s['seconds']:.0f} s): `{' '.join(shlex.quote(a) for a in s['command'])}`"
