@@ -1,11 +1,21 @@
-# The COG pick-and-place sweep of the paper's table at CPU size (recipes/rl_cog_pickplace.yaml): ViVa, RLPD,
-# SAC, JSRL and V-PTR, 3 seeds each (the paper: 8). The paper's two ablations (ViVa without video
-# pre-training, without the off-task data) need their own values (recipes/icvf_cog_finetune.yaml without
-# --value.path, or without the drawer datasets); add them as `variants` with --value.path once trained.
-# NOT RUN here yet (docs/results.md "COG pick-and-place" says why).
+# The COG pick-and-place sweep of the paper's table at CPU size (recipes/rl_cog_pickplace.yaml): ViVa, its two
+# ablations of the paper (without video pre-training, without the off-task drawer data), RLPD, SAC, JSRL, V-PTR
+# and DreamerV2 (sheeprl's, reading the 48x48 images, the `tiny` world model: the paper's size takes about a
+# minute per gradient step here, docs/results.md 'DreamerV2 on a CPU'), 3 seeds each (the paper: 8).
+# The budget comes from the pilot ladder on seed 100 (recipes/pilot_cog_pickplace.yaml, results/pilots/).
+# The ablations' values (the recipe's steps and ICVF settings, one thing changed each):
+#   viva-train --config_path=recipes/icvf_cog_video_pretrain.yaml --steps=10000 --save_freq=2000 \
+#       --dataset.root='[outputs/data/cog/pickplace_prior,outputs/data/cog/closed_drawer_prior,outputs/data/cog/drawer_task]' \
+#       --output_dir=outputs/icvf/cog_novideo          # the fine-tuning's data and steps from scratch: no video
+#   viva-train --config_path=recipes/icvf_cog_finetune.yaml --dataset.root='[outputs/data/cog/pickplace_prior]' \
+#       --output_dir=outputs/icvf/cog_finetune_nooff   # video pre-trained, fine-tuned on the grasps alone
 #   viva-sweep --config_path=recipes/sweep_cog_pickplace.yaml      # -> results/cog_pickplace/
 recipe: recipes/rl_cog_pickplace.yaml
-methods: [viva, rlpd, sac, jsrl, vptr]
+methods: [viva, viva_novideo, viva_nooffdata, rlpd, sac, jsrl, vptr, dreamerv2]
 seeds: [0, 1, 2]
 parallel: 2
 threads_per_run: 1
+variants:
+  viva_novideo: [--method=viva, --value.path=outputs/icvf/cog_novideo/final]
+  viva_nooffdata: [--method=viva, --value.path=outputs/icvf/cog_finetune_nooff/final]
+  dreamerv2: [--method=dreamerv2, --env.policy_obs=image, --dreamer.size=tiny]
