@@ -18,3 +18,11 @@ variants:
   # about 1 / (1 - 0.999) = 1000; this recipe's value has discount 0.99 (span about 100), so beta is
   # 0.001 * 1000 / 100 = 0.01 to give the bonus the same size relative to the reward. Not tuned.
   viva_value: [--method=viva, --reward_form=value, --value_of=next_state, --beta=0.01, --reward_scale=10]
+  # The method's AntMaze RLPD settings (rlpd.md: UTD 20, K = 1 critic subset, no entropy backup, 3 x 256, training
+  # from step 5,000), for viva and rlpd on 2 seeds, to show whether the CPU-sized settings change the ranking
+  # (issue 25); about 5x a run's updates here (60,000 against 14,000):
+  #   viva-sweep --config_path=recipes/sweep_pointmaze_corrupt.yaml --methods='[viva_antmaze,rlpd_antmaze]' --seeds='[1,2]'
+  viva_antmaze: [--method=viva, --agent.utd_ratio=20, --agent.critic_subset=1, --agent.backup_entropy=false,
+                 "--agent.hidden_dims=[256,256,256]", --start_training=5000]
+  rlpd_antmaze: [--method=rlpd, --agent.utd_ratio=20, --agent.critic_subset=1, --agent.backup_entropy=false,
+                 "--agent.hidden_dims=[256,256,256]", --start_training=5000]
