@@ -272,8 +272,12 @@ def test_killed_run_resumes_to_the_same_step_count(tmp_path):
     p.send_signal(signal.SIGKILL)
     p.wait()
     assert not (out / "metrics.json").exists()
+    before = json.loads((out / "checkpoint" / "state.json").read_text())["wall_s"]
+    t0 = time.time()
     subprocess.run(args + ["--resume=true"], check=True, timeout=300)
     m = json.loads((out / "metrics.json").read_text())
+    # the run's wall-clock is the checkpoint's plus the resumed process's, not the resumed part alone
+    assert m["wall_s_complete"] and before > 0 and before < m["wall_s"] <= before + time.time() - t0 + 1
     steps = [h["step"] for h in m["history"]]
     assert m["steps"] == 1600 and steps == list(range(200, 1601, 200)), steps
     events = [json.loads(l) for l in (out / "log.jsonl").read_text().splitlines() if '"event"' in l]

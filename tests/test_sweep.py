@@ -216,3 +216,21 @@ def test_the_ladder_reads_each_budget_off_the_runs_evaluations(tmp_path):
         assert len(list(csv.reader(f))) == 5
     with pytest.raises(VivaError, match="no evaluation at that env step"):
         ladder_rows(results, [5000])
+
+
+def test_an_older_resumed_runs_wall_clock_is_not_reported_as_the_whole_run(tmp_path):
+    """Runs of older code lack wall_s_complete: a start after step 0 in their log means wall_s counts from the
+    resume only, and the table then says '?' rather than a figure too small."""
+    from viva_lerobot.rl.sweep import read_run
+
+    for name, starts in (("whole", [0]), ("resumed", [0, 6000])):
+        d = tmp_path / name
+        d.mkdir()
+        (d / "metrics.json").write_text(json.dumps(dict(_run(1, 1.0, 0.0), steps=8000, wall_s=168.5)))
+        (d / "log.jsonl").write_text("".join(json.dumps({"event": "start", "step": s}) + "\n" for s in starts))
+    whole, resumed = read_run(tmp_path / "whole" / "metrics.json"), read_run(tmp_path / "resumed" / "metrics.json")
+    assert whole["wall_s_complete"] and not resumed["wall_s_complete"]
+    rows = summarize({"a": [whole], "b": [whole, resumed]})
+    assert rows[0]["wall_min"] == pytest.approx(168.5 / 60) and rows[1]["wall_min"] is None
+    write_table(rows, tmp_path, "t", "cmd")
+    assert "| b |" in (tmp_path / "table.md").read_text() and (tmp_path / "table.md").read_text().rstrip().endswith("| ? |")

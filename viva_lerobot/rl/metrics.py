@@ -27,7 +27,8 @@ def write_run_metrics(out: Path, cfg: RLConfig, history: list[dict], wall_s: flo
                       goal: str | None, **extra) -> dict:
     """The one `metrics.json` of a run (viva-rl's agents and the DreamerV2 adapter alike; viva-sweep
     reads it): the final and halfway figures of both success and return, written atomically. `cpu` and
-    `torch_threads` say what the wall-clock was measured on (the CPU model changes between machines)."""
+    `torch_threads` say what the wall-clock was measured on (the CPU model changes between machines); viva-rl
+    adds `wall_s_complete` (false where a resumed checkpoint had no time, so wall_s counts from the resume)."""
     import torch
 
     from viva_lerobot.precision import cpu_info

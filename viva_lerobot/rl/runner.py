@@ -127,10 +127,15 @@ def run(cfg: RLConfig) -> dict:
                  "--jsrl.horizon" if cfg.jsrl.horizon else f"median of {cfg.jsrl.horizon_episodes} guide rollouts")
 
     step, history, episodes, train_successes = 0, [], 0, 0  # training episodes that reached the goal
+    # wall-clock of the run before this process: the checkpoint's (the time between that checkpoint and a kill
+    # is lost with its work); None where a checkpoint of older code has none, and the run's wall_s then
+    # counts from the resume only (metrics.json says so: wall_s_complete)
+    wall_before: float | None = 0.0
     if cfg.resume and (out / "checkpoint").exists():
         agent, st = _load_checkpoint(out, replay, cfg.device)
         step, history, episodes = st["step"], st["history"], st["episodes"]
         train_successes = st.get("train_successes", 0)
+        wall_before = st.get("wall_s")
         rng.bit_generator.state = st["rng"]
         replay.rng.bit_generator.state = st["replay_rng"]
         if offline is not None:
@@ -199,7 +204,7 @@ def run(cfg: RLConfig) -> dict:
             ev = evaluate(learner, eval_env, n_eval, seed=10_000 + step, details=True)
             ev.update(eval_diagnostics(su, agent, ev.pop("runs")))
             ev.update(step=step, eval_episodes=n_eval, episodes=episodes, train_successes=train_successes,
-                      wall_s=round(time.time() - start_time, 1),
+                      wall_s=round((wall_before or 0.0) + time.time() - start_time, 1),
                       steps_per_s=round((step - start_step) / max(time.time() - start_time, 1e-9), 2), **metrics)
             if curriculum is not None and not cfg.jsrl.random:
                 # the curriculum follows the COMBINED policy; the table, the learner alone. The random-switching
@@ -219,7 +224,8 @@ def run(cfg: RLConfig) -> dict:
                   "rng": rng.bit_generator.state,
                   "replay_rng": replay.rng.bit_generator.state,
                   "offline_rng": offline.rng.bit_generator.state if offline is not None else None,
-                  "curriculum": curriculum.state() if curriculum else None}
+                  "curriculum": curriculum.state() if curriculum else None,
+                  "wall_s": None if wall_before is None else wall_before + time.time() - start_time}
             _save_checkpoint(out, agent, replay, st)
         bar.update(1)
     bar.close()
@@ -228,7 +234,8 @@ def run(cfg: RLConfig) -> dict:
     save_agent(out, agent, cfg, history[-1], su.goal_source)  # <output_dir>/agent_final/ (hub folder format)
     if recorder is not None:
         recorder.write(fps=env_fps(env), progress=cfg.progress)
-    result = write_run_metrics(out, cfg, history, time.time() - start_time, agent.precision.label, su.goal_source,
+    result = write_run_metrics(out, cfg, history, (wall_before or 0.0) + time.time() - start_time,
+                               agent.precision.label, su.goal_source, wall_s_complete=wall_before is not None,
                                **({"final_multistart_success": multi["success"], "multistart": multi["cells"]}
                                   if multi else {}))
     if cfg.keep_replay:

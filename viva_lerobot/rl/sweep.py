@@ -130,7 +130,7 @@ class _Runs:
 def _launch(cfg: SweepConfig, method: str, seed: int, threads: int, runs: _Runs | None = None) -> dict | None:
     out = run_dir(cfg, method, seed)
     if (out / "metrics.json").exists():
-        return read_json_object(out / "metrics.json", "a damaged result: delete it to run that seed again")
+        return read_run(out / "metrics.json")
     out.mkdir(parents=True, exist_ok=True)
     cmd = run_command(cfg, method, seed, threads)
     env = dict(os.environ, OMP_NUM_THREADS=str(threads))
@@ -152,7 +152,7 @@ def _launch(cfg: SweepConfig, method: str, seed: int, threads: int, runs: _Runs 
     if rc != 0:
         raise VivaError(f"{method} seed {seed} failed (exit {rc}); see {out / 'stdout.log'}")
     print(f"  done: {method} seed {seed} in {time.time() - t0:.0f} s", flush=True)
-    return read_json_object(out / "metrics.json", "a damaged result: delete it to run that seed again")
+    return read_run(out / "metrics.json")
 
 
 def _status(cfg: SweepConfig, method: str, seed: int) -> str:
@@ -198,7 +198,8 @@ def summarize(results: dict[str, list[dict]]) -> list[dict]:
             "seeds": len(runs),
             # the run's budget (a pilot ladder's variants differ in it) and what a run cost, on which CPU
             "steps": sorted({int(r["steps"]) for r in runs if r.get("steps") is not None}),
-            "wall_min": float(np.mean([r["wall_s"] for r in runs])) / 60 if all(r.get("wall_s") for r in runs) else None,
+            "wall_min": (float(np.mean([r["wall_s"] for r in runs])) / 60
+                         if all(r.get("wall_s") and r.get("wall_s_complete", True) for r in runs) else None),
             "cpus": sorted({f"{r['cpu']}, {r.get('torch_threads', '?')} thread(s)" for r in runs if r.get("cpu")}),
         })
         multi = [r["final_multistart_success"] for r in runs if r.get("final_multistart_success") is not None]
@@ -306,12 +307,21 @@ def sweep(cfg: SweepConfig) -> list[dict]:
     return tabulate(cfg, {m: [done[(m, s)] for s in cfg.seeds] for m in cfg.methods})
 
 
+def read_run(path: Path) -> dict:
+    """A finished run's metrics.json. Runs of older code lack `wall_s_complete`: their wall_s counts from the
+    last resume only when the log beside it shows a start after step 0."""
+    run = read_json_object(path, "a damaged result: delete it to run that seed again")
+    if "wall_s_complete" not in run and (path.parent / "log.jsonl").exists():
+        starts = [r for r in read_jsonl(path.parent / "log.jsonl") if r.get("event") == "start"]
+        run["wall_s_complete"] = not any(int(r.get("step", 0)) > 0 for r in starts)
+    return run
+
+
 def finished_runs(cfg: SweepConfig) -> dict[str, list[dict]]:
     """Every method's finished runs among cfg.seeds (methods with none are left out, and said)."""
     results = {}
     for m in cfg.methods:
-        runs = [read_json_object(p, "a damaged result: delete it to run that seed again") for s in cfg.seeds
-                if (p := run_dir(cfg, m, s) / "metrics.json").exists()]
+        runs = [read_run(p) for s in cfg.seeds if (p := run_dir(cfg, m, s) / "metrics.json").exists()]
         if runs:
             results[m] = runs
         else:
