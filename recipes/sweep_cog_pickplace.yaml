@@ -10,6 +10,9 @@
 #   viva-train --config_path=recipes/icvf_cog_finetune.yaml --dataset.root='[outputs/data/cog/pickplace_prior]' \
 #       --output_dir=outputs/icvf/cog_finetune_nooff   # video pre-trained, fine-tuned on the grasps alone
 #   viva-sweep --config_path=recipes/sweep_cog_pickplace.yaml      # -> results/cog_pickplace/
+# The pixel agent once (the paper's agents read pixels; DrQ-RLPD, one 48x48 frame: recipes/rl_cog_pickplace.yaml),
+# beside the state-policy runs, one seed (about 1.9 updates/s here: benchmarks/rl_updates.py --pixels 48):
+#   viva-sweep --config_path=recipes/sweep_cog_pickplace.yaml --methods='[viva_pixels,rlpd_pixels]' --seeds='[0]'
 recipe: recipes/rl_cog_pickplace.yaml
 methods: [viva, viva_novideo, viva_nooffdata, rlpd, sac, jsrl, vptr, dreamerv2]
 seeds: [0, 1, 2]
@@ -19,3 +22,5 @@ variants:
   viva_novideo: [--method=viva, --value.path=outputs/icvf/cog_novideo/final]
   viva_nooffdata: [--method=viva, --value.path=outputs/icvf/cog_finetune_nooff/final]
   dreamerv2: [--method=dreamerv2, --env.policy_obs=image, --dreamer.size=tiny]
+  viva_pixels: [--method=viva, --env.policy_obs=image]
+  rlpd_pixels: [--method=rlpd, --env.policy_obs=image]
