@@ -29,7 +29,7 @@ reward_form: potential
 # (the agent's gamma, Ng et al.'s invariant form) also pays beta * (1 - gamma) * |V(s)| a step for standing still
 # (0.6 at V -20): its batch bonus mean is +0.7, its critic's Q positive (+22 at the start) in a task that costs
 # -1 a step, and seed 1 of the earlier runs ended at V -20 with Q there above Q at the start. Chosen on the
-# tuning seeds 0 and 100 (results/pointmaze_corrupt_2026-12-18/tuning_seeds/), final success:
+# tuning seeds 0 and 100 (results/pointmaze_corrupt/tuning_seeds/), final success:
 #   invariant form 0.9 (seed 0), 0.0 (seed 100: at the false peak (7, 6) from 4k to 8k);
 #   potential_gamma 1: 0.9 (seed 0), 1.0 (seed 100); bonus mean 0.01-0.09, Q at the start -20 to -18.
 potential_gamma: 1.0
