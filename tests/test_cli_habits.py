@@ -104,7 +104,8 @@ def test_the_renames_name_settings_that_exist_and_old_ones_that_do_not():
 
 
 def _recipe_class(path: Path):
-    return {"data": ConvertConfig, "icvf": TrainConfig, "rl": RLConfig, "sweep": SweepConfig}[path.name.split("_")[0]]
+    return {"data": ConvertConfig, "icvf": TrainConfig, "rl": RLConfig, "sweep": SweepConfig,
+            "pilot": SweepConfig}[path.name.split("_")[0]]
 
 
 def _with_old_names(cls, data: dict) -> dict:

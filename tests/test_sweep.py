@@ -234,3 +234,18 @@ def test_an_older_resumed_runs_wall_clock_is_not_reported_as_the_whole_run(tmp_p
     assert rows[0]["wall_min"] == pytest.approx(168.5 / 60) and rows[1]["wall_min"] is None
     write_table(rows, tmp_path, "t", "cmd")
     assert "| b |" in (tmp_path / "table.md").read_text() and (tmp_path / "table.md").read_text().rstrip().endswith("| ? |")
+
+
+@pytest.mark.parametrize("path", sorted(RECIPES.glob("pilot_*.yaml")), ids=lambda p: p.stem)
+def test_pilot_recipes_read_every_budget_off_an_evaluation_on_unreported_seeds(path):
+    """A pilot ladder runs on seeds >= 100 (never a reported seed), and each budget is an evaluation step of its
+    runs with the tables' 10 episodes."""
+    import draccus
+
+    from viva_lerobot.rl.config import RLConfig
+    from viva_lerobot.rl.evaluation import eval_episodes_at
+
+    cfg = draccus.parse(SweepConfig, config_path=path, args=[])
+    assert cfg.ladder and all(s >= 100 for s in cfg.seeds)
+    rl = draccus.parse(RLConfig, config_path=RECIPES.parent / cfg.recipe, args=["--output_dir=x", *cfg.overrides])
+    assert max(cfg.ladder) == rl.steps and all(eval_episodes_at(rl, b) == 10 for b in cfg.ladder)
