@@ -193,6 +193,7 @@ def test_a_ladder_of_budgets_gets_a_budget_column_and_every_table_its_cost(tmp_p
     write_table(one_budget, tmp_path / "one", "t", "cmd")
     md = (tmp_path / "one" / "table.md").read_text()
     assert "| env steps |" not in md and "a CPU the runs did not record" in md and "| 2.0 |" in md
+    assert "| viva | 0.00 | 0.00 | never (0/1) | 1.0 |" in md  # one seed: no spread shown (not +- 0.00)
 
 
 def test_the_ladder_reads_each_budget_off_the_runs_evaluations(tmp_path):

@@ -232,14 +232,17 @@ def write_table(rows: list[dict], out_dir: Path, title: str, command: str) -> No
              "| method |" + (" env steps |" if ladder else "") + " halfway | final | env steps to success 0.8 (seeds reaching it) |"
              + (" final, several starts |" if multi else "") + " wall-clock per run (min) |",
              "|---|" + ("---|" if ladder else "") + "---|---|---|" + ("---|" if multi else "") + "---|"]
+    def pm(mean: float, std: float, seeds: int) -> str:  # one seed has no spread to show
+        return f"{mean:.2f} +- {std:.2f}" if seeds > 1 else f"{mean:.2f}"
+
     for r in rows:
         steps = "never" if r["steps_to_0.8"] is None else f"{r['steps_to_0.8']:.0f}"
         budget = ", ".join(str(b) for b in r.get("steps") or ()) or "?"
         wall = "?" if r.get("wall_min") is None else f"{r['wall_min']:.1f}"
         lines.append(f"| {r['method']} |" + (f" {budget} |" if ladder else "")
-                     + f" {r['halfway_mean']:.2f} +- {r['halfway_std']:.2f} | "
-                     f"{r['final_mean']:.2f} +- {r['final_std']:.2f} | {steps} ({r['seeds_reaching_0.8']}) |"
-                     + (f" {r['multistart_mean']:.2f} +- {r['multistart_std']:.2f} |" if multi else "") + f" {wall} |")
+                     + f" {pm(r['halfway_mean'], r['halfway_std'], r['seeds'])} | "
+                     f"{pm(r['final_mean'], r['final_std'], r['seeds'])} | {steps} ({r['seeds_reaching_0.8']}) |"
+                     + (f" {pm(r['multistart_mean'], r['multistart_std'], r['seeds'])} |" if multi else "") + f" {wall} |")
     (out_dir / "table.md").write_text("\n".join(lines) + "\n")
 
 
@@ -401,7 +404,8 @@ def write_ladder(results: dict[str, list[dict]], budgets: list[int], out_dir: Pa
              "|---|---|---|---|---|---|---|"]
     for r in rows:
         wall = "?" if r["wall_min"] is None else f"{r['wall_min']:.1f}"
-        lines.append(f"| {r['budget']} | {r['method']} | {r['mean']:.2f} +- {r['std']:.2f} | {r['seeds']} | "
+        value = f"{r['mean']:.2f} +- {r['std']:.2f}" if r["seeds"] > 1 else f"{r['mean']:.2f}"
+        lines.append(f"| {r['budget']} | {r['method']} | {value} | {r['seeds']} | "
                      f"{'/'.join(map(str, r['episodes']))} | {wall} | {'; '.join(r['cpus']) or 'not recorded'} |")
     (out_dir / "ladder.md").write_text("\n".join(lines) + "\n")
     return rows
