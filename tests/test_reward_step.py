@@ -296,3 +296,19 @@ def test_image_value_step_and_relabel_of_a_dataset_without_rewards(foreign_datas
     order = np.asarray(ds.hf_dataset.with_format("numpy")["index"]).reshape(-1)
     np.testing.assert_allclose(np.asarray(ds.hf_dataset.with_format("numpy")[F.REWARD]).reshape(-1),
                                (SHIFT + BETA * all_v)[order], rtol=1e-5, atol=1e-5)
+
+
+def test_the_goal_settings_have_one_place():
+    """The step and the reward model read one definition of the goal's settings (GoalSettings), and the step
+    hands every one of them to the reward model's config."""
+    import dataclasses
+
+    from viva_lerobot.rewards.configuration_viva_icvf import GoalSettings, VivaICVFConfig
+    from viva_lerobot.rewards.reward_step import VivaRewardStepConfig
+
+    goal_fields = {f.name for f in dataclasses.fields(GoalSettings)}
+    assert issubclass(VivaICVFConfig, GoalSettings) and issubclass(VivaRewardStepConfig, GoalSettings)
+    assert len(goal_fields) == 8 and goal_fields <= {f.name for f in dataclasses.fields(VivaICVFConfig)}
+    step = VivaRewardStepConfig(value_path="v", goal_dataset_root="d", goal_episode=3, goal_frame=5, device="cpu")
+    model_cfg = step.reward_model_config()
+    assert model_cfg.goal_settings() == step.goal_settings() and model_cfg.goal_sources() == ["goal_dataset"]

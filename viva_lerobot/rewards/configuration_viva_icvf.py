@@ -10,6 +10,7 @@ in `configuration_<x>.py`, the model `<Name>RewardModel` in `modeling_<x>.py` an
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -24,9 +25,40 @@ from viva_lerobot.rl.reward import check_reward_form
 CHOICE_NAME = "viva_icvf"
 
 
+@dataclass
+class GoalSettings:
+    """The goal g of V(s, g), one of: `goal_state` (a state vector), `goal_image` (an image file), or a frame
+    of a LeRobot dataset (`goal_dataset_root` / `goal_dataset_repo_id`, `goal_episode`, `goal_frame`).
+    The one place of these settings: the `viva_icvf` reward model's config and the `viva_reward` step's
+    (`VivaRewardStepConfig`) both inherit them, under the same names."""
+
+    goal_state: list[float] | None = None
+    goal_image: str | None = None
+    # Preprocessing of `goal_image` before it is resized to the value's frame size (0: off): set
+    # them to the video converter's --source.resize_short / --source.crop for a value trained on
+    # a converted video dataset, so the goal image looks like its frames.
+    goal_image_resize_short: int = 0
+    goal_image_crop: int = 0
+    goal_dataset_root: str | None = None
+    goal_dataset_repo_id: str | None = None
+    goal_episode: int = 0
+    goal_frame: int = -1  # frame inside the episode; negative: from its end (-1: the last frame)
+
+    def goal_settings(self) -> dict:
+        """The goal settings by name (what a `viva_icvf` config is made with)."""
+        return {f.name: getattr(self, f.name) for f in dataclasses.fields(GoalSettings)}
+
+    def goal_sources(self) -> list[str]:
+        """The goal options that are set (at most one)."""
+        dataset = self.goal_dataset_root is not None or self.goal_dataset_repo_id is not None
+        return [name for name, on in (("goal_state", self.goal_state is not None),
+                                      ("goal_image", self.goal_image is not None),
+                                      ("goal_dataset", dataset)) if on]
+
+
 @RewardModelConfig.register_subclass(CHOICE_NAME)
 @dataclass
-class VivaICVFConfig(RewardModelConfig):
+class VivaICVFConfig(RewardModelConfig, GoalSettings):
     """The ViVa reward r + shift + beta * V(s, g) ("value") or r + shift + beta * (gamma * V(s', g) - V(s, g))
     ("potential", `viva_lerobot.rl.reward.viva_reward`) of a frozen value trained by `viva-train`.
 
@@ -49,17 +81,7 @@ class VivaICVFConfig(RewardModelConfig):
     # The potential form reads s' this many frames after s: LeRobot's dataset stacks [s, s'] on
     # dim 1 through `observation_delta_indices` (lerobot.datasets.factory.resolve_delta_timestamps).
     next_frame_offset: int = 1
-    goal_state: list[float] | None = None
-    goal_image: str | None = None
-    # Preprocessing of `goal_image` before it is resized to the value's frame size (0: off): set
-    # them to the video converter's --source.resize_short / --source.crop for a value trained on
-    # a converted video dataset, so the goal image looks like its frames.
-    goal_image_resize_short: int = 0
-    goal_image_crop: int = 0
-    goal_dataset_root: str | None = None
-    goal_dataset_repo_id: str | None = None
-    goal_episode: int = 0
-    goal_frame: int = -1  # frame inside the episode; negative: from its end (-1: the last frame)
+    # The goal: GoalSettings' fields (goal_state, goal_image, goal_dataset_*, goal_episode, goal_frame).
     # Written by save_pretrained: the value's architecture (so a saved reward model needs no
     # value_path) and a flag that the goal is a buffer in model.safetensors.
     value_config_json: str | None = None
@@ -75,13 +97,6 @@ class VivaICVFConfig(RewardModelConfig):
         sources = self.goal_sources()
         if len(sources) > 1:
             raise VivaError(f"viva_icvf: give one goal, got {sources}")
-
-    def goal_sources(self) -> list[str]:
-        """The goal options that are set (at most one)."""
-        dataset = self.goal_dataset_root is not None or self.goal_dataset_repo_id is not None
-        return [name for name, on in (("goal_state", self.goal_state is not None),
-                                      ("goal_image", self.goal_image is not None),
-                                      ("goal_dataset", dataset)) if on]
 
     @property
     def observation_delta_indices(self) -> list | None:

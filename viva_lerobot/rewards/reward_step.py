@@ -56,7 +56,7 @@ from lerobot.processor import (
 import viva_lerobot.rl.reward as R
 from viva_lerobot.device import default_device
 from viva_lerobot.errors import VivaError
-from viva_lerobot.rewards.configuration_viva_icvf import CHOICE_NAME, VivaICVFConfig
+from viva_lerobot.rewards.configuration_viva_icvf import CHOICE_NAME, GoalSettings, VivaICVFConfig
 from viva_lerobot.rl.reward import check_reward_form, viva_reward
 
 log = logging.getLogger(__name__)
@@ -68,7 +68,7 @@ INFO_ENV_REWARD = "viva_env_reward"  # the reward before the ViVa reward replace
 
 
 @dataclass
-class VivaRewardStepConfig:
+class VivaRewardStepConfig(GoalSettings):
     """The settings of the ViVa reward step (the `--viva_reward.*` flags of `viva-hilserl`, the
     `--reward.*` flags of `viva-relabel`). The value and its goal are those of the `viva_icvf` reward
     model (`VivaICVFConfig`, same names); the formula's settings are viva-rl's (`viva_reward`)."""
@@ -78,15 +78,7 @@ class VivaRewardStepConfig:
     value_path: str | None = None
     pretrained_path: str | None = None
     obs_key: str | None = None  # the observation the value reads; None: the key it was trained on
-    # The goal, at most one (none: the goal saved in a reward model at pretrained_path).
-    goal_state: list[float] | None = None
-    goal_image: str | None = None
-    goal_image_resize_short: int = 0
-    goal_image_crop: int = 0
-    goal_dataset_root: str | None = None
-    goal_dataset_repo_id: str | None = None
-    goal_episode: int = 0
-    goal_frame: int = -1
+    # The goal, at most one (none: the goal saved in a reward model at pretrained_path): GoalSettings' fields.
     # The formula (viva_lerobot.rl.reward.viva_reward): scale * (r + bonus) + shift; the defaults are viva-rl's
     # and the reward model's (viva_lerobot.rl.reward.DEFAULT_*).
     beta: float = R.DEFAULT_BETA
@@ -112,9 +104,7 @@ class VivaRewardStepConfig:
         if self.value_path is None and self.pretrained_path is None:
             raise VivaError("viva_reward needs value_path=<viva-train output_dir>/final, or pretrained_path= a saved "
                             "viva_icvf reward model")
-        goal = {k: getattr(self, k) for k in ("goal_state", "goal_image", "goal_image_resize_short", "goal_image_crop",
-                                               "goal_dataset_root", "goal_dataset_repo_id", "goal_episode",
-                                               "goal_frame")}
+        goal = self.goal_settings()
         return make_reward_model_config(
             CHOICE_NAME, value_path=self.value_path, pretrained_path=self.pretrained_path, obs_key=self.obs_key,
             beta=self.beta, reward_form=self.reward_form, gamma=self.gamma, reward_shift=self.reward_shift,
