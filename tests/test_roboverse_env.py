@@ -148,3 +148,27 @@ def test_installed_wheel_carries_the_assets(tmp_path):
     out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True,
                          env={"PYTHONPATH": str(site), "PATH": "/usr/bin:/bin"}, cwd=tmp_path)
     assert float(out.stdout.strip().splitlines()[-1]) > 10
+
+
+def test_an_evaluation_reports_the_partial_progress_a_zero_return_hides(pick_tray):
+    """viva-rl's evaluation logs, per boolean *success* flag of the env's info, the share of episodes in which it
+    held at some step: the scripted grasp grasps (ever_grasp_success > 0) and never places (return 0, the task's
+    score), a policy that does nothing does neither."""
+    from viva_lerobot.envs.roboverse.policies import Grasp
+    from viva_lerobot.rl.evaluation import evaluate
+
+    class Scripted:  # evaluate's policy is obs -> action; the scripted grasp resets at each episode's first step
+        def __init__(self):
+            self.p, self.t = Grasp(pick_tray, np.random.default_rng(0)), 0
+
+        def __call__(self, obs):
+            if self.t % pick_tray.spec.max_episode_steps == 0:
+                self.p.reset(obs, {})
+            self.t += 1
+            return self.p(obs, {})[0]
+
+    grasp = evaluate(Scripted(), pick_tray, 2, seed=0)
+    idle = evaluate(lambda obs: np.zeros(8, np.float32), pick_tray, 2, seed=0)
+    assert grasp["ever_grasp_success"] > 0 and grasp["return"] == 0 and grasp["ever_place_success"] == 0
+    assert idle["ever_grasp_success"] == 0 and idle["return"] == 0
+    assert "ever_success" not in grasp  # the task's own flag is `success` already

@@ -18,10 +18,12 @@ if TYPE_CHECKING:  # (a type only: run_setup.py imports nothing of this module)
 
 def run_episode(env, policy, seed: int, guide=None, guide_steps: int = 0, record: bool = False) -> dict:
     """One episode; `guide` acts for the first `guide_steps` steps (JSRL's combined policy).
-    success: the task's flag at the episode's last step. `record`: also the observations and actions."""
+    success: the task's flag at the episode's last step; `ever`: for each boolean `*success*` flag of the env's
+    info (COG: grasp_success, place_success, ...), whether it held at any step, the partial progress a sparse
+    return of 0 hides. `record`: also the observations and actions."""
     obs, _ = env.reset(seed=seed)
     ret, t, info = 0.0, 0, {}
-    trajectory = []
+    trajectory, ever = [], {}
     while True:
         actor = guide if guide is not None and t < guide_steps else policy
         action = actor(obs)
@@ -30,9 +32,12 @@ def run_episode(env, policy, seed: int, guide=None, guide_steps: int = 0, record
         obs, r, term, trunc, info = env.step(action)
         ret += float(r)
         t += 1
+        for k, v in info.items():
+            if "success" in k and isinstance(v, (bool, np.bool_)):
+                ever[k] = ever.get(k, False) or bool(v)
         if term or trunc:
             break
-    out = {"success": bool(info.get("success", term)), "return": ret, "length": t, "final_obs": obs}
+    out = {"success": bool(info.get("success", term)), "return": ret, "length": t, "final_obs": obs, "ever": ever}
     if record:
         out["trajectory"] = trajectory
     return out
@@ -43,6 +48,8 @@ def evaluate(policy, env, episodes: int, seed: int, guide=None, guide_steps: int
     episode's final observation and (the first episode's) observations and actions."""
     runs = [run_episode(env, policy, seed + e, guide, guide_steps, record=details and e == 0) for e in range(episodes)]
     out = {k: float(np.mean([r[k] for r in runs])) for k in ("success", "return", "length")}
+    flags = set.intersection(*(set(r["ever"]) for r in runs)) if runs else set()
+    out.update({f"ever_{k}": float(np.mean([r["ever"][k] for r in runs])) for k in sorted(flags - {"success"})})
     if details:
         out["runs"] = runs
     return out
