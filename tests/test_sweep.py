@@ -250,3 +250,12 @@ def test_pilot_recipes_read_every_budget_off_an_evaluation_on_unreported_seeds(p
     assert cfg.ladder and all(s >= 100 for s in cfg.seeds)
     rl = draccus.parse(RLConfig, config_path=RECIPES.parent / cfg.recipe, args=["--output_dir=x", *cfg.overrides])
     assert max(cfg.ladder) == rl.steps and all(eval_episodes_at(rl, b) == 10 for b in cfg.ladder)
+
+
+def test_a_stopped_sweep_starts_nothing_and_leaves_no_empty_run_folder(tmp_path):
+    from viva_lerobot.rl.sweep import _launch, _Runs, run_dir
+
+    cfg = SweepConfig(recipe=Path("recipes/rl_pointmaze_corrupt.yaml"), runs_dir=tmp_path / "runs")
+    runs = _Runs()
+    runs.stop()
+    assert _launch(cfg, "rlpd", 1, 1, runs) is None and not run_dir(cfg, "rlpd", 1).exists()

@@ -131,11 +131,13 @@ def _launch(cfg: SweepConfig, method: str, seed: int, threads: int, runs: _Runs 
     out = run_dir(cfg, method, seed)
     if (out / "metrics.json").exists():
         return read_run(out / "metrics.json")
+    runs = runs or _Runs()
+    if runs.stopping:  # a stopped sweep leaves no empty folder for a run it never started
+        return None
     out.mkdir(parents=True, exist_ok=True)
     cmd = run_command(cfg, method, seed, threads)
     env = dict(os.environ, OMP_NUM_THREADS=str(threads))
     t0 = time.time()
-    runs = runs or _Runs()
     with (out / "stdout.log").open("w") as f:
         with runs.lock:
             if runs.stopping:
