@@ -348,7 +348,7 @@ def tabulate(cfg: SweepConfig, results: dict[str, list[dict]]) -> list[dict]:
     steps = (f"{budgets[0]} env steps" if len(budgets) == 1 else
              "env steps " + ", ".join(str(b) for b in budgets) + " (a column says each row's)")
     counts = sorted({len(r) for r in results.values()})
-    seeds = (f"{counts[0]} seeds" if len(counts) == 1 else
+    seeds = (f"{counts[0]} seed{'s' if counts[0] > 1 else ''}" if len(counts) == 1 else
              "seeds per method: " + ", ".join(f"{m} {len(r)}" for m, r in results.items()))
     title = f"{name}: {seeds}, {steps}"
     write_table(rows, out_dir, title, command_line())
