@@ -31,7 +31,10 @@ goal:
     root: outputs/data/cog/pickplace_task
   episode: 0
   frame: -1
-beta: 0.1  # not tuned (the paper's table does not give it for COG)
+# beta: the paper's table does not give it for COG. On the pilot seed 100 (results/pilots/README.md) V spans about
+# [-4, 0] on the task's frames, so the bonus is -0.16 to -0.22 a step at 0.1 and -1.6 to -2.1 at 1, against the
+# task's 1 a step in the tray; both scored 0 to 50,000 steps, so the pilot cannot choose, and 0.1 stays.
+beta: 0.1
 reward_form: value
 reward_shift: 0.0
 agent:
