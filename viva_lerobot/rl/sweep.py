@@ -184,6 +184,16 @@ def sample_std(x: np.ndarray) -> float:
     return float(np.std(x, ddof=1)) if len(x) > 1 else 0.0
 
 
+def cpus_of(runs: list[dict]) -> list[str]:
+    """The CPUs and thread counts the runs recorded (metrics.json's cpu, torch_threads), e.g. 'AMD EPYC, 1 thread(s)'."""
+    return sorted({f"{r['cpu']}, {r.get('torch_threads', '?')} thread(s)" for r in runs if r.get("cpu")})
+
+
+def mean_pm(mean: float, std: float, seeds: int) -> str:
+    """'0.40 +- 0.55' over several seeds; one seed has no spread to show: '0.40'."""
+    return f"{mean:.2f} +- {std:.2f}" if seeds > 1 else f"{mean:.2f}"
+
+
 def summarize(results: dict[str, list[dict]]) -> list[dict]:
     rows = []
     for method, runs in results.items():
@@ -202,7 +212,7 @@ def summarize(results: dict[str, list[dict]]) -> list[dict]:
             "steps": sorted({int(r["steps"]) for r in runs if r.get("steps") is not None}),
             "wall_min": (float(np.mean([r["wall_s"] for r in runs])) / 60
                          if all(r.get("wall_s") and r.get("wall_s_complete", True) for r in runs) else None),
-            "cpus": sorted({f"{r['cpu']}, {r.get('torch_threads', '?')} thread(s)" for r in runs if r.get("cpu")}),
+            "cpus": cpus_of(runs),
         })
         multi = [r["final_multistart_success"] for r in runs if r.get("final_multistart_success") is not None]
         if len(multi) == len(runs):  # every seed's final learner evaluated from several start cells (--final_eval_starts)
@@ -234,17 +244,14 @@ def write_table(rows: list[dict], out_dir: Path, title: str, command: str) -> No
              "| method |" + (" env steps |" if ladder else "") + " halfway | final | env steps to success 0.8 (seeds reaching it) |"
              + (" final, several starts |" if multi else "") + " wall-clock per run (min) |",
              "|---|" + ("---|" if ladder else "") + "---|---|---|" + ("---|" if multi else "") + "---|"]
-    def pm(mean: float, std: float, seeds: int) -> str:  # one seed has no spread to show
-        return f"{mean:.2f} +- {std:.2f}" if seeds > 1 else f"{mean:.2f}"
-
     for r in rows:
         steps = "never" if r["steps_to_0.8"] is None else f"{r['steps_to_0.8']:.0f}"
         budget = ", ".join(str(b) for b in r.get("steps") or ()) or "?"
         wall = "?" if r.get("wall_min") is None else f"{r['wall_min']:.1f}"
         lines.append(f"| {r['method']} |" + (f" {budget} |" if ladder else "")
-                     + f" {pm(r['halfway_mean'], r['halfway_std'], r['seeds'])} | "
-                     f"{pm(r['final_mean'], r['final_std'], r['seeds'])} | {steps} ({r['seeds_reaching_0.8']}) |"
-                     + (f" {pm(r['multistart_mean'], r['multistart_std'], r['seeds'])} |" if multi else "") + f" {wall} |")
+                     + f" {mean_pm(r['halfway_mean'], r['halfway_std'], r['seeds'])} | "
+                     f"{mean_pm(r['final_mean'], r['final_std'], r['seeds'])} | {steps} ({r['seeds_reaching_0.8']}) |"
+                     + (f" {mean_pm(r['multistart_mean'], r['multistart_std'], r['seeds'])} |" if multi else "") + f" {wall} |")
     (out_dir / "table.md").write_text("\n".join(lines) + "\n")
 
 
@@ -383,8 +390,7 @@ def ladder_rows(results: dict[str, list[dict]], budgets: list[int]) -> list[dict
                          "std": sample_std(values), "seeds": len(runs),
                          "episodes": sorted({int(h.get("eval_episodes", 0)) for h in at}),
                          "wall_min": float(np.mean(walls)) / 60 if all(w is not None for w in walls) else None,
-                         "cpus": sorted({f"{r['cpu']}, {r.get('torch_threads', '?')} thread(s)" for r in runs
-                                         if r.get("cpu")})})
+                         "cpus": cpus_of(runs)})
     return rows
 
 
@@ -406,8 +412,7 @@ def write_ladder(results: dict[str, list[dict]], budgets: list[int], out_dir: Pa
              "|---|---|---|---|---|---|---|"]
     for r in rows:
         wall = "?" if r["wall_min"] is None else f"{r['wall_min']:.1f}"
-        value = f"{r['mean']:.2f} +- {r['std']:.2f}" if r["seeds"] > 1 else f"{r['mean']:.2f}"
-        lines.append(f"| {r['budget']} | {r['method']} | {value} | {r['seeds']} | "
+        lines.append(f"| {r['budget']} | {r['method']} | {mean_pm(r['mean'], r['std'], r['seeds'])} | {r['seeds']} | "
                      f"{'/'.join(map(str, r['episodes']))} | {wall} | {'; '.join(r['cpus']) or 'not recorded'} |")
     (out_dir / "ladder.md").write_text("\n".join(lines) + "\n")
     return rows
