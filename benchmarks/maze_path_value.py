@@ -27,9 +27,11 @@ from scipy.stats import spearmanr
 from viva_lerobot.icvf.model import ICVFValue
 from viva_lerobot.mazes import eval_start_xy
 from viva_lerobot.rl.agent import SACRLPD
+from viva_lerobot.rl.checkpoint import AGENT_STEM
 from viva_lerobot.rl.envs import FlatMazeEnv, MazeEnvConfig
 from viva_lerobot.rl.frozen_value import state_values
 from viva_lerobot.rl.prior import goal_state, load_prior
+from viva_lerobot.tensor_tree import load_tree
 
 
 def main() -> None:
@@ -67,12 +69,11 @@ def main() -> None:
 
     env = FlatMazeEnv(cfg)
     for run in args.runs:
-        ck = Path(run) / "checkpoint" / "agent.pt"
-        if not ck.exists() and (Path(run) / "agent_final").is_dir():  # a finished run (hub folder format)
+        ck = Path(run) / "checkpoint" / AGENT_STEM
+        if not (ck.parent / "agent.json").exists() and (Path(run) / "agent_final").is_dir():  # a finished run
             agent = SACRLPD.from_pretrained(Path(run) / "agent_final")
-        else:  # a run in progress, or a finished one from before agent_final/ (a torch.save pickle)
-            blob = torch.load(ck if ck.exists() else Path(run) / "agent_final.pt", weights_only=True)
-            agent = SACRLPD.from_state_dict(blob.get("agent", blob))
+        else:  # a run in progress: its last checkpoint (a tensor tree, rl/checkpoint.py)
+            agent = SACRLPD.from_state_dict(load_tree(ck)["agent"])
         episodes = []
         for e in range(2):
             o, _ = env.reset(seed=10 + e)

@@ -1728,7 +1728,7 @@ def test_fuzz_goal_files_and_reward_models(tmp_path, reference_run):
 
 def test_fuzz_train_and_rl_output_folders(tmp_path, reference_run, pointmaze_small):
     """Damaged files in a viva-train or viva-rl output folder on --resume (the log, metrics.json, a
-    checkpoint's state): resumed, or one line naming the file with the folder left as it was."""
+    checkpoint's state, optimiser, RNG or agent files): resumed, or one line naming the file with the folder left as it was."""
     rng = np.random.default_rng(7)
     results = {}
 
@@ -1742,7 +1742,8 @@ def test_fuzz_train_and_rl_output_folders(tmp_path, reference_run, pointmaze_sma
         FUZZ_RESULTS.setdefault(kind, []).append(out)
         return out
 
-    for rel in ("log.jsonl", "metrics.json", "checkpoints/000000240/state.json"):
+    for rel in ("log.jsonl", "metrics.json", "checkpoints/000000240/state.json",
+                "checkpoints/000000240/optimizer.json", "checkpoints/000000240/rng.safetensors"):
         for name, blob in _few_bad_bytes((reference_run / rel).read_bytes(), rng).items():
             run = tmp_path / f"train_{rel.replace('/', '_')}_{name}"
             shutil.copytree(reference_run, run, symlinks=True)
@@ -1758,15 +1759,38 @@ def test_fuzz_train_and_rl_output_folders(tmp_path, reference_run, pointmaze_sma
                "--agent.batch_size=8", "--progress=false"]
     done = tmp_path / "rl_done"
     assert _run("rl", *rl_args, f"--output_dir={done}").returncode == 0
-    for rel in ("log.jsonl", "metrics.json"):
-        for name, blob in _few_bad_bytes((done / rel).read_bytes(), rng).items():
-            out = tmp_path / f"rl_{rel}_{name}"
-            shutil.copytree(done, out)
-            if rel == "log.jsonl":
+    # An unfinished run with a checkpoint (step 10): killed at its 15th step, in this process.
+    from viva_lerobot.rl import runner
+    from viva_lerobot.rl.config import RLConfig
+    from viva_lerobot.scripts import cli
+
+    unfinished = tmp_path / "rl_unfinished"
+    insert, calls = runner.ReplayBuffer.insert, {"n": 0}
+
+    def dies_at_step_15(self, *args, **kw):
+        calls["n"] += 1
+        if calls["n"] == 15:
+            raise KeyboardInterrupt
+        return insert(self, *args, **kw)
+
+    runner.ReplayBuffer.insert = dies_at_step_15
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            runner.run(cli.parse("viva-rl", RLConfig, [*rl_args, "--save_freq=10", f"--output_dir={unfinished}"]))
+    finally:
+        runner.ReplayBuffer.insert = insert
+    assert json.loads((unfinished / "checkpoint" / "state.json").read_text())["step"] == 10
+    for rel in ("log.jsonl", "metrics.json", "checkpoint/agent.json", "checkpoint/agent.safetensors"):
+        source = unfinished if rel.startswith("checkpoint/") else done
+        for name, blob in _few_bad_bytes((source / rel).read_bytes(), rng).items():
+            out = tmp_path / f"rl_{rel.replace('/', '_')}_{name}"
+            shutil.copytree(source, out)
+            if rel == "log.jsonl":  # an unfinished run, so that the resume reads the damaged file
                 (out / "metrics.json").unlink()
             (out / rel).write_bytes(blob)
             before = _tree(out)
-            r = _run("rl", *rl_args, f"--output_dir={out}", "--resume=true")
+            r = _run("rl", *rl_args, *(["--save_freq=10"] if source is unfinished else []), f"--output_dir={out}",
+                     "--resume=true")
             results[f"rl_{rel}_{name}"] = outcome("rl_output", "viva-rl", r, out, before, out / rel)
     others = {k: v for k, v in results.items() if v not in ("clean", "converted")}
     assert not others, "\n\n".join(f"{k}: {v}" for k, v in others.items())

@@ -354,12 +354,14 @@ def test_online_mask_is_zero_on_terminals_only_not_on_time_limits():
 
 
 # ------------------------------------------------------------------------------- checkpoints, learning
-def test_state_dict_round_trip_with_weights_only(tmp_path):
+def test_state_dict_round_trip_through_a_tensor_tree(tmp_path):
+    from viva_lerobot.tensor_tree import load_tree, save_tree
+
     agent = tiny_agent(utd_ratio=2)
     batch = {k: torch.cat([v, v]) for k, v in tiny_batch().items()}
     agent.update(batch)
-    torch.save(agent.state_dict(), tmp_path / "agent.pt")
-    restored = SACRLPD.from_state_dict(torch.load(tmp_path / "agent.pt", weights_only=True))
+    save_tree(agent.state_dict(), tmp_path / "agent")
+    restored = SACRLPD.from_state_dict(load_tree(tmp_path / "agent"))
 
     obs = tiny_batch()["observations"].numpy()
     np.testing.assert_array_equal(restored.act(obs, deterministic=True), agent.act(obs, deterministic=True))

@@ -1,7 +1,7 @@
 """The value trainer's checkpoints and final value.
 
 output_dir/checkpoints/<step>/ (model, target, optimizer, RNG states, step, the config, a sha256 of
-each file), written to a temporary folder and moved into place with os.replace; `last` is a symlink to
+each file; every tensor in safetensors, nothing pickled), written to a temporary folder and moved into place with os.replace; `last` is a symlink to
 the newest one. `load_latest_good_checkpoint` skips damaged ones; `checkpoint_health` says whether one
 is healthy (finite, bounded weights and loss).
 output_dir/final/ is the value (ICVFValue.from_pretrained reads it).
@@ -25,6 +25,7 @@ from safetensors.torch import load_file, save_file
 from viva_lerobot.errors import VivaError
 from viva_lerobot.icvf.config import TrainConfig, model_config_from_dict, model_config_to_dict
 from viva_lerobot.icvf.model import ICVFValue
+from viva_lerobot.tensor_tree import load_tree, save_tree
 
 log = logging.getLogger(__name__)
 
@@ -33,6 +34,7 @@ LAST_LINK = "last"
 FINAL_DIR = "final"
 CONFIG_FILE = "train_config.yaml"
 CHECKSUMS_FILE = "checksums.json"
+OPTIMIZER_STEM, RNG_STEM = "optimizer", "rng"  # tensor trees (tensor_tree.py): <stem>.safetensors + <stem>.json
 # A checkpoint is "healthy" when its weights are finite and below this bound and its loss is finite and
 # within LOSS_BLOWUP of the lowest loss of the run so far. A value net's weights are O(1); a diverging
 # update sends them far past the bound long before the loss itself turns inf.
@@ -108,8 +110,8 @@ def save_checkpoint(output_dir: Path, step: int, model: ICVFValue, target: ICVFV
     tmp.mkdir()
     save_file(_tensors(model), tmp / "model.safetensors")
     save_file(_tensors(target), tmp / "target.safetensors")
-    torch.save(optimizer.state_dict(), tmp / "optimizer.pt")
-    torch.save(capture_rng_state(), tmp / "rng.pt")
+    save_tree(optimizer.state_dict(), tmp / OPTIMIZER_STEM)
+    save_tree(capture_rng_state(), tmp / RNG_STEM)
     (tmp / "model_config.json").write_text(json.dumps(model_config_to_dict(model.config), indent=2))
     (tmp / "state.json").write_text(json.dumps({"step": step, "loss_avg": loss_avg,
                                                 "max_abs_weight": max_abs_weight(model)}))
@@ -169,10 +171,13 @@ def load_checkpoint(ckpt: Path) -> tuple[int, ICVFValue, ICVFValue, dict, dict]:
         for module, name in ((model, "model.safetensors"), (target, "target.safetensors")):
             current = ckpt / name
             module.load_state_dict(load_file(current))
-        current = ckpt / "optimizer.pt"
-        optim_state = torch.load(current, weights_only=True)
-        current = ckpt / "rng.pt"
-        rng_state = torch.load(current, weights_only=True)
+        if (ckpt / "optimizer.pt").exists() and not (ckpt / f"{OPTIMIZER_STEM}.json").exists():
+            raise VivaError(f"{ckpt}: written by an earlier viva-lerobot (optimizer.pt and rng.pt, torch pickles, "
+                            "which this version does not load); resume it with that version or from a newer checkpoint")
+        current = ckpt / f"{OPTIMIZER_STEM}.json"
+        optim_state = load_tree(ckpt / OPTIMIZER_STEM)
+        current = ckpt / f"{RNG_STEM}.json"
+        rng_state = load_tree(ckpt / RNG_STEM)
         current = ckpt / "state.json"
         step = json.loads(current.read_text())["step"]
     except VivaError:

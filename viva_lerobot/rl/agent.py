@@ -313,7 +313,7 @@ class SACRLPD:
 
     # ----------------------------------------------------------------------- checkpoints
     def state_dict(self) -> dict:
-        """Tensors and plain types only: loadable with torch.load(weights_only=True)."""
+        """Tensors and plain types only: a tensor tree (viva_lerobot/tensor_tree.py) saves it without pickle."""
         return {
             "config": asdict(self.cfg),
             "obs_dim": self.obs_dim if not self.is_pixel else list(self.image_shape),

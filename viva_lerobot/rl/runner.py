@@ -102,11 +102,7 @@ def run(cfg: RLConfig) -> dict:
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
     su = Setup(cfg)
-    out.mkdir(parents=True, exist_ok=True)
-    import draccus
-
-    (out / "config.yaml").write_text(draccus.dump(cfg))
-    if finished is not None:  # --resume of a finished run
+    if finished is not None:  # --resume of a finished run: its folder, config.yaml included, stays as it is
         log.info("%s already finished; nothing to do", out)
         return finished
     env, eval_env, offline = su.env, su.eval_env, su.offline
@@ -145,6 +141,11 @@ def run(cfg: RLConfig) -> dict:
         log.info("resumed %s at env step %d", out, step)
     else:
         agent = SACRLPD(agent_dim, su.act_dim, cfg.agent, device=cfg.device)
+    # written once the checkpoint has loaded, so that a resume refused for a damaged one changes nothing
+    import draccus
+
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "config.yaml").write_text(draccus.dump(cfg))
     recorder = OnlineRecorder(out, cfg, keep=episodes) if cfg.record_dataset else None
     log.info("viva-rl agent %s; %s observations %s%s", agent.precision.describe(), cfg.env.policy_obs, shape,
              " (DrQ-RLPD)" if agent.is_pixel else "")
