@@ -6,7 +6,8 @@
 # Departures for the CPU, from the ViVa paper's table and written here so they are not missed:
 # - the POLICY reads the env's 59-dim state, not pixels (the table's pixel agent, --env.policy_obs=image, learns at
 #   1.9 updates/s at 48 px here: benchmarks/rl_updates.py --pixels 48); the VALUE still reads images;
-# - 6,000 env steps, training from step 1,000 (the table: 5,000).
+# - 6,000 env steps, training from step 1,000 (the table: 5,000); the sweep runs 50,000, the budget its pilot
+#   ladder chose (recipes/sweep_franka_slide.yaml).
 # Evaluation: the table's two points, halfway (3,000) and final (6,000), with the method's 10 episodes; curve
 # points every 1,000 steps from 1,500 on (2,000, 4,000, 5,000) with 3 episodes: 29 episodes a run (was 60:
 # 5 every 500 steps from the untrained policy on, benchmarks/rl_run_cost.py).
@@ -28,7 +29,7 @@ value:
   path: outputs/kitchen_value/runs/slide_video_pretrained_finetuned/final
 goal:
   file: outputs/kitchen_value/goal_slide.npy
-beta: 0.1  # not tuned: the only pilot (hinge, seed 100, not reported) never opened the door in 6,000 steps
+beta: 0.1  # the pilot (seed 100, not reported; results/pilots/README.md): viva opens the door from 6,000 steps, rlpd from 44,000
 reward_form: value
 reward_shift: 0.0
 agent:
