@@ -4,6 +4,7 @@
 # (never reported), whether a longer run keeps coming back: one 24,000-step viva run read at 8,000, 16,000 and
 # 24,000 steps (10 evaluation episodes every 500 steps, as the sweep's halfway and final ones).
 #   viva-sweep --config_path=recipes/pilot_pointmaze_budget.yaml   # -> results/pilots/pointmaze_corrupt/{table,ladder}.md
+# Result (results/pilots/README.md): 1.00 / 0.00 / 0.80 at the three rungs, oscillating all along; the sweep keeps 8,000.
 # Its data and value paths are the recipe's (outputs/...); runs elsewhere give them in --overrides.
 recipe: recipes/rl_pointmaze_corrupt.yaml
 methods: [viva]
