@@ -31,7 +31,7 @@ from viva_lerobot.rl.checkpoint import AGENT_STEM
 from viva_lerobot.rl.envs import FlatMazeEnv, MazeEnvConfig
 from viva_lerobot.rl.frozen_value import state_values
 from viva_lerobot.rl.prior import goal_state, load_prior
-from viva_lerobot.tensor_tree import load_tree
+from viva_lerobot.tensor_tree import load_tree, tree_files
 
 
 def main() -> None:
@@ -70,7 +70,7 @@ def main() -> None:
     env = FlatMazeEnv(cfg)
     for run in args.runs:
         ck = Path(run) / "checkpoint" / AGENT_STEM
-        if not (ck.parent / "agent.json").exists() and (Path(run) / "agent_final").is_dir():  # a finished run
+        if not tree_files(ck)[1].exists() and (Path(run) / "agent_final").is_dir():  # a finished run
             agent = SACRLPD.from_pretrained(Path(run) / "agent_final")
         else:  # a run in progress: its last checkpoint (a tensor tree, rl/checkpoint.py)
             agent = SACRLPD.from_state_dict(load_tree(ck)["agent"])

@@ -1,8 +1,8 @@
 """The value trainer's checkpoints and final value.
 
 output_dir/checkpoints/<step>/ (model, target, optimizer, RNG states, step, the config, a sha256 of
-each file; every tensor in safetensors, nothing pickled), written to a temporary folder and moved into place with os.replace; `last` is a symlink to
-the newest one. `load_latest_good_checkpoint` skips damaged ones; `checkpoint_health` says whether one
+each file; every tensor in safetensors, nothing pickled), written to a temporary folder and moved into
+place with os.replace; `last` is a symlink to the newest one. `load_latest_good_checkpoint` skips damaged ones; `checkpoint_health` says whether one
 is healthy (finite, bounded weights and loss).
 output_dir/final/ is the value (ICVFValue.from_pretrained reads it).
 """
@@ -25,7 +25,7 @@ from safetensors.torch import load_file, save_file
 from viva_lerobot.errors import VivaError
 from viva_lerobot.icvf.config import TrainConfig, model_config_from_dict, model_config_to_dict
 from viva_lerobot.icvf.model import ICVFValue
-from viva_lerobot.tensor_tree import load_tree, save_tree
+from viva_lerobot.tensor_tree import load_tree, save_tree, tree_files
 
 log = logging.getLogger(__name__)
 
@@ -171,12 +171,10 @@ def load_checkpoint(ckpt: Path) -> tuple[int, ICVFValue, ICVFValue, dict, dict]:
         for module, name in ((model, "model.safetensors"), (target, "target.safetensors")):
             current = ckpt / name
             module.load_state_dict(load_file(current))
-        if (ckpt / "optimizer.pt").exists() and not (ckpt / f"{OPTIMIZER_STEM}.json").exists():
+        if (ckpt / "optimizer.pt").exists() and not tree_files(ckpt / OPTIMIZER_STEM)[1].exists():
             raise VivaError(f"{ckpt}: written by an earlier viva-lerobot (optimizer.pt and rng.pt, torch pickles, "
                             "which this version does not load); resume it with that version or from a newer checkpoint")
-        current = ckpt / f"{OPTIMIZER_STEM}.json"
-        optim_state = load_tree(ckpt / OPTIMIZER_STEM)
-        current = ckpt / f"{RNG_STEM}.json"
+        optim_state = load_tree(ckpt / OPTIMIZER_STEM)  # a damaged file is a VivaError naming it
         rng_state = load_tree(ckpt / RNG_STEM)
         current = ckpt / "state.json"
         step = json.loads(current.read_text())["step"]

@@ -15,7 +15,7 @@ import torch
 from viva_lerobot.errors import VivaError
 from viva_lerobot.rl.agent import SACRLPD
 from viva_lerobot.rl.replay import ReplayBuffer
-from viva_lerobot.tensor_tree import load_tree, save_tree
+from viva_lerobot.tensor_tree import load_tree, save_tree, tree_files
 
 AGENT_STEM = "agent"  # agent.safetensors + agent.json
 
@@ -37,7 +37,7 @@ def save_checkpoint(out: Path, agent: SACRLPD, replay: ReplayBuffer, state: dict
 
 def load_checkpoint(out: Path, replay: ReplayBuffer, device: str):
     ck = out / "checkpoint"
-    if (ck / "agent.pt").exists() and not (ck / "agent.json").exists():
+    if (ck / "agent.pt").exists() and not tree_files(ck / AGENT_STEM)[1].exists():
         raise VivaError(f"{ck}: written by an earlier viva-lerobot (agent.pt, a torch pickle, which this version "
                         "does not load); resume it with that version, or delete the folder to start the run over")
     try:
