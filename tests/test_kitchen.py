@@ -181,6 +181,29 @@ def test_bad_options_are_one_line_errors(tmp_path, capsys, args, needle):
     assert not out.exists()
 
 
+def test_no_opengl_context_is_a_one_line_error_that_says_what_to_set(tmp_path):
+    """Without a display and with MUJOCO_GL unset (or glfw), MuJoCo cannot make a GL context; the converter
+    says so in one line with the fix (MUJOCO_GL=egl), not a worker's traceback, and writes nothing. A
+    subprocess: MuJoCo reads MUJOCO_GL when it is imported."""
+    import os
+    import subprocess
+    import sys
+
+    out = tmp_path / "slide"
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    env.update(MUJOCO_GL="glfw", OMP_NUM_THREADS="1")
+    p = subprocess.run([sys.executable, "-m", "viva_lerobot.scripts.convert", "--source.type=franka_kitchen",
+                        "--source.task=slide", "--source.failures=1", "--source.num_workers=1", "--progress=false",
+                        f"--dataset.root={out}"], env=env, capture_output=True, text=True, timeout=300)
+    assert p.returncode == 2, p.stderr[-2000:]
+    err = [line for line in p.stderr.splitlines() if line.startswith("viva-convert: error:")]
+    assert len(err) == 1, p.stderr[-2000:]
+    assert "could not make an OpenGL context" in err[0] and "MUJOCO_GL=glfw" in err[0]
+    assert "set MUJOCO_GL=egl" in err[0]
+    assert "Traceback" not in p.stderr
+    assert not out.exists()
+
+
 # --- the method's own layout -------------------------------------------------------------------
 
 def _method_file(path, n_traj=2, T=5, image=True, state=True):

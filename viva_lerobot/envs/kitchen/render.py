@@ -16,6 +16,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from viva_lerobot.errors import VivaError
+
 
 @dataclass(frozen=True)
 class KitchenCamera:
@@ -38,6 +40,17 @@ class KitchenCamera:
 RENDER_NOTE = ("rendered with mujoco.Renderer (EGL/software) with the scene's shadow and reflection flags "
                "off (mjRND_SHADOW, mjRND_REFLECTION) and model.vis.quality.offsamples = 0, from a fixed free "
                "camera; FrankaKitchen's own renderer would draw 4096-px shadow maps and reflections")
+
+
+def no_gl_context_message(error: BaseException) -> str:
+    """The one-line error for a MuJoCo renderer that could not make an OpenGL context."""
+    import os
+
+    backend = os.environ.get("MUJOCO_GL")
+    now = f"MUJOCO_GL={backend}" if backend else "MUJOCO_GL is not set (MuJoCo then tries a window through GLFW)"
+    return (f"MuJoCo could not make an OpenGL context to render the kitchen images ({type(error).__name__}: "
+            f"{error}); {now}. On a machine without a display set MUJOCO_GL=egl (Debian packages libegl1 "
+            "libegl-mesa0) or MUJOCO_GL=osmesa (libosmesa6) before the command")
 
 
 def _share_llvmpipe_threads() -> None:
@@ -79,7 +92,12 @@ class KitchenRenderer:
         self._cam.distance = self.camera.distance
         self._cam.azimuth = self.camera.azimuth
         self._cam.elevation = self.camera.elevation
-        self._renderer = mujoco.Renderer(model, height=height, width=width)
+        try:
+            self._renderer = mujoco.Renderer(model, height=height, width=width)
+        except (mujoco.FatalError, AttributeError, ImportError) as e:
+            # MuJoCo's own messages ("gladLoadGL error", "an OpenGL platform library has not been loaded", an
+            # AttributeError from a half-made OSMesa context) do not say what to do.
+            raise VivaError(no_gl_context_message(e)) from e
         self._model = model
         # cull: leave out geoms wholly outside the view (the same image, less work; `_outside_view`).
         self.cull = cull
