@@ -194,7 +194,8 @@ def test_no_opengl_context_is_a_one_line_error_that_says_what_to_set(tmp_path):
     env.update(MUJOCO_GL="glfw", OMP_NUM_THREADS="1")
     p = subprocess.run([sys.executable, "-m", "viva_lerobot.scripts.convert", "--source.type=franka_kitchen",
                         "--source.task=slide", "--source.failures=1", "--source.num_workers=1", "--progress=false",
-                        f"--dataset.root={out}"], env=env, capture_output=True, text=True, timeout=300)
+                        f"--dataset.root={out}"], env=env, capture_output=True, text=True, timeout=300,
+                       check=False)
     assert p.returncode == 2, p.stderr[-2000:]
     err = [line for line in p.stderr.splitlines() if line.startswith("viva-convert: error:")]
     assert len(err) == 1, p.stderr[-2000:]

@@ -281,6 +281,12 @@ def test_vptr_reads_the_frozen_encoder_and_viva_stores_image_values(tmp_path, re
                goal=GoalConfig(dataset=DatasetRef(held_out), episode=0, frame=-1))
     result = run(cfg)
     assert "held_out" in result["goal"]
+    # what it read, by content: the value's weights (so tables can check that seeds read the same value)
+    from viva_lerobot.files import sha256_of
+
+    assert result["inputs"] == {"value_sha256": sha256_of(value_dir / "model.safetensors")}
+    start = json.loads((cfg.output_dir / "log.jsonl").read_text().splitlines()[0])
+    assert start["event"] == "start" and start["inputs"] == result["inputs"]
     cfg.goal = GoalConfig(dataset=DatasetRef(reach_prior), episode=0, frame=-1)
     cfg.output_dir = tmp_path / "viva2"
     with pytest.raises(VivaError, match="training data"):

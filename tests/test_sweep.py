@@ -74,6 +74,29 @@ def test_launch_false_tabulates_the_finished_runs_only(tmp_path):
         sweep(SweepConfig(recipe=cfg.recipe, methods=["sac"], seeds=[1], runs_dir=cfg.runs_dir, launch=False))
 
 
+def test_the_table_says_whether_every_seed_read_the_same_value(tmp_path):
+    """Runs made on different machines read values made again there: the table names a method whose seeds
+    read different files, and says so when they all read the same (runs.json keeps the sha256s)."""
+    from viva_lerobot.rl.sweep import run_dir, sweep
+
+    cfg = SweepConfig(recipe=Path("recipes/rl_pointmaze_corrupt.yaml"), methods=["viva", "rlpd"], seeds=[1, 2],
+                      runs_dir=tmp_path / "runs", results_dir=tmp_path / "results", launch=False)
+    same = {"value_sha256": "a" * 64}
+    for method, seed, inputs in [("viva", 1, same), ("viva", 2, same), ("rlpd", 1, {}), ("rlpd", 2, {})]:
+        d = run_dir(cfg, method, seed)
+        d.mkdir(parents=True)
+        (d / "metrics.json").write_text(json.dumps(dict(_run(seed, 1.0, 0.0), steps=1000, inputs=inputs)))
+    sweep(cfg)
+    out = tmp_path / "results" / "pointmaze_corrupt"
+    assert "every seed of a method read the same value" in (out / "table.md").read_text()
+    assert json.loads((out / "runs.json").read_text())["viva"][0]["inputs"] == same
+    (run_dir(cfg, "viva", 2) / "metrics.json").write_text(
+        json.dumps(dict(_run(2, 1.0, 0.0), steps=1000, inputs={"value_sha256": "b" * 64})))
+    sweep(cfg)
+    table = (out / "table.md").read_text()
+    assert "NOT the same for every seed of viva (2 different sets)" in table and "rlpd" not in table.split("Inputs:")[1].split("\n")[0]
+
+
 def test_variants_run_with_their_own_arguments():
     cfg = SweepConfig(recipe=Path("recipes/rl_pointmaze_corrupt.yaml"),
                       variants={"viva_novideo": ["--method=viva", "--value.path=elsewhere/final"]})

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from viva_lerobot.errors import VivaError
+from viva_lerobot.files import sha256_of
 from viva_lerobot.rl.config import METHODS, PRIOR_METHODS, RLConfig
 from viva_lerobot.rl.envs import MazeEnvConfig
 from viva_lerobot.rl.frozen_value import FrozenValue, per_frame
@@ -35,10 +36,18 @@ class Setup:
         self.act_dim = int(np.prod(self.env.action_space.shape))
         self.index = None
         self.value: FrozenValue | None = None
+        # What the run read, by content (metrics.json's `inputs`): runs made on different machines from files
+        # made again there can be tabled together only where these agree (viva-sweep checks).
+        self.inputs: dict[str, str] = {}
+        if cfg.goal.file is not None and Path(cfg.goal.file).is_file():
+            self.inputs["goal_file_sha256"] = sha256_of(cfg.goal.file)
         if cfg.method in ("viva", "vptr"):
             if cfg.value.path is None:
                 raise VivaError(f"--method={cfg.method} needs a frozen value: --value.path=<viva-train output>/final")
             self.value = FrozenValue(Path(cfg.value.path), cfg.device)
+            from viva_lerobot.icvf.model import WEIGHTS_FILE
+
+            self.inputs["value_sha256"] = sha256_of(Path(cfg.value.path) / WEIGHTS_FILE)
             if cfg.method == "vptr" and self.value.kind != "image":
                 raise VivaError(f"--method=vptr reads a frozen image encoder, but {cfg.value.path} reads {self.value.key}")
         # Rendering is the costliest part of an image task's step: an env renders only where someone reads

@@ -152,7 +152,8 @@ def run(cfg: RLConfig) -> dict:
     if old_log:  # written again from its records: a last line cut short by a kill is dropped, not appended to
         (out / "log.jsonl").write_text("".join(json.dumps(r) + "\n" for r in old_log))
     with (out / "log.jsonl").open("a") as f:
-        f.write(json.dumps({"event": "start", "step": step, "method": cfg.method, "goal": su.goal_source}) + "\n")
+        f.write(json.dumps({"event": "start", "step": step, "method": cfg.method, "goal": su.goal_source,
+                            "inputs": su.inputs}) + "\n")
 
     def learner(o):
         return agent.act(su.policy_obs(o), deterministic=True)
@@ -237,6 +238,7 @@ def run(cfg: RLConfig) -> dict:
         recorder.write(fps=env_fps(env), progress=cfg.progress)
     result = write_run_metrics(out, cfg, history, (wall_before or 0.0) + time.time() - start_time,
                                agent.precision.label, su.goal_source, wall_s_complete=wall_before is not None,
+                               inputs=su.inputs,
                                **({"final_multistart_success": multi["success"], "multistart": multi["cells"]}
                                   if multi else {}))
     if cfg.keep_replay:

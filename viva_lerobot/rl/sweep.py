@@ -189,6 +189,26 @@ def cpus_of(runs: list[dict]) -> list[str]:
     return sorted({f"{r['cpu']}, {r.get('torch_threads', '?')} thread(s)" for r in runs if r.get("cpu")})
 
 
+def inputs_note(results: dict[str, list[dict]]) -> str:
+    """What the table says of the files the runs read (metrics.json's `inputs`: the value's and the goal file's
+    sha256). Runs made on different machines read files made again there; a method whose runs read different
+    files is named, since its seeds then differ in more than the seed."""
+    mixed, known = [], 0
+    for method, runs in results.items():
+        seen = {json.dumps(r["inputs"], sort_keys=True) for r in runs if r.get("inputs")}
+        known += sum(1 for r in runs if r.get("inputs") is not None)
+        if len(seen) > 1:
+            mixed.append(f"{method} ({len(seen)} different sets)")
+    total = sum(len(r) for r in results.values())
+    if mixed:
+        return ("Inputs: NOT the same for every seed of " + ", ".join(mixed)
+                + ": the runs read values or goal files with different sha256 (runs.json's `inputs`).")
+    if known == 0:
+        return ""
+    return (f"Inputs: every seed of a method read the same value and goal files (sha256 in runs.json's `inputs`; "
+            f"{known} of {total} runs recorded them).")
+
+
 def mean_pm(mean: float, std: float, seeds: int) -> str:
     """'0.40 +- 0.55' over several seeds; one seed has no spread to show: '0.40'."""
     return f"{mean:.2f} +- {std:.2f}" if seeds > 1 else f"{mean:.2f}"
@@ -220,7 +240,7 @@ def summarize(results: dict[str, list[dict]]) -> list[dict]:
     return rows
 
 
-def write_table(rows: list[dict], out_dir: Path, title: str, command: str) -> None:
+def write_table(rows: list[dict], out_dir: Path, title: str, command: str, note: str = "") -> None:
     out_dir.mkdir(parents=True, exist_ok=True)
     cols = ["method", "halfway_mean", "halfway_std", "final_mean", "final_std", "steps_to_0.8"]
     with (out_dir / "table.csv").open("w", newline="") as f:
@@ -241,6 +261,7 @@ def write_table(rows: list[dict], out_dir: Path, title: str, command: str) -> No
                 "(--final_eval_starts), beside the task's own start." if multi else ""), "",
              "Wall-clock: the mean over seeds of a run's time, on "
              + (", ".join(cpus) if cpus else "a CPU the runs did not record") + ".", "",
+             *([note, ""] if note else []),
              "| method |" + (" env steps |" if ladder else "") + " halfway | final | env steps to success 0.8 (seeds reaching it) |"
              + (" final, several starts |" if multi else "") + " wall-clock per run (min) |",
              "|---|" + ("---|" if ladder else "") + "---|---|---|" + ("---|" if multi else "") + "---|"]
@@ -358,12 +379,13 @@ def tabulate(cfg: SweepConfig, results: dict[str, list[dict]]) -> list[dict]:
     seeds = (f"{counts[0]} seed{'s' if counts[0] > 1 else ''}" if len(counts) == 1 else
              "seeds per method: " + ", ".join(f"{m} {len(r)}" for m, r in results.items()))
     title = f"{name}: {seeds}, {steps}"
-    write_table(rows, out_dir, title, command_line())
+    write_table(rows, out_dir, title, command_line(), inputs_note(results))
     plot_curves(results, out_dir / "curves.png", title)
     (out_dir / "runs.json").write_text(json.dumps(
         {m: [{k: r.get(k) for k in ("seed", "steps", "final_success", "halfway_success", "steps_to_0.8", "wall_s", "cpu")
               + (("final_return", "halfway_return") if metric_of(runs) == "return" else ())
-              + (("final_multistart_success",) if "final_multistart_success" in r else ())} for r in runs]
+              + (("final_multistart_success",) if "final_multistart_success" in r else ())
+              + (("inputs",) if "inputs" in r else ())} for r in runs]
          for m, runs in results.items()}, indent=2))
     if cfg.ladder:
         write_ladder(results, cfg.ladder, out_dir, name, command_line())
