@@ -287,6 +287,16 @@ def test_vptr_reads_the_frozen_encoder_and_viva_stores_image_values(tmp_path, re
     assert result["inputs"] == {"value_sha256": sha256_of(value_dir / "model.safetensors")}
     start = json.loads((cfg.output_dir / "log.jsonl").read_text().splitlines()[0])
     assert start["event"] == "start" and start["inputs"] == result["inputs"]
+    from viva_lerobot.rl.run_setup import Setup
+
+    goal_file = tmp_path / "goal.npy"
+    np.save(goal_file, Setup(cfg).goal)  # the held-out frame, now as a --goal.file
+    cfg.goal = GoalConfig(file=goal_file)
+    assert Setup(cfg).inputs == {"value_sha256": result["inputs"]["value_sha256"],
+                                 "goal_file_sha256": sha256_of(goal_file)}
+    cfg.method = "rlpd"  # reads neither: records neither
+    assert Setup(cfg).inputs == {}
+    cfg.method, cfg.goal = "viva", GoalConfig(dataset=DatasetRef(held_out), episode=0, frame=-1)
     cfg.goal = GoalConfig(dataset=DatasetRef(reach_prior), episode=0, frame=-1)
     cfg.output_dir = tmp_path / "viva2"
     with pytest.raises(VivaError, match="training data"):

@@ -39,8 +39,6 @@ class Setup:
         # What the run read, by content (metrics.json's `inputs`): runs made on different machines from files
         # made again there can be tabled together only where these agree (viva-sweep checks).
         self.inputs: dict[str, str] = {}
-        if cfg.goal.file is not None and Path(cfg.goal.file).is_file():
-            self.inputs["goal_file_sha256"] = sha256_of(cfg.goal.file)
         if cfg.method in ("viva", "vptr"):
             if cfg.value.path is None:
                 raise VivaError(f"--method={cfg.method} needs a frozen value: --value.path=<viva-train output>/final")
@@ -137,6 +135,8 @@ class Setup:
             trained = [Path(cfg.dataset.root)] if cfg.dataset.root else []
             self.goal = goal_observation(cfg.goal, value.key, value.shape, trained_on=trained + value.training_roots())
             self.goal_source = cfg.goal.describe()
+            if cfg.goal.file is not None:  # read above (goal_observation names a missing or bad file)
+                self.inputs["goal_file_sha256"] = sha256_of(cfg.goal.file)
         log.info("goal of V(s, g): %s", self.goal_source)
 
     # --- observations ---
