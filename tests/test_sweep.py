@@ -88,7 +88,7 @@ def test_the_table_says_whether_every_seed_read_the_same_value(tmp_path):
         (d / "metrics.json").write_text(json.dumps(dict(_run(seed, 1.0, 0.0), steps=1000, inputs=inputs)))
     sweep(cfg)
     out = tmp_path / "results" / "pointmaze_corrupt"
-    assert "every seed of a method read the same value" in (out / "table.md").read_text()
+    assert "no method's seeds read different value or goal files, among the 4 of 4 runs" in (out / "table.md").read_text()
     assert json.loads((out / "runs.json").read_text())["viva"][0]["inputs"] == same
     (run_dir(cfg, "viva", 2) / "metrics.json").write_text(
         json.dumps(dict(_run(2, 1.0, 0.0), steps=1000, inputs={"value_sha256": "b" * 64})))

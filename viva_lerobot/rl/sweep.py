@@ -205,8 +205,8 @@ def inputs_note(results: dict[str, list[dict]]) -> str:
                 + ": the runs read values or goal files with different sha256 (runs.json's `inputs`).")
     if known == 0:
         return ""
-    return (f"Inputs: every seed of a method read the same value and goal files (sha256 in runs.json's `inputs`; "
-            f"{known} of {total} runs recorded them).")
+    return (f"Inputs: no method's seeds read different value or goal files, among the {known} of {total} runs that "
+            "recorded them (sha256 in runs.json's `inputs`).")
 
 
 def mean_pm(mean: float, std: float, seeds: int) -> str:
