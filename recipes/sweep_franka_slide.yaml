@@ -8,6 +8,16 @@
 # and rlpd (from 44,000) open the door. Evaluations as the ladder's: 10 episodes every 2,000 steps. About 12.4
 # core-hours (3 x (3 x 39 + 3 x 21 + 68) min on an AMD EPYC core).
 #   viva-sweep --config_path=recipes/sweep_franka_slide.yaml      # -> results/franka_slide/
+# The pixel agent once (issue 26: the paper's agents read pixels; DrQ-RLPD on one 64x64 frame), viva and rlpd on
+# seed 0 beside the state-policy runs. At the sweep's 50,000 steps a pixel run is about 13 h here (0.95 s an env step
+# once updates start: 382 s for steps 1,200-1,600 of `viva-rl --config_path=recipes/rl_franka_slide.yaml
+# --env.policy_obs=image --seed=100 --steps=1600 --eval_freq=400 --eval_episodes=1 --curve_episodes=1
+# --torch_threads=1`, AMD EPYC, one thread, beside one other run), longer than a session, whose checkpoint (with
+# its image replay) does not outlive the machine; so it runs to 8,000 steps, by which the state viva has opened the
+# door on every seed (results/franka_slide/README.md), about 1.9 h a run (the overrides come after the variant's arguments, so the budget is given here):
+#   viva-sweep --config_path=recipes/sweep_franka_slide.yaml --methods='[viva_pixels,rlpd_pixels]' --seeds='[0]' \
+#       --overrides='[--steps=8000,--eval_freq=2000,--eval_from=2000,--curve_episodes=10,--save_freq=2000]' \
+#       --results_dir=results/pixel_agent     # -> results/pixel_agent/franka_slide/
 recipe: recipes/rl_franka_slide.yaml
 methods: [viva, viva_novideo, rlpd, sac, jsrl, vptr, dreamerv2]
 seeds: [0, 1, 2]
@@ -17,3 +27,5 @@ overrides: [--steps=50000, --eval_freq=2000, --eval_from=2000, --curve_episodes=
 variants:
   viva_novideo: [--method=viva, --value.path=outputs/kitchen_value/runs/slide_scratch/final]
   dreamerv2: [--method=dreamerv2, --env.policy_obs=image, --dreamer.size=tiny]
+  viva_pixels: [--method=viva, --env.policy_obs=image]
+  rlpd_pixels: [--method=rlpd, --env.policy_obs=image]
