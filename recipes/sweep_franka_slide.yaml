@@ -5,8 +5,9 @@
 # 50,000 env steps here, the paper's size about a minute per gradient step; docs/results.md 'DreamerV2 on a CPU'),
 # 3 seeds each (the paper: 6). The budget, 50,000 env steps, comes from the pilot ladder on seed 100
 # (recipes/pilot_franka_slide.yaml, results/pilots/README.md): the smallest rung where both viva (from 6,000 steps)
-# and rlpd (from 44,000) open the door. Evaluations as the ladder's: 10 episodes every 2,000 steps. About 12.4
-# core-hours (3 x (3 x 39 + 3 x 21 + 68) min on an AMD EPYC core).
+# and rlpd (from 44,000) open the door. Evaluations as the ladder's: 10 episodes every 2,000 steps. About 12
+# core-hours, measured: 3 x (44 + 40 + 43 + 21 + 21 + 21 + 48) min (viva, viva_novideo, vptr, rlpd, sac, jsrl,
+# dreamerv2; the table's means on an AMD EPYC core, one thread, two runs at a time).
 #   viva-sweep --config_path=recipes/sweep_franka_slide.yaml      # -> results/franka_slide/
 # The pixel agent once (issue 26: the paper's agents read pixels; DrQ-RLPD on one 64x64 frame), viva and rlpd on
 # seed 0 beside the state-policy runs. At the sweep's 50,000 steps a pixel run is about 13 h here (0.95 s an env step
