@@ -287,7 +287,25 @@ def test_vptr_reads_the_frozen_encoder_and_viva_stores_image_values(tmp_path, re
     assert result["inputs"] == {"value_sha256": sha256_of(value_dir / "model.safetensors")}
     start = json.loads((cfg.output_dir / "log.jsonl").read_text().splitlines()[0])
     assert start["event"] == "start" and start["inputs"] == result["inputs"]
+    # viva-eval-policy --trace_dir: the final evaluation's first episode step by step, V(s_t, g) beside each frame.
+    import av
+
     from viva_lerobot.rl.run_setup import Setup
+    from viva_lerobot.scripts.eval_policy import main as eval_policy_main
+
+    eval_policy_main([f"--policy.path={cfg.output_dir / 'agent_final'}", "--eval_episodes=1", "--device=cpu",
+                      f"--trace_dir={tmp_path / 'trace'}", f"--output_dir={tmp_path / 'trace'}"])
+    trace = json.loads((tmp_path / "trace" / "trace.json").read_text())
+    first = json.loads((tmp_path / "trace" / "eval_metrics.json").read_text())  # the same episode, evaluated
+    assert trace["seed"] == first["seed"] == 10_000 + cfg.steps
+    assert trace["return"] == first["return"] == sum(s["reward"] for s in trace["steps"])
+    assert [s["t"] for s in trace["steps"]] == list(range(1, trace["length"] + 1))
+    assert len(trace["values"]) == trace["length"] + 1  # s_0 .. s_T
+    su = Setup(cfg)
+    reset_obs, _ = su.eval_env.reset(seed=trace["seed"])
+    assert trace["values"][0] == pytest.approx(su.value_of(reset_obs), abs=1e-4)
+    with av.open(str(tmp_path / "trace" / "episode.mp4")) as video:  # decodes: one frame per observation
+        assert sum(1 for _ in video.decode(video=0)) == trace["length"] + 1
 
     goal_file = tmp_path / "goal.npy"
     np.save(goal_file, Setup(cfg).goal)  # the held-out frame, now as a --goal.file

@@ -20,10 +20,11 @@ def run_episode(env, policy, seed: int, guide=None, guide_steps: int = 0, record
     """One episode; `guide` acts for the first `guide_steps` steps (JSRL's combined policy).
     success: the task's flag at the episode's last step; `ever`: for each boolean `*success*` flag of the env's
     info (COG: grasp_success, place_success, ...), whether it held at any step, the partial progress a sparse
-    return of 0 hides. `record`: also the observations and actions."""
+    return of 0 hides. `record`: also the observations and actions ("trajectory": (obs, action) pairs) and, per
+    step, the reward and the info's numbers and flags ("steps")."""
     obs, _ = env.reset(seed=seed)
     ret, t, info = 0.0, 0, {}
-    trajectory, ever = [], {}
+    trajectory, steps, ever = [], [], {}
     while True:
         actor = guide if guide is not None and t < guide_steps else policy
         action = actor(obs)
@@ -32,6 +33,8 @@ def run_episode(env, policy, seed: int, guide=None, guide_steps: int = 0, record
         obs, r, term, trunc, info = env.step(action)
         ret += float(r)
         t += 1
+        if record:
+            steps.append({**_scalars(info), "reward": float(r)})
         for k, v in info.items():
             if "success" in k and isinstance(v, (bool, np.bool_)):
                 ever[k] = ever.get(k, False) or bool(v)
@@ -39,8 +42,14 @@ def run_episode(env, policy, seed: int, guide=None, guide_steps: int = 0, record
             break
     out = {"success": bool(info.get("success", term)), "return": ret, "length": t, "final_obs": obs, "ever": ever}
     if record:
-        out["trajectory"] = trajectory
+        out["trajectory"], out["steps"] = trajectory, steps
     return out
+
+
+def _scalars(info: dict) -> dict:
+    """The numbers and flags of an env's info (Franka Kitchen: task_error; COG: the *_success flags)."""
+    return {k: (bool(v) if isinstance(v, (bool, np.bool_)) else float(v)) for k, v in info.items()
+            if isinstance(v, (bool, int, float, np.bool_, np.integer, np.floating))}
 
 
 def evaluate(policy, env, episodes: int, seed: int, guide=None, guide_steps: int = 0, details: bool = False) -> dict:

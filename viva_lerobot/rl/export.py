@@ -318,6 +318,71 @@ def evaluate_policy(policy: SACRLPDPolicy, episodes: int | None = None, seed: in
     return out
 
 
+TRACE_FILE, TRACE_VIDEO = "trace.json", "episode.mp4"
+
+
+def trace_policy(policy: SACRLPDPolicy, out_dir: str | Path, seed: int | None = None, device: str = "cpu") -> dict:
+    """One episode of a saved agent step by step, to see why it scores what it scores (`viva-eval-policy
+    --trace_dir`): `<out_dir>/trace.json` with each step's reward and the env's info numbers (Franka Kitchen:
+    task_error, the distance the success test thresholds; COG: the *_success flags) and, for a viva agent, V(s_t, g)
+    of its frozen value toward its goal at each step's observation (s_0 .. s_T), the shaping the agent learned
+    from; and, where the env renders (the value's images or any `image`), `<out_dir>/episode.mp4`: each frame
+    beside that V curve (`curve_video.py`; viva agents only, the curve is V). The episode is the first of the
+    run's final evaluation by default (seed 10_000 + steps), the same actions, so its return is that episode's."""
+    from viva_lerobot.rl.evaluation import run_episode
+    from viva_lerobot.rl.frozen_value import FrozenValue
+    from viva_lerobot.rl.run_setup import run_goal
+
+    cfg = policy.run_config()
+    cfg.env.check()
+    observe = Observer(cfg, device)
+    value = goal = None
+    if cfg.method == "viva" and cfg.value.path is not None:
+        value = FrozenValue(Path(cfg.value.path), device)
+        goal, goal_source = run_goal(cfg, value, lambda: _prior_states(cfg))
+    env = cfg.env.make()
+    if hasattr(env.unwrapped, "render_images"):  # the frames for the video and an image value (the policy's input
+        env.unwrapped.render_images = True       # is unchanged: a state agent still reads the state)
+    seed = 10_000 + cfg.steps if seed is None else seed
+    try:
+        ep = run_episode(env, lambda o: policy.act(observe(o)), seed, record=True)
+    finally:
+        env.close()
+    observations = [o for o, _ in ep["trajectory"]] + [ep["final_obs"]]
+    values = None
+    if value is not None:
+        values = value.values(np.stack([np.asarray(o[value.kind]) for o in observations]), goal).astype(float)
+    steps = [{"t": t + 1, **s} for t, s in enumerate(ep["steps"])]
+    out = {"method": cfg.method, "env": cfg.env.type, "seed": seed, "success": ep["success"], "return": ep["return"],
+           "length": ep["length"], "steps": steps}
+    if values is not None:
+        out.update(goal=goal_source, value_path=str(cfg.value.path), values=[round(float(v), 4) for v in values])
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    frame_key = value.kind if value is not None and value.kind == "image" else "image"
+    if values is not None and all(frame_key in o for o in observations):
+        from viva_lerobot.curve_video import write_value_video
+
+        fps = (getattr(env.unwrapped, "metadata", None) or {}).get("render_fps") or DEFAULT_FPS
+        video = write_value_video(out_dir / TRACE_VIDEO, np.stack([np.asarray(o[frame_key]) for o in observations]),
+                                  values, fps=fps, title=f"{cfg.method} agent, seed {seed}: return {ep['return']:g}")
+        out["video"] = video["path"]
+    tmp = out_dir / f".{TRACE_FILE}.tmp-{os.getpid()}"
+    tmp.write_text(json.dumps(out, indent=1))
+    os.replace(tmp, out_dir / TRACE_FILE)
+    return out
+
+
+def _prior_states(cfg) -> np.ndarray | None:
+    """The run's prior data's states (a maze goal without --goal.*: the state nearest the goal cell), or None."""
+    if not cfg.dataset.root:
+        return None
+    from viva_lerobot.data.index import EpisodeIndex
+
+    index = EpisodeIndex([Path(cfg.dataset.root)], keys=[F.OBS_STATE], progress=False)
+    return index.get(F.OBS_STATE, np.arange(index.num_frames))
+
+
 # ----------------------------------------------------------------------------- recording the online episodes
 class OnlineRecorder:
     """Finished training episodes -> `<out>/online_dataset` (a LeRobot dataset) at the end of the run.

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -21,6 +22,23 @@ def _had_render_switch(env) -> bool:
     """Whether `env` honoured render_images before the run-cost changes (legacy_costs reproduces them): the
     Franka Kitchen env did; RoboVerse and the toy task rendered at every step."""
     return type(env).__module__.startswith("viva_lerobot.envs.kitchen")  # (no import: mujoco may be absent)
+
+
+def run_goal(cfg: RLConfig, value: FrozenValue, prior_states: Callable[[], np.ndarray | None]) -> tuple[np.ndarray, str]:
+    """The goal g of a run's V(s, g) and where it came from (the run, and `viva-eval-policy --trace_dir`, which
+    has no prior data loaded and reads the maze's states itself): the one given (`--goal.*`), else, on a maze,
+    the prior state nearest the goal cell (`prior_states()`: the prior data's states, None when there are none; read
+    only there)."""
+    from viva_lerobot.rl.prior import goal_observation, goal_state
+
+    if isinstance(cfg.env, MazeEnvConfig) and not cfg.goal.is_given():
+        states = prior_states()
+        if states is None:
+            raise VivaError("the maze goal is a dataset state with the goal's xy: --dataset.root is needed")
+        return (goal_state(states, cfg.env.goal_xy()),
+                f"the maze's goal cell {list(cfg.env.cells()[1])}: the prior state nearest it, with its xy")
+    trained = [Path(cfg.dataset.root)] if cfg.dataset.root else []
+    return goal_observation(cfg.goal, value.key, value.shape, trained_on=trained + value.training_roots()), cfg.goal.describe()
 
 
 class Setup:
@@ -119,24 +137,13 @@ class Setup:
                             f"{self.offline.observations.shape[1:]} but the {cfg.env.type} env gives {env_shape}")
 
     def _set_goal(self) -> None:
-        from viva_lerobot.rl.prior import goal_observation, goal_state
+        from viva_lerobot import features as F
 
-        cfg, value = self.cfg, self.value
-        given = cfg.goal.is_given()
-        if isinstance(cfg.env, MazeEnvConfig) and not given:
-            from viva_lerobot import features as F
-
-            states = self.index.get(F.OBS_STATE, np.arange(self.index.num_frames)) if self.index else None
-            if states is None:
-                raise VivaError("the maze goal is a dataset state with the goal's xy: --dataset.root is needed")
-            self.goal = goal_state(states, cfg.env.goal_xy())
-            self.goal_source = f"the maze's goal cell {list(cfg.env.cells()[1])}: the prior state nearest it, with its xy"
-        else:
-            trained = [Path(cfg.dataset.root)] if cfg.dataset.root else []
-            self.goal = goal_observation(cfg.goal, value.key, value.shape, trained_on=trained + value.training_roots())
-            self.goal_source = cfg.goal.describe()
-            if cfg.goal.file is not None:  # read above (goal_observation names a missing or bad file)
-                self.inputs["goal_file_sha256"] = sha256_of(cfg.goal.file)
+        index = self.index
+        self.goal, self.goal_source = run_goal(
+            self.cfg, self.value, lambda: index.get(F.OBS_STATE, np.arange(index.num_frames)) if index else None)
+        if self.cfg.goal.file is not None:  # read above (goal_observation names a missing or bad file)
+            self.inputs["goal_file_sha256"] = sha256_of(self.cfg.goal.file)
         log.info("goal of V(s, g): %s", self.goal_source)
 
     # --- observations ---

@@ -1,12 +1,16 @@
 """`viva-eval-policy`: evaluate an agent saved by `viva-rl` alone, as the run's final evaluation did.
 
     viva-eval-policy --policy.path=outputs/rl/viva0/agent_final [--eval_episodes=N] [--seed=S] [--output_dir=D]
+    viva-eval-policy --policy.path=... --trace_dir=D     # and one episode step by step (D/trace.json, D/episode.mp4)
 
 `--policy.path` is a folder in the hub's format (`<output_dir>/agent_final`) or a hub repo id. The task,
 what the agent reads and the evaluation schedule come from the run's config saved with the agent:
 by default `eval_episodes` deterministic episodes seeded from 10_000 + steps, the run's own final
 evaluation, so the numbers are the run's (`metrics.json`: final_success, final_return). Prints one line
-and, with `--output_dir`, writes `eval_metrics.json` there.
+and, with `--output_dir`, writes `eval_metrics.json` there. `--trace_dir` also runs that evaluation's first
+episode again and writes it step by step (`viva_lerobot.rl.export.trace_policy`): each step's reward and the
+env's info numbers (Franka Kitchen: task_error), V(s_t, g) for a viva agent, and where the env renders, an mp4
+of the frames beside that V curve.
 """
 
 from __future__ import annotations
@@ -32,6 +36,7 @@ class EvalPolicyConfig:
     seed: int | None = None  # the first episode's seed; default: 10_000 + the run's steps (its final evaluation)
     final_eval_starts: int | None = None  # mazes: start cells spread over the maze; default: the run's
     output_dir: Path | None = None  # eval_metrics.json there (default: only printed)
+    trace_dir: Path | None = None  # one episode step by step there: trace.json (+ episode.mp4 for a viva agent)
     device: str | None = None  # None: the GPU when there is one (cuda, else mps), else cpu (viva_lerobot.device)
 
     def __post_init__(self):
@@ -39,7 +44,7 @@ class EvalPolicyConfig:
 
 
 def evaluate_saved(cfg: EvalPolicyConfig) -> dict:
-    from viva_lerobot.rl.export import SACRLPDPolicy, evaluate_policy
+    from viva_lerobot.rl.export import TRACE_FILE, SACRLPDPolicy, evaluate_policy, trace_policy
 
     if cfg.policy.path is None:
         raise VivaError("--policy.path is required (a viva-rl run's <output_dir>/agent_final, or a hub repo id)")
@@ -53,6 +58,10 @@ def evaluate_saved(cfg: EvalPolicyConfig) -> dict:
             f"{result['seed']})")
     if "multistart_success" in result:
         line += f"; from {len(result['multistart'])} start cells: success {result['multistart_success']:.3f}"
+    if cfg.trace_dir is not None:
+        trace = trace_policy(policy, cfg.trace_dir, result["seed"], cfg.device)
+        line += (f"; traced the episode of seed {trace['seed']} (return {trace['return']:g}) -> "
+                 f"{Path(cfg.trace_dir) / TRACE_FILE}" + (f", {trace['video']}" if "video" in trace else ""))
     if cfg.output_dir is not None:
         out = Path(cfg.output_dir)
         out.mkdir(parents=True, exist_ok=True)
