@@ -15,7 +15,8 @@
 # --env.policy_obs=image --seed=100 --steps=1600 --eval_freq=400 --eval_episodes=1 --curve_episodes=1
 # --torch_threads=1`, AMD EPYC, one thread, beside one other run), longer than a session, whose checkpoint (with
 # its image replay) does not outlive the machine; so it runs to 8,000 steps, by which the state viva has opened the
-# door on every seed (results/franka_slide/README.md), about 1.9 h a run (the overrides come after the variant's arguments, so the budget is given here):
+# door on every seed (results/franka_slide/README.md): 115 min (viva) and 103 min (rlpd) here, both 0 at 8,000
+# (results/pixel_agent/README.md). The overrides come after the variant's arguments, so the budget is given here:
 #   viva-sweep --config_path=recipes/sweep_franka_slide.yaml --methods='[viva_pixels,rlpd_pixels]' --seeds='[0]' \
 #       --overrides='[--steps=8000,--eval_freq=2000,--eval_from=2000,--curve_episodes=10,--save_freq=2000]' \
 #       --results_dir=results/pixel_agent     # -> results/pixel_agent/franka_slide/
