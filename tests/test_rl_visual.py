@@ -304,6 +304,7 @@ def test_vptr_reads_the_frozen_encoder_and_viva_stores_image_values(tmp_path, re
     su = Setup(cfg)
     reset_obs, _ = su.eval_env.reset(seed=trace["seed"])
     assert trace["values"][0] == pytest.approx(su.value_of(reset_obs), abs=1e-4)
+    assert trace["video"] == "episode.mp4"  # named beside trace.json, so the folder can move
     with av.open(str(tmp_path / "trace" / "episode.mp4")) as video:  # decodes: one frame per observation
         assert sum(1 for _ in video.decode(video=0)) == trace["length"] + 1
 

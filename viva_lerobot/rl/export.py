@@ -366,7 +366,7 @@ def trace_policy(policy: SACRLPDPolicy, out_dir: str | Path, seed: int | None = 
         fps = (getattr(env.unwrapped, "metadata", None) or {}).get("render_fps") or DEFAULT_FPS
         video = write_value_video(out_dir / TRACE_VIDEO, np.stack([np.asarray(o[frame_key]) for o in observations]),
                                   values, fps=fps, title=f"{cfg.method} agent, seed {seed}: return {ep['return']:g}")
-        out["video"] = video["path"]
+        out["video"] = Path(video["path"]).name  # beside trace.json
     tmp = out_dir / f".{TRACE_FILE}.tmp-{os.getpid()}"
     tmp.write_text(json.dumps(out, indent=1))
     os.replace(tmp, out_dir / TRACE_FILE)

@@ -61,7 +61,7 @@ def evaluate_saved(cfg: EvalPolicyConfig) -> dict:
     if cfg.trace_dir is not None:
         trace = trace_policy(policy, cfg.trace_dir, result["seed"], cfg.device)
         line += (f"; traced the episode of seed {trace['seed']} (return {trace['return']:g}) -> "
-                 f"{Path(cfg.trace_dir) / TRACE_FILE}" + (f", {trace['video']}" if "video" in trace else ""))
+                 f"{Path(cfg.trace_dir) / TRACE_FILE}" + (f", {Path(cfg.trace_dir) / trace['video']}" if "video" in trace else ""))
     if cfg.output_dir is not None:
         out = Path(cfg.output_dir)
         out.mkdir(parents=True, exist_ok=True)
