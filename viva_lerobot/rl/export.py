@@ -287,6 +287,22 @@ class Observer:
         return Setup.policy_obs(self, obs)
 
 
+def _saved_agent_env(policy: SACRLPDPolicy, device: str, render: bool = False):
+    """(the run's config, the agent acting on env observations, the run's env) for a saved agent. The env renders
+    when the agent reads images (as the run did) or when `render`."""
+    cfg = policy.run_config()
+    cfg.env.check()
+    observe = Observer(cfg, device)
+    env = cfg.env.make()
+    if hasattr(env.unwrapped, "render_images"):
+        env.unwrapped.render_images = render or cfg.env.policy_obs == "image" or cfg.method == "vptr"
+
+    def learner(o):
+        return policy.act(observe(o))
+
+    return cfg, learner, env
+
+
 def evaluate_policy(policy: SACRLPDPolicy, episodes: int | None = None, seed: int | None = None,
                     device: str = "cpu", final_eval_starts: int | None = None) -> dict:
     """The run's final evaluation of a saved agent: `episodes` (default the run's eval_episodes) deterministic
@@ -294,16 +310,7 @@ def evaluate_policy(policy: SACRLPDPolicy, episodes: int | None = None, seed: in
     from viva_lerobot.rl.envs import MazeEnvConfig
     from viva_lerobot.rl.evaluation import evaluate, multistart_eval
 
-    cfg = policy.run_config()
-    cfg.env.check()
-    observe = Observer(cfg, device)
-    env = cfg.env.make()
-    if hasattr(env.unwrapped, "render_images"):  # render only when the agent reads images (as the run did)
-        env.unwrapped.render_images = cfg.env.policy_obs == "image" or cfg.method == "vptr"
-
-    def learner(o):
-        return policy.act(observe(o))
-
+    cfg, learner, env = _saved_agent_env(policy, device)
     episodes = episodes or cfg.eval_episodes
     seed = 10_000 + cfg.steps if seed is None else seed
     try:
@@ -334,18 +341,16 @@ def trace_policy(policy: SACRLPDPolicy, out_dir: str | Path, seed: int | None = 
     from viva_lerobot.rl.run_setup import run_goal
 
     cfg = policy.run_config()
-    cfg.env.check()
-    observe = Observer(cfg, device)
     value = goal = None
     if cfg.method == "viva" and cfg.value.path is not None:
         value = FrozenValue(Path(cfg.value.path), device)
         goal, goal_source = run_goal(cfg, value, lambda: _prior_states(cfg))
-    env = cfg.env.make()
-    if hasattr(env.unwrapped, "render_images"):  # the frames for the video and an image value (the policy's input
-        env.unwrapped.render_images = True       # is unchanged: a state agent still reads the state)
+    # With a value, render every step: the frames for the video and an image value's input (a state agent
+    # still reads the state); without one, only what the agent reads, as in the run.
+    cfg, learner, env = _saved_agent_env(policy, device, render=value is not None)
     seed = 10_000 + cfg.steps if seed is None else seed
     try:
-        ep = run_episode(env, lambda o: policy.act(observe(o)), seed, record=True)
+        ep = run_episode(env, learner, seed, record=True)
     finally:
         env.close()
     observations = [o for o, _ in ep["trajectory"]] + [ep["final_obs"]]
