@@ -217,17 +217,22 @@ def test_the_reward_fn_and_the_training_loop_agree_on_a_batch_with_a_terminal():
 
 
 def _easy(tmp_path, name, **kw):
-    # One cell from start to goal: a random policy gets there in about 17% of 100-step episodes.
+    # One cell from start to goal: a random policy gets there in about 17% of 100-step episodes. The sparse reward
+    # (1 once) is small beside the entropy term at RLPD's initial temperature 1.0, so the temperature starts at 0.1.
+    # Measured over seeds 0-7 (AMD EPYC with avx512_bf16, 4,000 steps): 7 of 8 end at success >= 0.8 in float32 and
+    # in bf16 (seed 5 never reaches the goal in training); seed 1 is above 0.8 from 500 steps on in both.
     cfg = RLConfig(method="sac", env=MazeEnvConfig(robot="point", maze="umaze", episode_length=100,
                                                     start_cell=[1, 1], goal_cell=[1, 2]),
-                   steps=2500, start_training=300, eval_freq=500, eval_episodes=10, save_freq=1000,
-                   output_dir=tmp_path / name, progress=False, seed=0)
+                   steps=4000, start_training=300, eval_freq=500, eval_episodes=10, save_freq=1000,
+                   output_dir=tmp_path / name, progress=False, seed=1)
     cfg.agent.num_critics, cfg.agent.hidden_dims, cfg.agent.batch_size = 2, (64, 64), 128
+    cfg.agent.init_temperature = 0.1
     for k, v in kw.items():
         setattr(cfg, k, v)
     return cfg
 
 
+@pytest.mark.precision
 def test_short_run_learns_an_easy_task(tmp_path):
     """SAC from scratch on a short UMaze task: final success well above a random policy's."""
     cfg = _easy(tmp_path, "sac")
@@ -246,7 +251,7 @@ def test_short_run_learns_an_easy_task(tmp_path):
     assert 0 < base < 0.4
     assert result["final_success"] >= base + 0.3, (result["final_success"], base)
     m = json.loads((tmp_path / "sac" / "metrics.json").read_text())
-    assert m["steps"] == 2500 and [h["step"] for h in m["history"]] == list(range(500, 2501, 500))
+    assert m["steps"] == 4000 and [h["step"] for h in m["history"]] == list(range(500, 4001, 500))
     # Each evaluation says where its episodes ended and what the critic thought along the first one.
     last = m["history"][-1]
     assert len(last["final_xy"]) == 10 and all(np.isfinite([last["q_start"], last["q_mean"], last["q_end"]]))

@@ -52,7 +52,9 @@ class SACRLPDConfig:
     # The critics' inner hidden layers: auto (bf16 only where the hardware has it, viva_lerobot.precision)
     # | no (float32) | bf16. Weights stay float32 either way.
     precision: str = "auto"
-    seed: int = 0
+    # The initial weights and the noise generator (actions, critic subsets, shifts). None: the library default 0
+    # for an agent made directly; viva-rl derives it from --seed (rl/seeding.py) unless --agent.seed is given.
+    seed: int | None = None
     pixels: PixelConfig = field(default_factory=PixelConfig)  # the encoder, for image observations
     # Linear layers' init: orthogonal (this toolkit's default, a measured departure: rl/networks.py) | xavier
     # (the reference code's).
@@ -126,9 +128,10 @@ class SACRLPD:
         self.action_dim = action_dim
         self.device = torch.device(device)
         self.precision = resolve_precision(cfg.precision, self.device, "agent.precision")
-        self.generator = torch.Generator(self.device).manual_seed(cfg.seed)  # action noise, subsets, shifts
+        seed = 0 if cfg.seed is None else int(cfg.seed)
+        self.generator = torch.Generator(self.device).manual_seed(seed)  # action noise, subsets, shifts
         with torch.random.fork_rng(devices=[]):  # seeded initial weights, global RNG left alone
-            torch.manual_seed(cfg.seed)
+            torch.manual_seed(seed)
             self.encoders = PixelEncoders(self.image_shape, cfg.pixels).to(self.device) if self.image_shape else None
             feat_dim = cfg.pixels.latent_dim if self.image_shape else shape[0]
             self.actor = TanhGaussianActor(feat_dim, action_dim, cfg.hidden_dims, cfg.init).to(self.device)

@@ -17,6 +17,7 @@ from viva_lerobot.rl.agent import SACRLPDConfig
 from viva_lerobot.rl.envs import EnvConfig, MazeEnvConfig
 from viva_lerobot.rl.jsrl import JSRLConfig
 from viva_lerobot.rl.prior import GoalConfig
+from viva_lerobot.rl.seeding import check_seed, run_seeds
 
 METHODS = ("viva", "rlpd", "sac", "jsrl", "vptr", "dreamerv2")
 PRIOR_METHODS = ("viva", "rlpd", "jsrl", "vptr")
@@ -79,7 +80,7 @@ class RLConfig:
     replay_capacity: int = 1_000_000
     jsrl: JSRLConfig = field(default_factory=JSRLConfig)
     dreamer: DreamerConfig = field(default_factory=DreamerConfig)  # --method=dreamerv2 only
-    seed: int = 0
+    seed: int = 0  # seeds everything random in the run (rl/seeding.py); metrics.json records each part's seed
     output_dir: Path = Path("outputs/rl")
     resume: bool = False
     device: str | None = None  # None: the GPU when there is one (cuda, else mps), else cpu (viva_lerobot.device)
@@ -95,6 +96,13 @@ class RLConfig:
 
     def __post_init__(self):
         self.device = resolve_device(self.device)
+        check_seed(self.seed)
+        R.check_reward_numbers(beta=self.beta, reward_scale=self.reward_scale, reward_shift=self.reward_shift,
+                               potential_gamma=self.potential_gamma)
+
+    def seeds(self) -> dict[str, int]:
+        """The seed of every random stream of the run, from --seed (and --agent.seed where given): rl/seeding.py."""
+        return run_seeds(self.seed, self.agent.seed)
 
     def shaping_gamma(self) -> float:
         """The gamma of the potential form's term (`potential_gamma`, else the agent's)."""

@@ -256,6 +256,7 @@ def run_dreamer(cfg) -> dict:
     import sheeprl
 
     result = write_run_metrics(out, cfg, history, time.time() - start, prec.label, None, sheeprl=sheeprl.__version__,
+                               seeds={"run": cfg.seed, "sheeprl": cfg.seed},  # sheeprl seeds all of its parts itself
                                checkpoint=str(next(iter(sorted(sheeprl_dir.glob("**/checkpoint/*.ckpt"))), "")))
     print(f"{cfg.method} seed {cfg.seed}: final {metric} {result[f'final_{metric}']:.2f} "
           f"(halfway {result[f'halfway_{metric}']}), steps to success 0.8: {result['steps_to_0.8']} -> "

@@ -28,10 +28,12 @@ def write_run_metrics(out: Path, cfg: RLConfig, history: list[dict], wall_s: flo
     """The one `metrics.json` of a run (viva-rl's agents and the DreamerV2 adapter alike; viva-sweep
     reads it): the final and halfway figures of both success and return, written atomically. `cpu` and
     `torch_threads` say what the wall-clock was measured on (the CPU model changes between machines); viva-rl
-    adds `wall_s_complete` (false where a resumed checkpoint had no time, so wall_s counts from the resume)."""
+    adds `wall_s_complete` (false where a resumed checkpoint had no time, so wall_s counts from the resume) and
+    `seeds` (each random part's seed); `seeding` is the seeding version (rl/seeding.py) the run was made with."""
     import torch
 
     from viva_lerobot.precision import cpu_info
+    from viva_lerobot.rl.seeding import SEEDING_VERSION
 
     result = {
         "method": cfg.method, "seed": cfg.seed, "steps": cfg.steps, "metric": cfg.env.metric, "env": cfg.env.type,
@@ -40,7 +42,7 @@ def write_run_metrics(out: Path, cfg: RLConfig, history: list[dict], wall_s: flo
         "halfway_return": halfway(history, cfg.steps, "return"),
         "steps_to_0.8": steps_to(history, 0.8),
         "history": history, "wall_s": round(wall_s, 1), "precision": precision, "goal": goal,
-        "cpu": cpu_info()[0], "torch_threads": torch.get_num_threads(), **extra,
+        "cpu": cpu_info()[0], "torch_threads": torch.get_num_threads(), "seeding": SEEDING_VERSION, **extra,
     }
     tmp = out / "metrics.json.tmp"
     tmp.write_text(json.dumps(result, indent=2))

@@ -50,6 +50,7 @@ class Setup:
         check_reward_form(cfg.reward_form, cfg.value_of)
         cfg.env.check()
         self.cfg = cfg
+        self.seeds = cfg.seeds()
         self.env, self.eval_env = cfg.env.make(), cfg.env.make()
         self.act_dim = int(np.prod(self.env.action_space.shape))
         self.index = None
@@ -119,16 +120,16 @@ class Setup:
             # with an image policy, e(o) alone.
             with_state = cfg.env.policy_obs == "state"
             base_keys = None if with_state else ([F.OBS_STATE] if F.OBS_STATE in self.index.keys else [self.value.key])
-            base, _ = load_prior(cfg.dataset.root, cfg.env, base_keys, cfg.agent.action_clip, cfg.seed, index=self.index)
+            base, _ = load_prior(cfg.dataset.root, cfg.env, base_keys, cfg.agent.action_clip, self.seeds["prior"], index=self.index)
             rows = transition_rows(self.index)
             obs_now, obs_next = feats[rows], feats[rows + 1]
             if with_state:
                 obs_now = np.concatenate([base.observations, obs_now], axis=1)
                 obs_next = np.concatenate([base.next_observations, obs_next], axis=1)
             self.offline = OfflineData(obs_now, base.actions, base.rewards, obs_next, 1 - base.masks,
-                                       action_clip=None, seed=cfg.seed)
+                                       action_clip=None, seed=self.seeds["prior"])
         else:
-            self.offline, _ = load_prior(cfg.dataset.root, cfg.env, None, cfg.agent.action_clip, cfg.seed,
+            self.offline, _ = load_prior(cfg.dataset.root, cfg.env, None, cfg.agent.action_clip, self.seeds["prior"],
                                          index=self.index)
         obs, _ = self.eval_env.reset(seed=0)
         env_shape = tuple(np.asarray(self.policy_obs(obs)).shape)

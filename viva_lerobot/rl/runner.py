@@ -37,6 +37,7 @@ import json
 import logging
 import shutil
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -44,6 +45,7 @@ import torch
 
 from viva_lerobot.errors import VivaError
 from viva_lerobot.files import check_output_path, read_json_object, read_jsonl
+from viva_lerobot.outputs import check_not_inside_inputs
 from viva_lerobot.rl.agent import SACRLPD, SACRLPDConfig  # noqa: F401  (SACRLPDConfig re-exported)
 from viva_lerobot.rl.checkpoint import load_checkpoint as _load_checkpoint
 from viva_lerobot.rl.checkpoint import save_checkpoint as _save_checkpoint
@@ -93,14 +95,17 @@ def run(cfg: RLConfig) -> dict:
     check_schedule(cfg)
     out = Path(cfg.output_dir)
     check_output_path(out, "--output_dir")
+    check_not_inside_inputs(out, "--output_dir", {"prior dataset": cfg.dataset.root, "value": cfg.value.path,
+                                                  "goal dataset": cfg.goal.dataset.root, "goal file": cfg.goal.file})
     if (out / "metrics.json").exists() and not cfg.resume:
         raise VivaError(f"{out}: a finished run is already there (choose another --output_dir)")
     # The log a resumed run appends to, read before anything is written (a damaged one is one line).
     old_log = read_jsonl(out / "log.jsonl", "move it away to resume the run") if cfg.resume else []
     finished = (read_json_object(out / "metrics.json", "delete it and resume again to finish the run anew")
                 if cfg.resume and (out / "metrics.json").exists() else None)
-    torch.manual_seed(cfg.seed)
-    rng = np.random.default_rng(cfg.seed)
+    seeds = cfg.seeds()  # every random part's own stream (rl/seeding.py)
+    torch.manual_seed(seeds["torch"])
+    rng = np.random.default_rng(seeds["env"])  # env resets, warm-up actions, JSRL's curriculum
     su = Setup(cfg)
     if finished is not None:  # --resume of a finished run: its folder, config.yaml included, stays as it is
         log.info("%s already finished; nothing to do", out)
@@ -108,12 +113,12 @@ def run(cfg: RLConfig) -> dict:
     env, eval_env, offline = su.env, su.eval_env, su.offline
     shape = su.policy_shape()
     agent_dim = shape if len(shape) == 3 else shape[0]
-    replay = ReplayBuffer(agent_dim, su.act_dim, min(cfg.replay_capacity, cfg.steps), seed=cfg.seed,
+    replay = ReplayBuffer(agent_dim, su.act_dim, min(cfg.replay_capacity, cfg.steps), seed=seeds["replay"],
                           with_values=cfg.method == "viva")
     guide, curriculum = None, None
     if cfg.method == "jsrl":
         obs_rows = offline.observations if not offline.is_image else None
-        guide = train_bc(obs_rows, offline.actions, cfg.jsrl, cfg.seed,
+        guide = train_bc(obs_rows, offline.actions, cfg.jsrl, seeds["guide"],
                          frames=(offline.frames, offline.obs_index) if offline.is_image else None)
         guide_fn = lambda o: guide.act(su.policy_obs(o))  # noqa: E731
         horizon = cfg.jsrl.horizon or guide_horizon(eval_env, guide_fn, cfg.env.episode_length, cfg.jsrl.horizon_episodes,
@@ -140,7 +145,7 @@ def run(cfg: RLConfig) -> dict:
             curriculum.load(st["curriculum"])
         log.info("resumed %s at env step %d", out, step)
     else:
-        agent = SACRLPD(agent_dim, su.act_dim, cfg.agent, device=cfg.device)
+        agent = SACRLPD(agent_dim, su.act_dim, replace(cfg.agent, seed=seeds["agent"]), device=cfg.device)
     # written once the checkpoint has loaded, so that a resume refused for a damaged one changes nothing
     import draccus
 
@@ -238,7 +243,7 @@ def run(cfg: RLConfig) -> dict:
         recorder.write(fps=env_fps(env), progress=cfg.progress)
     result = write_run_metrics(out, cfg, history, (wall_before or 0.0) + time.time() - start_time,
                                agent.precision.label, su.goal_source, wall_s_complete=wall_before is not None,
-                               inputs=su.inputs,
+                               inputs=su.inputs, seeds=seeds,
                                **({"final_multistart_success": multi["success"], "multistart": multi["cells"]}
                                   if multi else {}))
     if cfg.keep_replay:

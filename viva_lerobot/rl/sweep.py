@@ -209,6 +209,44 @@ def inputs_note(results: dict[str, list[dict]]) -> str:
             "recorded them (sha256 in runs.json's `inputs`).")
 
 
+def seeding_note(results: dict[str, list[dict]]) -> str:
+    """What the table says of how its runs were seeded (metrics.json's `seeding`, rl/seeding.py; runs without it
+    are version 1): version-1 runs of viva-rl's agent share one initial agent across seeds, and a table that mixes
+    versions says so, naming the methods."""
+    from viva_lerobot.rl.seeding import SEEDING_VERSION
+
+    def version(r):
+        return int(r.get("seeding", 1))
+
+    old = {m: sum(version(r) < SEEDING_VERSION for r in runs) for m, runs in results.items()}
+    total, n_old = sum(len(r) for r in results.values()), sum(old.values())
+    if n_old == 0:
+        return ""
+    shared = [m for m, runs in results.items() if any(version(r) < SEEDING_VERSION and r.get("method") != "dreamerv2"
+                                                      for r in runs)]
+    what = (f"Seeding: {n_old} of {total} runs were made before seeding version {SEEDING_VERSION} (rl/seeding.py)"
+            + (f"; in those of {', '.join(shared)} every seed started from the same initial agent (weights and "
+               "action noise), the seeds differing only in env resets, warm-up actions and replay sampling, so "
+               "their spread is understated" if shared else "") + ".")
+    mixed = [m for m, runs in results.items() if 0 < old[m] < len(runs)]
+    if mixed or 0 < n_old < total:
+        what += (" The table MIXES seeding versions" + (f" within {', '.join(mixed)}" if mixed else " across methods")
+                 + ": compare its rows with care.")
+    return what
+
+
+def precision_note(results: dict[str, list[dict]]) -> str:
+    """Names the methods whose seeds ran in different precisions (metrics.json's `precision`): bf16 and float32
+    learn differently, so those seeds differ in more than the seed."""
+    mixed = []
+    for method, runs in results.items():
+        seen = sorted({str(r["precision"]) for r in runs if r.get("precision")})
+        if len(seen) > 1:
+            mixed.append(f"{method} ({' and '.join(seen)})")
+    return ("Precision: NOT the same for every seed of " + ", ".join(mixed) + " (runs.json's `precision`)."
+            if mixed else "")
+
+
 def mean_pm(mean: float, std: float, seeds: int) -> str:
     """'0.40 +- 0.55' over several seeds; one seed has no spread to show: '0.40'."""
     return f"{mean:.2f} +- {std:.2f}" if seeds > 1 else f"{mean:.2f}"
@@ -379,13 +417,15 @@ def tabulate(cfg: SweepConfig, results: dict[str, list[dict]]) -> list[dict]:
     seeds = (f"{counts[0]} seed{'s' if counts[0] > 1 else ''}" if len(counts) == 1 else
              "seeds per method: " + ", ".join(f"{m} {len(r)}" for m, r in results.items()))
     title = f"{name}: {seeds}, {steps}"
-    write_table(rows, out_dir, title, command_line(), inputs_note(results))
+    note = "\n\n".join(n for n in (inputs_note(results), precision_note(results), seeding_note(results)) if n)
+    write_table(rows, out_dir, title, command_line(), note)
     plot_curves(results, out_dir / "curves.png", title)
     (out_dir / "runs.json").write_text(json.dumps(
-        {m: [{k: r.get(k) for k in ("seed", "steps", "final_success", "halfway_success", "steps_to_0.8", "wall_s", "cpu")
+        {m: [{k: r.get(k) for k in ("seed", "steps", "final_success", "halfway_success", "steps_to_0.8", "wall_s", "cpu",
+                                 "precision")
               + (("final_return", "halfway_return") if metric_of(runs) == "return" else ())
               + (("final_multistart_success",) if "final_multistart_success" in r else ())
-              + (("inputs",) if "inputs" in r else ())} for r in runs]
+              + (("inputs",) if "inputs" in r else ())} | {"seeding": int(r.get("seeding", 1))} for r in runs]
          for m, runs in results.items()}, indent=2))
     if cfg.ladder:
         write_ladder(results, cfg.ladder, out_dir, name, command_line())
