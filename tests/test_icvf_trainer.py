@@ -72,7 +72,8 @@ def _log(out: Path) -> list[dict]:
     return [json.loads(line) for line in (out / "log.jsonl").read_text().splitlines()]
 
 
-@pytest.mark.parametrize("mixed_precision", ["no", "bf16"])
+@pytest.mark.precision
+@pytest.mark.parametrize("mixed_precision", ["no", "bf16", "auto"])
 def test_chain_mdp_value_orders_states_by_distance(tmp_path, mixed_precision):
     out = tmp_path / "run"
     metrics = train(chain_config(out, mixed_precision=mixed_precision), chain_index())
@@ -89,6 +90,10 @@ def test_chain_mdp_value_orders_states_by_distance(tmp_path, mixed_precision):
     assert metrics["steps"] == 600 and metrics["final_loss"] < _log(out)[0]["loss_avg"]
     saved = json.loads((out / "metrics.json").read_text())
     assert saved["steps"] == 600 and saved["steps_per_s"] > 0 and saved["wall_time_s"] > 0
+    from viva_lerobot.precision import resolve
+
+    assert saved["precision"] == resolve(mixed_precision, "cpu").label  # under VIVA_AUTO_PRECISION too
+    assert saved["cpu"] and model.card_info["precision"] == saved["precision"]  # the value's card records it
     assert [r["step"] for r in _log(out)] == list(range(50, 601, 50))
     assert sorted(p.name for p in (out / "checkpoints").iterdir()) == ["000000300", "000000600", "last"]
     assert (out / "checkpoints" / "last").resolve().name == "000000600"

@@ -38,9 +38,26 @@ def one_thread():
     torch.set_num_threads(threads)
 
 
+# The precision a hand-computation test checks, and its tolerance. float32 agrees with the float64 hand
+# computation to float32 rounding. In bf16 the critics' hidden layers round their inputs to bf16 (unit roundoff
+# u = 2^-9, 8 bits of mantissa) and accumulate in float32: a few roundings of that size per layer, on values of
+# order one here, so 8u of the quantity's scale (about 0.016) bounds them; the test that fails under float32's
+# tolerance in bf16 (about 2.5e-3 seen on an AVX-512 BF16 EPYC) passes this one, and a wrong formula does not
+# (its errors are of order one).
+BF16_U = 2.0**-9
+PRECISIONS = {"no": 1e-5, "bf16": 8 * BF16_U}
+precision_param = pytest.mark.parametrize("precision", list(PRECISIONS))
+
+
+def close(got: torch.Tensor, expected: torch.Tensor, precision: str) -> None:
+    tol = PRECISIONS[precision] * max(1.0, float(expected.abs().max()))
+    torch.testing.assert_close(got.double(), expected.double(), rtol=0, atol=tol)
+
+
 def tiny_agent(**overrides) -> SACRLPD:
+    """Pinned to float32 unless a test asks for bf16: `auto` would pick bf16 on a bf16 CPU."""
     cfg = SACRLPDConfig(**{"num_critics": E, "critic_subset": 2, "hidden_dims": (5, 4), "batch_size": 6,
-                           "init_temperature": 0.5, "gamma": 0.9, "seed": 1, **overrides})
+                           "init_temperature": 0.5, "gamma": 0.9, "seed": 1, "precision": "no", **overrides})
     agent = SACRLPD(OBS, ACT, cfg)
     gen = torch.Generator().manual_seed(123)
     with torch.no_grad():  # non-trivial weights everywhere, LayerNorm scales and offsets included
@@ -98,9 +115,10 @@ def generator_copy(agent: SACRLPD) -> torch.Generator:
 
 
 # ------------------------------------------------------------------------------- critic
+@precision_param
 @pytest.mark.parametrize("backup_entropy", [True, False])
-def test_critic_target_equals_hand_computation(backup_entropy):
-    agent = tiny_agent(backup_entropy=backup_entropy)
+def test_critic_target_equals_hand_computation(backup_entropy, precision):
+    agent = tiny_agent(backup_entropy=backup_entropy, precision=precision)
     b = tiny_batch()
     next_actions = torch.tanh(torch.randn(6, ACT, generator=torch.Generator().manual_seed(5)))
     next_log_probs = torch.tensor([0.3, -1.2, 2.0, 0.1, -0.4, 0.9])
@@ -114,14 +132,15 @@ def test_critic_target_equals_hand_computation(backup_entropy):
     expected = b["rewards"].double() + 0.9 * b["masks"] * torch.minimum(q2, q0)
     if backup_entropy:
         expected = expected - 0.9 * b["masks"] * 0.5 * next_log_probs
-    torch.testing.assert_close(got.double(), expected, rtol=1e-5, atol=1e-5)
+    close(got, expected, precision)
     # The target reads the target critic, not the online one.
     online = agent.critic.state_dict()
     assert not torch.allclose(hand_q(online, 2, b["next_observations"], next_actions), q2)
 
 
-def test_critic_step_loss_equals_hand_computation_on_the_drawn_subset():
-    agent = tiny_agent(backup_entropy=True)
+@precision_param
+def test_critic_step_loss_equals_hand_computation_on_the_drawn_subset(precision):
+    agent = tiny_agent(backup_entropy=True, precision=precision)
     b = tiny_batch()
     next_actions = torch.tanh(torch.randn(6, ACT, generator=torch.Generator().manual_seed(6)))
     next_log_probs = torch.linspace(-1, 1, 6)
@@ -135,7 +154,7 @@ def test_critic_step_loss_equals_hand_computation_on_the_drawn_subset():
     next_q = torch.stack([hand_q(tsd, int(k), b["next_observations"], next_actions) for k in members])
     y = b["rewards"].double() + 0.9 * b["masks"] * (next_q.min(0).values - 0.5 * next_log_probs)
     per_head = [((hand_q(csd, k, b["observations"], b["actions"]) - y) ** 2).mean() for k in range(E)]
-    torch.testing.assert_close(loss.double(), torch.stack(per_head).mean(), rtol=1e-5, atol=1e-5)
+    close(loss, torch.stack(per_head).mean(), precision)
 
 
 def test_critic_loss_is_the_mean_over_heads_and_batch():
@@ -154,8 +173,9 @@ def test_subset_is_drawn_anew_each_step():
 
 
 # ------------------------------------------------------------------------------- actor, temperature
-def test_actor_loss_equals_hand_computation_with_mean_over_all_heads():
-    agent = tiny_agent()
+@precision_param
+def test_actor_loss_equals_hand_computation_with_mean_over_all_heads(precision):
+    agent = tiny_agent(precision=precision)
     obs = tiny_batch()["observations"]
     noise = torch.randn(6, ACT, generator=generator_copy(agent))  # the noise the actor will draw
 
@@ -165,8 +185,8 @@ def test_actor_loss_equals_hand_computation_with_mean_over_all_heads():
     csd = agent.critic.state_dict()
     q = torch.stack([hand_q(csd, k, obs, a) for k in range(E)])
     expected = (0.5 * log_prob - q.mean(0)).mean()
-    torch.testing.assert_close(loss.double(), expected, rtol=1e-5, atol=1e-5)
-    torch.testing.assert_close(entropy.double(), -log_prob.mean(), rtol=1e-5, atol=1e-5)
+    close(loss, expected, precision)
+    close(entropy, -log_prob.mean(), "no")  # the actor runs in float32 in either precision
     assert abs(expected - (0.5 * log_prob - q.min(0).values).mean()) > 1e-3  # the min would differ
 
 
@@ -372,7 +392,8 @@ def test_state_dict_round_trip_through_a_tensor_tree(tmp_path):
     assert restored.alpha.item() == agent.alpha.item()
 
 
-@pytest.mark.parametrize("precision", ["no", "bf16"])
+@pytest.mark.precision
+@pytest.mark.parametrize("precision", ["no", "bf16", "auto"])
 def test_learns_a_contextual_bandit(precision):
     """One-step task, reward -||a - s/2||^2: the deterministic action must approach s/2."""
     cfg = SACRLPDConfig(num_critics=2, critic_subset=2, hidden_dims=(64, 64), batch_size=128, lr=3e-3,

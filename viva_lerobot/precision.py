@@ -7,6 +7,11 @@ a bf16 ICVF recipe at 0.42 steps/s against 26.4 in float32).
 So every command takes `auto` by default, which picks bf16 only on such hardware, and says
 what it chose and why in one log line.
 
+The environment variable `VIVA_AUTO_PRECISION` (`bf16` or `no`) forces what `auto` decides, on any hardware,
+for every part that reads `auto` (an explicit setting is still obeyed): the test suite runs its
+precision-sensitive tests both ways on whatever CPU it has (`make test`), and a user can reproduce a run made
+on another CPU. bf16 forced where the hardware lacks it is emulated, and slow.
+
 Values a user may give (`--mixed_precision=` for the value trainer, `--agent.precision=` for the
 RL agent): `auto`, `no` (float32; `false`, `fp32`, `float32` mean the same), `bf16`, `fp16`
 (GPU only).
@@ -24,6 +29,7 @@ from viva_lerobot.errors import VivaError
 log = logging.getLogger(__name__)
 
 PRECISIONS = ("auto", "no", "bf16", "fp16")
+AUTO_ENV = "VIVA_AUTO_PRECISION"  # forces auto's choice: bf16 | no
 PRECISION_HELP = "auto (bf16 only where the hardware has it) | no (float32) | bf16 | fp16 (GPU)"
 CPU_BF16_FLAGS = ("amx_bf16", "avx512_bf16")
 _ALIASES = {
@@ -110,6 +116,8 @@ def resolve(requested, device="cpu", field: str = "mixed_precision") -> Precisio
 
     requested = normalize(requested, field)
     dev = torch.device(device)
+    if requested == "auto" and (forced := forced_auto()) is not None:
+        return Precision(forced, f"auto: forced to {'float32' if forced == 'no' else forced} by {AUTO_ENV}")
     if dev.type == "cuda":
         fast, why = _cuda_bf16(dev)
     elif dev.type == "cpu":
@@ -127,6 +135,22 @@ def resolve(requested, device="cpu", field: str = "mixed_precision") -> Precisio
                     "picks float32 here)", field, why, field)
         return Precision("bf16", f"asked for; {why}")
     return Precision(requested, "asked for")
+
+
+def forced_auto() -> str | None:
+    """What VIVA_AUTO_PRECISION forces `auto` to ("bf16" or "no"), None when it is unset or empty."""
+    import os
+
+    raw = os.environ.get(AUTO_ENV, "").strip()
+    if not raw:
+        return None
+    try:
+        value = normalize(raw, AUTO_ENV)
+    except VivaError:
+        value = None
+    if value not in ("bf16", "no"):
+        raise VivaError(f"{AUTO_ENV}={raw!r}: it forces what precision auto picks, so it must be bf16 or no (float32)")
+    return value
 
 
 def _cuda_bf16(dev) -> tuple[bool, str]:

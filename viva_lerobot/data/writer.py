@@ -178,8 +178,10 @@ def check_output_folder(root: Path, overwrite: bool) -> None:
 
     `--overwrite=true` replaces a dataset; it must never empty a folder of someone's other files. A root
     that could not be written (names too long, below a file, a read-only folder) or read back (glob
-    characters) is refused here too, before anything is written."""
+    characters) is refused here too, before anything is written. A replacement that a kill interrupted is undone
+    first (`restore_interrupted_replacement`)."""
     check_output_path(root, "--dataset.root", beside=True, no_glob=True)
+    restore_interrupted_replacement(root)
     if not root.exists() and not root.is_symlink():
         return
     if not root.is_dir():
@@ -209,6 +211,25 @@ def _pid_alive(pid: int) -> bool:
     except PermissionError:  # alive, someone else's
         return True
     return True
+
+
+def restore_interrupted_replacement(root: Path) -> Path | None:
+    """Put back the dataset that an `--overwrite=true` replacement had moved aside when a kill stopped it.
+
+    `_move_into_place` replaces a dataset in two renames (the old one to `.<name>.old-<pid>`, the new one into
+    place); SIGKILL between them leaves `root` missing and the old dataset beside it, which the stale clean-up
+    would delete. So, when `root` is missing and a dead process's `.old-` folder is there, it is moved back (the
+    interrupted command did not finish: its own output is discarded by the clean-up). Returns what was restored."""
+    if root.exists() or root.is_symlink() or not root.parent.is_dir():
+        return None
+    for p in sorted(root.parent.glob(f".{root.name}.old-*")):
+        pid = p.name.rpartition("-")[2]
+        if p.is_dir() and not p.is_symlink() and pid.isdigit() and int(pid) != os.getpid() and not _pid_alive(int(pid)):
+            os.replace(p, root)
+            log.warning("%s: restored the dataset that conversion process %s (no longer running) had moved aside to "
+                        "replace it", root, pid)
+            return root
+    return None
 
 
 def clean_stale_temporaries(root: Path) -> list[Path]:

@@ -63,6 +63,10 @@ def training_info(cfg, index, metrics: dict, command: str, init_card: dict | Non
         "final_loss": metrics.get("final_loss"),
         "obs_key": metrics.get("obs_key"),
         "model_type": metrics.get("model_type"),
+        # what the value was trained in, and on which CPU (bf16 and float32 learn different values)
+        "precision": metrics.get("precision"),
+        "precision_reason": metrics.get("precision_reason"),
+        "cpu": metrics.get("cpu"),
         "init_from": None if cfg.value.path is None else {
             "path": str(cfg.value.path), "reset_heads": cfg.reset_heads,
             "datasets": (init_card or {}).get("datasets"), "steps": (init_card or {}).get("steps")},
@@ -123,6 +127,9 @@ def model_card_text(info: dict, model_config: dict, repo_id: str | None = None) 
         lines.append(f"- command: `{info['command']}`")
     if info.get("steps") is not None:
         lines.append(f"- steps: {info['steps']}")
+    if info.get("precision"):
+        lines.append(f"- precision: {info['precision']}" + (f" ({info['precision_reason']})" if info.get("precision_reason")
+                                                             else "") + (f", on {info['cpu']}" if info.get("cpu") else ""))
     if info.get("final_loss") is not None:
         lines.append(f"- final loss (mean of the last logging window): {info['final_loss']:.4f}")
     if info.get("created"):
