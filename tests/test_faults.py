@@ -41,6 +41,7 @@ from viva_lerobot.errors import VivaError
 PY = sys.executable
 VIDEOS = SHARED_DATA / "videos"
 FUZZ_RESULTS: dict[str, list[str]] = {}  # source type -> outcome per input ("clean", "converted", other)
+NEWER_REFUSALS: list[str] = []  # the newer commands' bad inputs (the last section), counted in docs/reliability.md
 
 
 def _env(**extra) -> dict:
@@ -122,6 +123,7 @@ def test_precision_values_and_their_aliases():
 def test_auto_picks_bf16_only_on_cpus_with_bf16_instructions(monkeypatch, flags, expect):
     import torch.cpu
 
+    monkeypatch.delenv(P.AUTO_ENV, raising=False)
     monkeypatch.setattr(P, "cpu_info", lambda: ("Test CPU", frozenset(flags)))
     monkeypatch.setattr(torch.cpu, "_is_amx_tile_supported", lambda: False)
     monkeypatch.setattr(torch.cpu, "_is_avx512_bf16_supported", lambda: False)
@@ -134,7 +136,8 @@ def test_auto_picks_bf16_only_on_cpus_with_bf16_instructions(monkeypatch, flags,
         P.resolve("fp16", "cpu")
 
 
-def test_auto_on_this_machine_follows_proc_cpuinfo():
+def test_auto_on_this_machine_follows_proc_cpuinfo(monkeypatch):
+    monkeypatch.delenv(P.AUTO_ENV, raising=False)
     flags = set()
     text = Path("/proc/cpuinfo").read_text() if Path("/proc/cpuinfo").exists() else ""
     for line in text.splitlines():
@@ -143,6 +146,20 @@ def test_auto_on_this_machine_follows_proc_cpuinfo():
             break
     has_bf16 = bool(flags & {"amx_bf16", "avx512_bf16"})
     assert P.resolve("auto", "cpu").is_bf16 == has_bf16
+
+
+@pytest.mark.parametrize("forced,expect", [("bf16", "bf16"), ("no", "no"), ("float32", "no"), ("", None)])
+def test_an_environment_variable_forces_what_auto_picks_on_any_cpu(monkeypatch, forced, expect):
+    monkeypatch.setenv(P.AUTO_ENV, forced)
+    unforced = P.cpu_has_fast_bf16()[0]
+    chosen = P.resolve("auto", "cpu")
+    assert chosen.name == (expect or ("bf16" if unforced else "no"))
+    if expect:
+        assert P.AUTO_ENV in chosen.reason and chosen.reason.startswith("auto: forced")
+    assert P.resolve("no", "cpu").name == "no" and P.resolve("bf16", "cpu").name == "bf16"  # explicit wins
+    monkeypatch.setenv(P.AUTO_ENV, "fp16")
+    with pytest.raises(VivaError, match=f"{P.AUTO_ENV}='fp16'.*bf16 or no"):
+        P.resolve("auto", "cpu")
 
 
 def test_no_recipe_forces_bf16():
@@ -418,6 +435,12 @@ def _report_fuzz_counts():
         per = ", ".join(f"{k} {len(v)}" for k, v in FUZZ_RESULTS.items())
         print(f"\nfuzz: {total} inputs ({per}): {clean} one-line errors naming the input with nothing written, "
               f"{converted} still-usable inputs converted, loaded or resumed, {total - clean - converted} other outcomes")
+    if NEWER_REFUSALS:
+        per = {}
+        for case in NEWER_REFUSALS:
+            per[case.split(":")[0]] = per.get(case.split(":")[0], 0) + 1
+        print(f"\nthe newer commands: {len(NEWER_REFUSALS)} bad inputs, each one line and exit 2 before any work ("
+              + ", ".join(f"{k} {n}" for k, n in per.items()) + ")")
 
 
 # --------------------------------------------------------------------------- kills and reruns
@@ -452,11 +475,20 @@ def test_killed_conversion_leaves_no_debris_and_the_rerun_equals_a_clean_run(tmp
     time.sleep(random.Random(seed).uniform(0.0, 1.5))  # a random point of the writing
     proc.send_signal(signal.SIGKILL)
     proc.wait()
-    assert not killed.exists() or proc.returncode == 0  # never a half dataset in place
+    # Never a half dataset in place: the dataset is finished (lerobot's finalize, meta/viva.json, the card) in its
+    # temporary folder and moved into place in one rename, so a kill that lands after that rename (a fast CPU, or
+    # a late point of the draw) leaves the complete dataset, equal to the clean run's.
+    if killed.exists():
+        _assert_same_data(clean, killed)
+        assert (killed / "meta" / "viva.json").is_file() and (killed / "README.md").is_file()
     r = _run("convert", *PM_ARGS, f"--dataset.root={killed}", "--overwrite=true")
     assert r.returncode == 0, r.stderr[-2000:]
     assert not _leftovers(killed.parent, "pm"), "the rerun removed what the killed run left"
-    a, b = _data_columns(clean), _data_columns(killed)
+    _assert_same_data(clean, killed)
+
+
+def _assert_same_data(a_root: Path, b_root: Path) -> None:
+    a, b = _data_columns(a_root), _data_columns(b_root)
     assert a.keys() == b.keys()
     for k in a:
         np.testing.assert_array_equal(a[k], b[k], err_msg=k)
@@ -486,6 +518,27 @@ def test_stale_temporary_folders_of_dead_processes_are_removed(tmp_path):
     assert r.returncode == 0, r.stderr[-2000:]
     assert not stale.exists() and alive.exists()
     assert "no longer running" in r.stderr
+
+
+def test_a_replacement_killed_between_its_two_renames_gives_the_old_dataset_back(tmp_path):
+    """--overwrite=true moves the old dataset aside, then the new one into place; a SIGKILL between the two left
+    no dataset at the root and the old one where the next run's clean-up deleted it. Now the next command puts
+    it back first, and then does what it was asked."""
+    small = ["--source.type=pointmaze", "--source.episodes=2", "--source.episode_length=10", "--progress=false"]
+    root = tmp_path / "pm"
+    assert _run("convert", *small, f"--dataset.root={root}", "--source.seed=1").returncode == 0
+    before = _data_columns(root)
+    dead = subprocess.Popen([PY, "-c", "pass"])
+    dead.wait()
+    os.replace(root, tmp_path / f".pm.old-{dead.pid}")  # the state between the two renames
+    (tmp_path / f".pm.tmp-{dead.pid}" / "meta").mkdir(parents=True)  # the new one, never moved in
+    r = _run("convert", *small, f"--dataset.root={root}", "--source.seed=2")
+    assert r.returncode == 2 and "already exists" in r.stderr, r.stderr[-2000:]  # the old one is back in place
+    assert "restored the dataset" in r.stderr
+    after = _data_columns(root)
+    assert after.keys() == before.keys() and all(np.array_equal(before[k], after[k]) for k in before)
+    assert _run("convert", *small, f"--dataset.root={root}", "--source.seed=2", "--overwrite=true").returncode == 0
+    assert not _leftovers(tmp_path, "pm")
 
 
 @pytest.mark.skipif(not VIDEOS.is_dir(), reason=f"real test videos not found at {VIDEOS}")
@@ -1795,3 +1848,249 @@ def test_fuzz_train_and_rl_output_folders(tmp_path, reference_run, pointmaze_sma
     others = {k: v for k, v in results.items() if v not in ("clean", "converted")}
     assert not others, "\n\n".join(f"{k}: {v}" for k, v in others.items())
     assert results["train_log.jsonl_random_100"] == "clean" and results["rl_metrics.json_random_100"] == "clean"
+
+
+# --------------------------------------------------------------------------- the newer commands' promise (outputs,
+# saved configs, numbers; docs/reliability.md, viva_lerobot/outputs.py)
+
+
+@pytest.fixture(scope="module")
+def saved_agent(tmp_path_factory) -> Path:
+    """A viva-rl agent saved by the real command (a few maze steps, no update: what matters is the folder)."""
+    out = tmp_path_factory.mktemp("agent") / "run"
+    r = _run("rl", "--method=sac", "--env.maze=umaze", "--env.episode_length=20", "--steps=20", "--start_training=1000",
+             "--eval_freq=20", "--eval_episodes=1", "--agent.num_critics=2", "--agent.hidden_dims=[8,8]",
+             "--agent.precision=no", f"--output_dir={out}", "--progress=false")
+    assert r.returncode == 0, r.stderr[-2000:]
+    return out / "agent_final"
+
+
+def _snapshot(*folders: Path) -> dict[str, bytes]:
+    """Every file under `folders` (links not followed) and its bytes: what a refused command must leave as it was."""
+    files = {}
+    for folder in folders:
+        for p in sorted(Path(folder).rglob("*")):
+            if p.is_file() and not p.is_symlink():
+                files[str(p)] = p.read_bytes()
+    return files
+
+
+
+
+def test_no_command_replaces_an_input_or_a_file_it_did_not_write(tmp_path, reference_run, pointmaze_small, saved_agent):
+    """Every output path of viva-progress, viva-report-card, viva-eval-policy, viva-eval-value and viva-merge-meta:
+    inside or equal to an input, a file of the user's, a folder where a file goes, a file where a folder goes,
+    a symlink loop: each one line and exit 2 before any work, and no byte of anything changed."""
+    data = tmp_path / "data"
+    shutil.copytree(pointmaze_small, data)
+    value = tmp_path / "value"
+    shutil.copytree(reference_run / "final", value)
+    agent = tmp_path / "agent"
+    shutil.copytree(saved_agent, agent)
+    user = tmp_path / "user"
+    user.mkdir()
+    (user / "notes.txt").write_text("mine")
+    for name in ("report_card.json", "trace.json", "eval_metrics.json", "value_metrics.json"):
+        (user / name).write_text("mine too")
+    (user / "a_file").write_text("a file, not a folder")
+    loop = tmp_path / "loop"
+    loop.symlink_to(loop)
+    parquet = next((data / "data").rglob("*.parquet"))
+    pv = ["--value.path=" + str(value), "--dataset.root=" + str(data)]
+    cases = [
+        ("progress", [*pv, f"--output_path={parquet}"], "lies inside the dataset"),
+        ("progress", [*pv, f"--output_path={data / 'meta' / 'info.json'}"], "lies inside the dataset"),
+        ("progress", [*pv, f"--output_path={data / 'README.md'}"], "lies inside the dataset"),  # a file of the dataset
+        ("progress", [*pv, f"--output_path={value / 'model.safetensors'}"], "lies inside the value"),
+        ("progress", [*pv, f"--output_path={user / 'notes.txt'}"], "did not write"),
+        ("progress", [*pv, f"--output_path={user}"], "is a folder"),
+        ("progress", [*pv, f"--output_path={data}"], "that is the dataset"),
+        ("progress", [*pv, f"--output_path={loop}"], "symlink loop"),
+        ("progress", [f"--value.path={value}", f"--dataset.root={loop}"], "symlink loop"),
+        ("progress", [*pv, "--goal.state=[0,0,0,0]", f"--goal.dataset.root={data}"], "the goal is given 2 ways"),
+        ("report_card", [*pv, "--goal.state=[0,0,0,0]", "--success_episodes=[0]", f"--output_dir={user}"],
+         "holds report_card.json, which viva-report-card did not write"),
+        ("report_card", [*pv, "--goal.state=[0,0,0,0]", "--success_episodes=[0]", f"--output_dir={user / 'a_file'}"],
+         "is a file"),
+        ("report_card", [*pv, "--goal.state=[0,0,0,0]", "--success_episodes=[0]", f"--output_dir={data / 'meta'}"],
+         "lies inside the dataset"),
+        ("report_card", [*pv, "--goal.state=[0,0,0,0]", "--success_episodes=[0]", f"--output_dir={value}"],
+         "that is the value"),
+        ("eval_policy", [f"--policy.path={agent}", f"--trace_dir={user}"], "holds trace.json"),
+        ("eval_policy", [f"--policy.path={agent}", f"--trace_dir={user / 'a_file'}"], "is a file"),
+        ("eval_policy", [f"--policy.path={agent}", f"--trace_dir={agent}"], "that is the agent"),
+        ("eval_policy", [f"--policy.path={agent}", f"--output_dir={user}"], "holds eval_metrics.json"),
+        ("eval_policy", [f"--policy.path={agent}", "--seed=-5"], "--seed must be an integer"),
+        ("eval_value", [*pv, f"--output_dir={user}"], "holds value_metrics.json"),
+        ("eval_value", [*pv, f"--output_dir={value / 'eval'}"], "lies inside the value"),
+        ("merge_meta", [f"--dataset.root={data}", f"--parts=[{data}]"], "names the merged dataset itself"),
+        ("rl", ["--method=rlpd", f"--dataset.root={data}", f"--output_dir={data / 'run'}", "--steps=10"],
+         "lies inside the prior dataset"),
+        ("train", [f"--dataset.root={data}", f"--output_dir={data / 'meta' / 'run'}", "--steps=3"], "lies inside the dataset"),
+    ]
+    before = _snapshot(data, value, agent, user)
+    failures = []
+    for module, args, needle in cases:
+        r = _run(module, *args)
+        command = f"viva-{module.replace('_', '-')}"
+        if not (_is_clean_error(r, command, needle)):
+            failures.append(f"{module} {args[-1]}: exit {r.returncode}: {r.stderr[-600:]}")
+        NEWER_REFUSALS.append(f"{module}: {needle}")
+    assert not failures, "\n".join(failures)
+    assert _snapshot(data, value, agent, user) == before, "a refused command changed a file"
+    # The user's card of a merged dataset is not replaced either (the card check, on a dataset with a foreign card)
+    (data / "README.md").write_text("# my own notes about this dataset\n")
+    part = tmp_path / "part"
+    shutil.copytree(pointmaze_small, part)
+    r = _run("merge_meta", f"--dataset.root={data}", f"--parts=[{part}]")
+    assert _is_clean_error(r, "viva-merge-meta", "neither viva-lerobot nor lerobot wrote"), r.stderr[-2000:]
+    NEWER_REFUSALS.append("merge_meta: a card of the user's")
+    assert (data / "README.md").read_text() == "# my own notes about this dataset\n"
+
+
+def test_outputs_a_command_wrote_itself_are_replaced_and_listed(tmp_path, reference_run, pointmaze_small, saved_agent):
+    """The other side of the rule: a command run again into its own folder replaces its own files (the manifest
+    lists them), and viva-progress replaces its own file at the top of the dataset (LeRobot's place for it)."""
+    from viva_lerobot.outputs import MANIFEST, read_manifest
+
+    data = tmp_path / "data"
+    shutil.copytree(pointmaze_small, data)
+    pv = [f"--value.path={reference_run / 'final'}", f"--dataset.root={data}"]
+    for _ in range(2):
+        assert _run("progress", *pv).returncode == 0
+        r = _run("eval_policy", f"--policy.path={saved_agent}", f"--output_dir={tmp_path / 'ev'}")
+        assert r.returncode == 0, r.stderr[-2000:]
+    assert (data / "viva_progress.parquet").is_file()
+    assert read_manifest(tmp_path / "ev") == {"eval_metrics.json": "viva-eval-policy"}
+    assert sorted(p.name for p in (tmp_path / "ev").iterdir()) == [MANIFEST, "eval_metrics.json"]
+
+
+def test_a_saved_config_imports_nothing_and_names_only_registered_choices(tmp_path, saved_agent):
+    """A saved agent's config.json is data: a module to import, a module:Env id, a plugin path or a method that is
+    not one of viva-rl's is one line, and nothing is imported (Zen of Python not printed, `this` not loaded)."""
+    cases = [
+        (("env", "import_module"), "this", "run.env.import_module='this'"),
+        (("env", "type"), "gym", None),  # with the next one: a gym env whose id imports a module
+        (("env", "id"), "this:Nope-v0", "an id of the form module:Env"),
+        (("method",), "__import__('os').system('true')", "is not one of"),
+        (("env", "type"), "evil", "is not one of"),
+        (("dataset", "discover_packages_path"), "this", "names a plugin package"),
+    ]
+    sys.modules.pop("this", None)
+    config = json.loads((saved_agent / "config.json").read_text())
+    edited = dict(config, run=json.loads(json.dumps(config["run"])))
+    failures = []
+    for keys, value, needle in cases:
+        node = edited["run"]
+        for k in keys[:-1]:
+            node = node.setdefault(k, {})
+        node[keys[-1]] = value
+        if needle is None:
+            continue
+        folder = tmp_path / f"agent_{len(failures)}_{keys[-1]}"
+        shutil.copytree(saved_agent, folder)
+        (folder / "config.json").write_text(json.dumps(edited))
+        r = _run("eval_policy", f"--policy.path={folder}", "--eval_episodes=1")
+        if not _is_clean_error(r, "viva-eval-policy", needle) or "this" in sys.modules:
+            failures.append(f"{keys}={value!r}: exit {r.returncode}: {r.stderr[-500:]}")
+        NEWER_REFUSALS.append(f"saved config: {needle}")
+        edited = dict(config, run=json.loads(json.dumps(config["run"])))  # start the next case from the original
+    assert not failures, "\n".join(failures)
+    assert "this" not in sys.modules
+
+
+def test_numbers_are_checked_where_they_enter(tmp_path, reference_run, pointmaze_small, saved_agent):
+    """NaN and inf in the reward's settings, in an agent's weights and in a value's config are one line (exit 2)
+    before any work; nothing is written."""
+    from safetensors.torch import load_file, save_file
+
+    data, final = pointmaze_small, reference_run / "final"
+    out = tmp_path / "relabelled"
+    rel = [f"--dataset.root={data}", f"--output.root={out}", f"--value.path={final}", "--viva_reward.goal_state=[0,0,0,0]"]
+    cases = [("relabel", [*rel, "--viva_reward.beta=nan"], "--viva_reward.beta must be a finite number"),
+             ("relabel", [*rel, "--viva_reward.reward_scale=nan"], "--viva_reward.reward_scale must be a finite"),
+             ("relabel", [*rel, "--viva_reward.gamma=inf"], "--viva_reward.gamma must be a finite"),
+             ("relabel", [*rel, "--viva_reward.gamma=1.5"], "is a discount"),
+             ("rl", ["--method=sac", "--beta=nan", f"--output_dir={tmp_path / 'r'}"], "--beta must be a finite")]
+    # an agent whose log_std bias is NaN
+    nan_agent = tmp_path / "nan_agent"
+    shutil.copytree(saved_agent, nan_agent)
+    w = load_file(nan_agent / "model.safetensors")
+    key = next(k for k in w if k.endswith("log_std.bias"))
+    w[key][0] = float("nan")
+    save_file(w, nan_agent / "model.safetensors")
+    cases.append(("eval_policy", [f"--policy.path={nan_agent}", "--eval_episodes=1"], "hold NaN or inf"))
+    # value configs with sizes and numbers that no value has
+    for name, field, bad in (("huge", "obs_shape", [10**30]), ("nan_shape", "obs_shape", [float("nan")]),
+                             ("abc", "hidden_dims", "abc"), ("inf", "hidden_dims", [float("inf")])):
+        v = tmp_path / f"value_{name}"
+        shutil.copytree(final, v)
+        c = json.loads((v / "config.json").read_text())
+        c[field] = bad
+        (v / "config.json").write_text(json.dumps(c))
+        for module, extra in (("progress", [f"--output_path={tmp_path / f'p_{name}.parquet'}"]),
+                              ("report_card", ["--goal.state=[0,0,0,0]", "--success_episodes=[0]",
+                                               f"--output_dir={tmp_path / f'card_{name}'}"])):
+            cases.append((module, [f"--value.path={v}", f"--dataset.root={data}", *extra], str(v / "config.json")))
+    failures = []
+    for module, args, needle in cases:
+        r = _run(module, *args)
+        if not _is_clean_error(r, f"viva-{module.replace('_', '-')}", needle):
+            failures.append(f"{module} {args}: exit {r.returncode}: {r.stderr[-600:]}")
+        NEWER_REFUSALS.append(f"{module}: {needle}")
+    assert not failures, "\n".join(failures)
+    leftovers = [p.name for p in tmp_path.iterdir() if p.name.startswith(("relabelled", "r", "p_", "card_", ".relab"))
+                 and p.name not in ("r",) or p.name == "r" and any(p.iterdir())]
+    assert not out.exists() and not [n for n in leftovers if n.startswith(("p_", "card_"))], leftovers
+
+
+def test_damaged_and_edited_datasets_are_one_line_for_the_newer_commands(tmp_path, reference_run, pointmaze_small):
+    """A corrupted data parquet, an info.json with a wrong fps, negative counts or no features: viva-progress,
+    viva-report-card and viva-relabel each say so in one line naming the dataset, and write nothing."""
+    final = reference_run / "final"
+    damaged = {}
+    d = tmp_path / "corrupt_parquet"
+    shutil.copytree(pointmaze_small, d)
+    pq_file = next((d / "data").rglob("*.parquet"))
+    pq_file.write_bytes(pq_file.read_bytes()[: pq_file.stat().st_size // 2])
+    damaged["corrupt_parquet"] = d
+    for name, edit in (("fps", lambda i: i.update(fps=-10)), ("counts", lambda i: i.update(total_episodes=-1)),
+                       ("features", lambda i: i.pop("features"))):
+        d = tmp_path / name
+        shutil.copytree(pointmaze_small, d)
+        info = json.loads((d / "meta" / "info.json").read_text())
+        edit(info)
+        (d / "meta" / "info.json").write_text(json.dumps(info))
+        damaged[name] = d
+    failures = []
+    for name, d in damaged.items():
+        for module, args in (("progress", [f"--output_path={tmp_path / f'{name}.parquet'}"]),
+                             ("report_card", ["--goal.state=[0,0,0,0]", "--success_episodes=[0]",
+                                              f"--output_dir={tmp_path / f'card_{name}'}"]),
+                             ("relabel", [f"--output.root={tmp_path / f'rel_{name}'}", "--viva_reward.goal_state=[0,0,0,0]"])):
+            r = _run(module, f"--value.path={final}", f"--dataset.root={d}", *args)
+            if not _is_clean_error(r, f"viva-{module.replace('_', '-')}", str(d)):
+                failures.append(f"{module} on {name}: exit {r.returncode}: {r.stderr[-700:]}")
+            NEWER_REFUSALS.append(f"{module}: {name}")
+    assert not failures, "\n".join(failures)
+    assert not [p.name for p in tmp_path.iterdir() if p.name.startswith(("card_", "rel_")) or p.suffix == ".parquet"]
+
+
+def test_relabel_overwrite_replaces_a_dataset_but_never_its_source(tmp_path, reference_run, pointmaze_small):
+    final = reference_run / "final"
+    args = [f"--value.path={final}", "--viva_reward.goal_state=[0,0,0,0]"]
+    out = tmp_path / "rel"
+    assert _run("relabel", f"--dataset.root={pointmaze_small}", f"--output.root={out}", *args).returncode == 0
+    first = _data_columns(out)["next.reward"]
+    r = _run("relabel", f"--dataset.root={pointmaze_small}", f"--output.root={out}", *args, "--viva_reward.beta=2.0")
+    assert _is_clean_error(r, "viva-relabel", "already exists")
+    NEWER_REFUSALS.append("relabel: an existing output without --overwrite")
+    r = _run("relabel", f"--dataset.root={pointmaze_small}", f"--output.root={out}", *args, "--viva_reward.beta=2.0",
+             "--overwrite=true")
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert not np.array_equal(first, _data_columns(out)["next.reward"])  # replaced by the new labels
+    source = _snapshot(pointmaze_small)
+    r = _run("relabel", f"--dataset.root={out}", f"--output.root={out}", *args, "--overwrite=true")
+    assert _is_clean_error(r, "viva-relabel", "neither the source"), r.stderr[-2000:]
+    NEWER_REFUSALS.append("relabel: --overwrite over its own source")
+    assert _snapshot(pointmaze_small) == source

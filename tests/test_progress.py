@@ -205,14 +205,15 @@ def test_goal_file_npy_equals_goal_state_and_replacing_is_atomic(good_bad, good_
     (["--value.path={value}", "--dataset.root={root}", "--goal.file={root}/none.png"], "not found"),
 ])
 def test_bad_settings_are_one_line_and_exit_2(good_bad, good_bad_value, tmp_path, capsys, args, words):
-    out = tmp_path / "p.parquet"
-    out.write_bytes(b"an older file")
+    out = tmp_path / "p.parquet"  # an older progress file of viva-progress's own (one it may replace)
+    P.write_progress_parquet(out, np.arange(3), np.zeros(3), np.arange(3), np.ones(3), {"value": {"path": "older"}})
+    older = out.read_bytes()
     argv = [a.format(value=good_bad_value, root=good_bad) for a in args] + [f"--output_path={out}"]
     with pytest.raises(SystemExit) as e:
         P.main(argv)
     err = capsys.readouterr().err.strip()
     assert e.value.code == 2 and len(err.splitlines()) == 1 and err.startswith("viva-progress: error:") and words in err
-    assert out.read_bytes() == b"an older file"  # a failed run leaves the old file alone
+    assert out.read_bytes() == older  # a failed run leaves the old file alone
 
 
 # ----------------------------------------------------------------------------- the report card

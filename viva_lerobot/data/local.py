@@ -26,6 +26,24 @@ def _names(paths: list[str]) -> str:
     return shown + (f" and {len(paths) - _MAX_NAMED} more" if len(paths) > _MAX_NAMED else "")
 
 
+def check_info_numbers(info: dict, where: Path) -> None:
+    """The parts of meta/info.json every reader relies on, as lerobot writes them: `features` a table of features
+    each with a dtype, `fps` a positive number, the counts non-negative integers (an edited file otherwise fails
+    deep inside lerobot or numpy)."""
+    import math
+
+    feats = info.get("features")
+    if not isinstance(feats, dict) or not feats or not all(isinstance(f, dict) and "dtype" in f for f in feats.values()):
+        raise DamagedDataset(f"{where}: damaged dataset metadata (no `features` table of features with a dtype)")
+    fps = info.get("fps")
+    if isinstance(fps, bool) or not isinstance(fps, (int, float)) or not math.isfinite(fps) or fps <= 0:
+        raise DamagedDataset(f"{where}: damaged dataset metadata (fps is {fps!r}; a positive number)")
+    for key in ("total_episodes", "total_frames", "total_tasks"):
+        n = info.get(key)
+        if key in info and (isinstance(n, bool) or not isinstance(n, int) or n < 0):
+            raise DamagedDataset(f"{where}: damaged dataset metadata ({key} is {n!r}; a count, 0 or more)")
+
+
 def check_local_dataset(root: str | Path) -> dict:
     """Check that `root` holds a complete LeRobot v3 dataset; returns its meta/info.json.
 
@@ -45,6 +63,7 @@ def check_local_dataset(root: str | Path) -> dict:
         raise DamagedDataset(f"{info_path}: damaged dataset metadata ({e})") from e
     if not isinstance(info, dict):
         raise DamagedDataset(f"{info_path}: damaged dataset metadata (a JSON {type(info).__name__}, not an object)")
+    check_info_numbers(info, info_path)
     missing = [p for p in ("meta/tasks.parquet",) if not (root / p).is_file()]
     episode_files = sorted((root / "meta" / "episodes").glob("*/*.parquet")) if (root / "meta" / "episodes").is_dir() else []
     if not episode_files:

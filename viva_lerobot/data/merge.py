@@ -147,11 +147,47 @@ def _common_extra(metas: list[dict], parts: list[Path]) -> tuple[dict, dict[str,
     return common, conflicts
 
 
+# How the two files merge-meta writes are recognised as written by this toolkit or by lerobot, and so replaceable:
+# a card made by `dataset_card` carries the viva-lerobot tag; one made by lerobot (its card_template.md) says so.
+CARD_MARKERS = ("- viva-lerobot", "This dataset was created using [LeRobot]")
+
+
+def _check_replaceable_meta(root: Path) -> None:
+    """merge-meta replaces README.md and meta/viva.json only where they are absent or were written by viva-lerobot
+    or lerobot; a card or a file of the user's is never replaced (viva_lerobot/outputs.py's rule)."""
+    card = root / "README.md"
+    if card.is_symlink() or (card.exists() and not card.is_file()):
+        raise VivaError(f"{card}: not a plain file; viva-merge-meta would replace it with the dataset card")
+    if card.is_file():
+        try:
+            text = card.read_text(errors="replace")
+        except OSError as e:
+            raise VivaError(f"{card}: cannot be read ({e.strerror or e})") from e
+        if not any(m in text for m in CARD_MARKERS):
+            raise VivaError(f"{card}: a card that neither viva-lerobot nor lerobot wrote; viva-merge-meta writes the "
+                            "merged dataset's card there and never replaces a file of yours: move it away first")
+    meta = root / VIVA_META_FILE
+    if meta.exists() or meta.is_symlink():
+        try:
+            ok = meta.is_file() and not meta.is_symlink() and "viva_lerobot_version" in json.loads(meta.read_text())
+        except (ValueError, TypeError, OSError, UnicodeDecodeError):
+            ok = False
+        if not ok:
+            raise VivaError(f"{meta}: not a meta/viva.json that viva-lerobot wrote; viva-merge-meta never replaces "
+                            "a file it did not write: move it away first")
+
+
 def rebuild_merged_meta(root: str | Path, parts: list[str | Path], repo_id: str | None = None) -> dict:
     """Write `meta/viva.json` and the dataset card of a merged dataset (each file atomically)."""
     from lerobot.datasets.lerobot_dataset import LeRobotDatasetMetadata
 
-    root = Path(root).expanduser().resolve()
+    from viva_lerobot.outputs import resolve
+
+    root = resolve(root, "--dataset.root")
+    resolved_parts = [resolve(p, "--parts") for p in parts]
+    if root in resolved_parts:
+        raise VivaError(f"--parts names the merged dataset itself ({root}); give the datasets it was merged from")
+    _check_replaceable_meta(root)
     summary = merged_viva_meta(root, parts, repo_id)
     features = {k: v for k, v in LeRobotDatasetMetadata(summary["repo_id"], root=root).features.items()
                 if k not in ("timestamp", "frame_index", "episode_index", "index", "task_index")}

@@ -170,6 +170,35 @@ HEADS = {"monolithic": MonolithicHeads, "multilinear": MultilinearHeads}
 # --- the model --------------------------------------------------------------------------------
 
 
+
+# The sizes a saved value's config.json may give (a hostile or damaged file otherwise asks torch for 10^30-element
+# tensors, which fails deep in C++): each dimension of an observation, each hidden layer's width.
+MAX_DIM = 1 << 16
+SIZE_FIELDS = ("obs_shape", "hidden_dims", "channels", "num_heads", "latent_dim", "num_features", "dims")
+
+
+def check_config_numbers(config: dict, where) -> None:
+    """Every number in a value's config.json finite, and every size in SIZE_FIELDS an integer in [1, MAX_DIM]."""
+    import math
+
+    def walk(x, path):
+        if isinstance(x, dict):
+            for k, v in x.items():
+                yield from walk(v, f"{path}.{k}" if path else str(k))
+        elif isinstance(x, list):
+            for i, v in enumerate(x):
+                yield from walk(v, f"{path}[{i}]")
+        else:
+            yield path, x
+
+    for key, v in walk(config, ""):
+        if isinstance(v, float) and not math.isfinite(v):
+            raise VivaError(f"{where}: {key} is {v}; a value's settings are finite numbers")
+        field = key.split(".")[-1].split("[")[0]
+        if field in SIZE_FIELDS and v is not None and not (isinstance(v, int) and not isinstance(v, bool) and 1 <= v <= MAX_DIM):
+            raise VivaError(f"{where}: {key} is {str(v)[:40]!r}; a size must be an integer from 1 to {MAX_DIM}")
+
+
 class ICVFValue(
     nn.Module,
     PyTorchModelHubMixin,
@@ -328,6 +357,7 @@ class ICVFValue(
             if not isinstance(config, dict):
                 raise VivaError(f"{path / 'config.json'}: a JSON {type(config).__name__}, not the object of a value's "
                                 "settings; the value cannot be loaded")
+            check_config_numbers(config, path / "config.json")
             return super().from_pretrained(path, **kwargs)
         try:
             return super().from_pretrained(pretrained_model_name_or_path, **kwargs)
@@ -346,7 +376,7 @@ class ICVFValue(
                 model = cls(**{k: v for k, v in kwargs.items() if k not in hub_args})
             except Exception as e:  # a config.json that decodes but describes no valid model
                 raise VivaError(f"{Path(model_id) / 'config.json'}: not a valid value config "
-                                f"({type(e).__name__}: {e})") from e
+                                f"({type(e).__name__}: {' '.join(str(e).split())[:200]})") from e
             weights = Path(model_id) / WEIGHTS_FILE
             check_weights_checksum(Path(model_id))
             try:

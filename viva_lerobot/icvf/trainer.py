@@ -136,6 +136,12 @@ def train(cfg: TrainConfig, index: FrameIndex | None = None) -> dict:
 
     out = Path(cfg.output_dir)
     check_output_path(out, "--output_dir")
+    from viva_lerobot.outputs import check_not_inside_inputs
+
+    roots = cfg.dataset.root if isinstance(cfg.dataset.root, list) else [cfg.dataset.root]
+    for target in (out, out / FINAL_DIR):  # the run's final/ must not be the value it fine-tunes either
+        check_not_inside_inputs(target, "--output_dir", {"value to fine-tune": cfg.value.path,
+                                                         **{f"dataset {r}": r for r in roots if r}})
     # The process state first (as Accelerator would make it: ACCELERATE_USE_CPU selects gloo on CPU), to
     # check the launch and choose threads and precision before the Accelerator exists.
     force_cpu = parse_flag_from_env("ACCELERATE_USE_CPU") or cfg.device == "cpu"
@@ -311,6 +317,7 @@ def train(cfg: TrainConfig, index: FrameIndex | None = None) -> dict:
         "obs_key": obs_key,
         "precision": chosen.label,
         "precision_reason": chosen.reason,
+        "cpu": P.cpu_info()[0],
         "model_type": unwrapped.config.type,
         "final_dir": str(out / FINAL_DIR),
     }

@@ -20,7 +20,7 @@ from lerobot.configs.rewards import RewardModelConfig
 import viva_lerobot.rl.reward as R
 from viva_lerobot.errors import VivaError
 from viva_lerobot.files import read_json_object
-from viva_lerobot.rl.reward import check_reward_form
+from viva_lerobot.rl.reward import check_reward_form, check_reward_numbers
 
 CHOICE_NAME = "viva_icvf"
 
@@ -92,6 +92,7 @@ class VivaICVFConfig(RewardModelConfig, GoalSettings):
         `make_reward_model_config` turns any error in a config's constructor into "Reward model type
         'viva_icvf' is not available", which would hide what is wrong."""
         check_reward_form(self.reward_form)
+        check_reward_numbers("viva_icvf: ", beta=self.beta, gamma=self.gamma, reward_shift=self.reward_shift)
         if self.next_frame_offset < 1:
             raise VivaError(f"viva_icvf: next_frame_offset must be >= 1, got {self.next_frame_offset}")
         sources = self.goal_sources()

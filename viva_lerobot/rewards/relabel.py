@@ -41,7 +41,7 @@ import torch
 from viva_lerobot import features as F
 from viva_lerobot.errors import VivaError
 from viva_lerobot.rewards.reward_step import VivaRewardStepConfig
-from viva_lerobot.rl.reward import check_reward_form, viva_reward
+from viva_lerobot.rl.reward import viva_reward
 
 log = logging.getLogger(__name__)
 
@@ -84,17 +84,21 @@ def relabel_dataset(source: str | Path, output: str | Path, viva: VivaRewardStep
     from viva_lerobot.files import check_output_path
     from viva_lerobot.scripts.progress import dataset_columns
 
-    check_reward_form(viva.reward_form, viva.value_of)
+    viva.check_settings()
     if batch_size < 1:
         raise VivaError(f"--batch_size must be >= 1, got {batch_size}")
     src = Path(source).expanduser().resolve()
     dst = Path(output).expanduser().resolve()
     if not writer.is_lerobot_dataset(src):
         raise VivaError(f"{src}: not a LeRobot dataset (no meta/info.json)")
+    from viva_lerobot.data.local import check_local_dataset
+
+    check_local_dataset(src)  # complete, and its info.json sound, before any work
     if dst == src or src in dst.parents or dst in src.parents:
         raise VivaError(f"--output.root={dst}: the relabelled dataset is a new folder, neither the source {src} "
                         "nor inside or above it (the source is never changed)")
     check_output_path(dst, "--output.root", beside=True, no_glob=True)
+    writer.restore_interrupted_replacement(dst)
     if dst.exists() or dst.is_symlink():
         if not dst.is_dir():
             raise VivaError(f"{dst}: exists and is not a folder; choose another --output.root")

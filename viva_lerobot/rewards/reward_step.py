@@ -57,7 +57,7 @@ import viva_lerobot.rl.reward as R
 from viva_lerobot.device import default_device
 from viva_lerobot.errors import VivaError
 from viva_lerobot.rewards.configuration_viva_icvf import CHOICE_NAME, GoalSettings, VivaICVFConfig
-from viva_lerobot.rl.reward import check_reward_form, viva_reward
+from viva_lerobot.rl.reward import check_reward_form, check_reward_numbers, viva_reward
 
 log = logging.getLogger(__name__)
 
@@ -92,6 +92,12 @@ class VivaRewardStepConfig(GoalSettings):
     # The value's device; None: the pipeline's (make_processors' device), else the GPU when there is one
     # (cuda, else mps), else cpu (viva_lerobot.device).
     device: str | None = None
+
+    def check_settings(self) -> None:
+        """The form and the formula's numbers (finite; gamma in [0, 1]), before any value is loaded."""
+        check_reward_form(self.reward_form, self.value_of)
+        check_reward_numbers("--viva_reward.", beta=self.beta, gamma=self.gamma, reward_scale=self.reward_scale,
+                             reward_shift=self.reward_shift)
 
     def settings(self) -> dict[str, Any]:
         """Every setting, JSON-serialisable (what get_config and provenance records hold)."""
@@ -130,7 +136,7 @@ class VivaRewardProcessorStep(VivaRewardStepConfig, ProcessorStep):
     reward_model: Any = None
 
     def __post_init__(self):
-        check_reward_form(self.reward_form, self.value_of)
+        self.check_settings()
         if self.reward_model is None:
             self.reward_model = self.build_reward_model()
         self._prev_v: torch.Tensor | None = None

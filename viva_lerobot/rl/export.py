@@ -104,8 +104,15 @@ class SACRLPDPolicy(
         if not run:
             raise VivaError("this agent's config.json records no run config, so it cannot be evaluated alone")
         run = rename_mapping(RLConfig, run, "the agent's run config", warn=False)  # saved before the renames
+        check_saved_run(run, "the agent's config.json")
         known = {f.name for f in fields(RLConfig)}
-        return draccus.decode(RLConfig, {k: v for k, v in run.items() if k in known})
+        try:
+            return draccus.decode(RLConfig, {k: v for k, v in run.items() if k in known})
+        except VivaError:
+            raise
+        except Exception as e:  # a saved setting of the wrong type or out of range
+            raise VivaError(f"the agent's config.json: its run config does not decode ({type(e).__name__}: "
+                            f"{' '.join(str(e).split())[:200]})") from e
 
     # --- the model card (README.md) ---
     def generate_model_card(self, *args, **kwargs):
@@ -170,6 +177,10 @@ class SACRLPDPolicy(
         except Exception as e:  # damaged bytes, or weights of another agent
             raise VivaError(f"{weights}: cannot load the weights ({type(e).__name__}: "
                             f"{' '.join(str(e).split())[:300]}); the file is damaged or belongs to another agent") from e
+        bad = [n for n, t in policy.state_dict().items() if t.is_floating_point() and not torch.isfinite(t).all()]
+        if bad:  # they would load without complaint and act NaN (as a value's are refused: icvf/model.py)
+            raise VivaError(f"{weights}: the weights hold NaN or inf ({', '.join(bad[:3])}"
+                            f"{', ...' if len(bad) > 3 else ''}); the agent cannot be used")
         policy.agent.target_critic.requires_grad_(False)
         return policy
 
@@ -187,6 +198,53 @@ class SACRLPDPolicy(
 
 
 SACRLPD.hub_model = SACRLPDPolicy  # what SACRLPD.from_pretrained loads through (rl/agent.py)
+
+
+def check_saved_run(run: dict, where: str) -> None:
+    """A saved run config is data: it may name only registered choices and may make the command import nothing.
+
+    Refused (one line naming `where`): a method that is not one of viva-rl's; an env type that is not registered;
+    an `import_module` other than the registered env type's own default (an agent someone sent could otherwise
+    run the top-level code of any importable module); a gymnasium id of the form `module:Env` (gymnasium imports
+    that module); any `discover_packages_path`. Importing a plugin is for the person running the command, on
+    its command line (docs/reliability.md)."""
+    from viva_lerobot.rl.config import METHODS
+    from viva_lerobot.rl.envs import EnvConfig
+
+    method = run.get("method", "viva")
+    if not isinstance(method, str) or method not in METHODS:
+        raise VivaError(f"{where}: run.method={str(method)[:80]!r} is not one of {', '.join(METHODS)}")
+
+    def plugins(x, path=""):
+        if isinstance(x, dict):
+            for k, v in x.items():
+                if str(k) == "discover_packages_path":
+                    yield f"{path}{k}"
+                yield from plugins(v, f"{path}{k}.")
+        elif isinstance(x, list):
+            for i, v in enumerate(x):
+                yield from plugins(v, f"{path}{i}.")
+
+    found = list(plugins(run))
+    if found:
+        raise VivaError(f"{where}: names a plugin package to import (run.{found[0]}); a saved config may not make a "
+                        "command import code: pass --<field>.discover_packages_path yourself if you trust it")
+    env = run.get("env") or {}
+    if not isinstance(env, dict):
+        raise VivaError(f"{where}: run.env is a {type(env).__name__}, not a table of settings")
+    kind = env.get("type", "maze")
+    choices = list(EnvConfig.get_known_choices())
+    if kind not in choices:
+        raise VivaError(f"{where}: run.env.type={str(kind)[:80]!r} is not one of {', '.join(choices)}")
+    default = getattr(EnvConfig.get_choice_class(kind)(), "import_module", None)
+    if env.get("import_module") not in (None, default):
+        raise VivaError(f"{where}: run.env.import_module={str(env['import_module'])[:80]!r} would be imported (its code "
+                        f"run) to make the env; a saved config may name only the {kind!r} env's own module "
+                        f"({default!r}). Evaluate it with viva-rl on a command line of your own if you trust it")
+    env_id = env.get("id")
+    if env_id is not None and (not isinstance(env_id, str) or ":" in env_id):
+        raise VivaError(f"{where}: run.env.id={str(env_id)[:80]!r}: an id of the form module:Env makes gymnasium "
+                        "import that module; a saved config may name only registered env ids")
 
 
 def agent_config_from_dict(d: dict) -> SACRLPDConfig:
@@ -362,19 +420,22 @@ def trace_policy(policy: SACRLPDPolicy, out_dir: str | Path, seed: int | None = 
            "length": ep["length"], "steps": steps}
     if values is not None:
         out.update(goal=goal_source, value_path=str(cfg.value.path), values=[round(float(v), 4) for v in values])
+    from viva_lerobot.outputs import record_outputs, write_atomic
+
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     frame_key = value.kind if value is not None and value.kind == "image" else "image"
+    written = [TRACE_FILE]
     if values is not None and all(frame_key in o for o in observations):
         from viva_lerobot.curve_video import write_value_video
 
         fps = (getattr(env.unwrapped, "metadata", None) or {}).get("render_fps") or DEFAULT_FPS
-        video = write_value_video(out_dir / TRACE_VIDEO, np.stack([np.asarray(o[frame_key]) for o in observations]),
-                                  values, fps=fps, title=f"{cfg.method} agent, seed {seed}: return {ep['return']:g}")
-        out["video"] = Path(video["path"]).name  # beside trace.json
-    tmp = out_dir / f".{TRACE_FILE}.tmp-{os.getpid()}"
-    tmp.write_text(json.dumps(out, indent=1))
-    os.replace(tmp, out_dir / TRACE_FILE)
+        write_value_video(out_dir / TRACE_VIDEO, np.stack([np.asarray(o[frame_key]) for o in observations]),  # atomic
+                          values, fps=fps, title=f"{cfg.method} agent, seed {seed}: return {ep['return']:g}")
+        out["video"] = TRACE_VIDEO  # beside trace.json
+        written.append(TRACE_VIDEO)
+    write_atomic(out_dir / TRACE_FILE, json.dumps(out, indent=1))
+    record_outputs(out_dir, "viva-eval-policy", written)
     return out
 
 

@@ -100,6 +100,12 @@ class GoalConfig:
     file: Path | None = None
     state: list[float] | None = None  # a goal state given as numbers
 
+    def __post_init__(self):
+        given = [flag for flag, on in (("--goal.dataset.root", self.dataset.is_set()), ("--goal.file", self.file is not None),
+                                       ("--goal.state", self.state is not None)) if on]
+        if len(given) > 1:  # one would be used and the others silently ignored
+            raise VivaError(f"the goal is given {len(given)} ways ({', '.join(given)}); give one of them")
+
     def describe(self) -> str:
         if self.file is not None:
             return f"file {self.file}"

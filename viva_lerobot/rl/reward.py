@@ -60,6 +60,20 @@ def viva_reward(rewards: torch.Tensor, shift: float, beta: float = 0.0, form: st
     return (rewards + bonus) * scale + shift
 
 
+def check_reward_numbers(prefix: str = "--", **numbers: float | None) -> None:
+    """The formula's numbers where they enter (viva-rl, the reward model, the processor step, viva-relabel): each
+    finite (a NaN beta made every relabelled reward NaN), and `gamma` / `potential_gamma` in [0, 1]. None: unset."""
+    import math
+
+    for name, x in numbers.items():
+        if x is None:
+            continue
+        if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(float(x)):
+            raise VivaError(f"{prefix}{name} must be a finite number, got {x!r}")
+        if name in ("gamma", "potential_gamma") and not 0.0 <= float(x) <= 1.0:
+            raise VivaError(f"{prefix}{name} is a discount and must be in [0, 1], got {x!r}")
+
+
 def check_reward_form(form: str, value_of: str = "state") -> None:
     if form not in REWARD_FORMS:
         raise VivaError(f"--reward_form must be 'value' or 'potential', got {form!r}")

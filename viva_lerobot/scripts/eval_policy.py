@@ -41,15 +41,31 @@ class EvalPolicyConfig:
 
     def __post_init__(self):
         self.device = resolve_device(self.device)
+        if self.seed is not None:
+            from viva_lerobot.rl.seeding import check_seed
+
+            check_seed(self.seed)
+
+
+NAME = "viva-eval-policy"
+METRICS_FILE = "eval_metrics.json"
 
 
 def evaluate_saved(cfg: EvalPolicyConfig) -> dict:
-    from viva_lerobot.rl.export import TRACE_FILE, SACRLPDPolicy, evaluate_policy, trace_policy
+    from viva_lerobot.outputs import check_output_dir, record_outputs, write_atomic
+    from viva_lerobot.rl.export import TRACE_FILE, TRACE_VIDEO, SACRLPDPolicy, evaluate_policy, trace_policy
 
     if cfg.policy.path is None:
         raise VivaError("--policy.path is required (a viva-rl run's <output_dir>/agent_final, or a hub repo id)")
     if cfg.eval_episodes is not None and cfg.eval_episodes < 1:
         raise VivaError(f"--eval_episodes must be a positive integer, got {cfg.eval_episodes}")
+    # The outputs are checked before any work (viva_lerobot/outputs.py): outside the agent's folder, and no file
+    # there that this command did not write.
+    inputs = {"agent": cfg.policy.path if Path(cfg.policy.path).expanduser().is_dir() else None}
+    if cfg.trace_dir is not None:
+        check_output_dir(cfg.trace_dir, "--trace_dir", (TRACE_FILE, TRACE_VIDEO), NAME, inputs)
+    if cfg.output_dir is not None:
+        check_output_dir(cfg.output_dir, "--output_dir", (METRICS_FILE,), NAME, inputs)
     policy = SACRLPDPolicy.from_pretrained(cfg.policy.path, device=cfg.device)
     result = {"policy": str(cfg.policy.path),
               **evaluate_policy(policy, cfg.eval_episodes, cfg.seed, cfg.device, cfg.final_eval_starts)}
@@ -64,15 +80,15 @@ def evaluate_saved(cfg: EvalPolicyConfig) -> dict:
                  f"{Path(cfg.trace_dir) / TRACE_FILE}" + (f", {Path(cfg.trace_dir) / trace['video']}" if "video" in trace else ""))
     if cfg.output_dir is not None:
         out = Path(cfg.output_dir)
-        out.mkdir(parents=True, exist_ok=True)
-        (out / "eval_metrics.json").write_text(json.dumps(result, indent=2))
-        line += f" -> {out / 'eval_metrics.json'}"
+        write_atomic(out / METRICS_FILE, json.dumps(result, indent=2))
+        record_outputs(out, NAME, [METRICS_FILE])
+        line += f" -> {out / METRICS_FILE}"
     print(line)
     return result
 
 
 def main(argv: list[str] | None = None) -> None:
-    cli.run("viva-eval-policy", EvalPolicyConfig, evaluate_saved, argv)
+    cli.run(NAME, EvalPolicyConfig, evaluate_saved, argv)
 
 
 if __name__ == "__main__":

@@ -29,6 +29,8 @@ from viva_lerobot.scripts import cli
 log = logging.getLogger(__name__)
 
 
+NAME = "viva-eval-value"
+
 @dataclass
 class EvalValueConfig:
     value: ValueRef = field(default_factory=ValueRef)  # a folder written by viva-train (<output_dir>/final)
@@ -104,9 +106,16 @@ def evaluate(cfg: EvalValueConfig) -> dict:
     from viva_lerobot import diagnostics as D
     from viva_lerobot.data.index import EpisodeIndex
 
+    from viva_lerobot.outputs import check_output_dir, record_outputs, write_atomic
+
     model_dir = Path(cfg.value.path) if cfg.value.path is not None else None
+    # Checked before any work (viva_lerobot/outputs.py): outside the value and the dataset, and no file there that
+    # a viva command did not write.
+    files = ["value_metrics.json", "value_heatmap.png", "value_curve.png", "value_video.mp4", "value_curve.json",
+             *(f"value_curves_ep{e}.png" for e in cfg.episodes)]
+    out_dir = check_output_dir(cfg.output_dir, "--output_dir", files, NAME,
+                               inputs={"value": model_dir, "dataset": cfg.dataset.root, "video": cfg.video})
     model = load_value(model_dir, cfg.device)
-    out_dir = Path(cfg.output_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     value_fn = value_fn_of(model)
     metrics: dict = {"model_dir": str(model_dir)}
@@ -124,7 +133,8 @@ def evaluate(cfg: EvalValueConfig) -> dict:
                                   goal_index=curve["goal_frame"])
         metrics.update({"video": str(cfg.video), "spearman_time": curve["spearman_time"], "value_video": video,
                         "curve": curve})
-        (out_dir / "value_curve.json").write_text(json.dumps(metrics, indent=2))
+        write_atomic(out_dir / "value_curve.json", json.dumps(metrics, indent=2))
+        record_outputs(out_dir, NAME, [f for f in files if (out_dir / f).exists()])
         _update_card(model_dir, f"video {Path(cfg.video).name}", {"spearman_time": curve["spearman_time"]},
                      [out_dir / "value_curve.png"],
                      evaluated_on={"video": str(cfg.video), "sha256": file_sha256(cfg.video)})
@@ -167,7 +177,8 @@ def evaluate(cfg: EvalValueConfig) -> dict:
     metrics["episodes"] = {str(e): {"spearman": c["spearman"], "length": c["length"]} for e, c in curves.items()}
     metrics["spearman_time"] = float(np.mean([c["spearman_time"] for c in curves.values()]))
     metrics["not_computed"] = not_computed
-    (out_dir / "value_metrics.json").write_text(json.dumps(metrics, indent=2))
+    write_atomic(out_dir / "value_metrics.json", json.dumps(metrics, indent=2))
+    record_outputs(out_dir, NAME, [f for f in files if (out_dir / f).exists()])
     part = index.parts[0]
     figures = [out_dir / "value_heatmap.png"] * (why_all is None) + [out_dir / f"value_curves_ep{e}.png" for e in curves]
     card_keys = ("spearman", "greedy_eval_goal", "greedy_random_goals")
@@ -187,7 +198,7 @@ def evaluate(cfg: EvalValueConfig) -> dict:
 
 
 def main(argv: list[str] | None = None) -> None:
-    cli.run("viva-eval-value", EvalValueConfig, evaluate, argv)
+    cli.run(NAME, EvalValueConfig, evaluate, argv)
 
 
 if __name__ == "__main__":

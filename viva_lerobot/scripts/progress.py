@@ -16,7 +16,9 @@ dataset (`--goal.dataset.root`, `--goal.episode`, `--goal.frame`), an image or .
 (`--goal.file`) or a state (`--goal.state`). The parquet's schema metadata holds
 `reward_model_path` (the key lerobot's own writers use) and `viva_progress` (JSON: the value,
 the goal, the dataset and its fingerprint, the normalisation, the toolkit version, the command).
-The file is written to a temporary name and renamed, so a reader never sees half of it.
+The file is written to a temporary name and renamed, so a reader never sees half of it; it is checked before any
+work (viva_lerobot/outputs.py): never an input nor inside one (but a file at the top of the weighted dataset, the
+default), and an existing file is replaced only when viva-progress wrote it.
 """
 
 from __future__ import annotations
@@ -32,6 +34,8 @@ import numpy as np
 
 from viva_lerobot.device import resolve_device
 from viva_lerobot.errors import VivaError
+from viva_lerobot.outputs import check_output_file
+from viva_lerobot.outputs import resolve as resolve_output
 from viva_lerobot.refs import DatasetRef, ValueRef
 from viva_lerobot.rl.prior import GoalConfig
 from viva_lerobot.scripts import cli
@@ -159,6 +163,13 @@ def write_progress_parquet(path: Path, index: np.ndarray, episode_index: np.ndar
     return path
 
 
+def _is_progress_file(path: Path) -> bool:
+    """Whether `path` is a progress file viva-progress wrote (its schema carries the viva_progress record)."""
+    import pyarrow.parquet as pq
+
+    return METADATA_KEY in (pq.read_schema(path).metadata or {})
+
+
 def read_provenance(path: Path) -> dict:
     """The `viva_progress` record of a progress file written by viva-progress."""
     import pyarrow.parquet as pq
@@ -180,15 +191,21 @@ def progress(cfg: ProgressConfig) -> dict:
         raise VivaError("--dataset.root is required (the LeRobot dataset to weight)")
     if cfg.batch_size < 1:
         raise VivaError(f"--batch_size must be >= 1, got {cfg.batch_size}")
+    root = resolve_output(cfg.dataset.root, "--dataset.root")
+    # The output is checked before any work (viva_lerobot/outputs.py): never an input or inside one, but a file at
+    # the top of the dataset it weights (LeRobot's place for RA-BC progress); never a file viva-progress did not write.
+    out = check_output_file(cfg.output_path if cfg.output_path is not None else root / DEFAULT_FILENAME,
+                            "--output_path", "viva-progress", owned=_is_progress_file,
+                            inputs={"dataset": root, "value": cfg.value.path, "goal dataset": cfg.goal.dataset.root,
+                                    "goal file": cfg.goal.file},
+                            top_file_of=["dataset"])
     value = FrozenValue(Path(cfg.value.path), cfg.device)
     goal = fixed_goal(cfg.goal, value)
-    root = Path(cfg.dataset.root).expanduser().resolve()
     index = EpisodeIndex([root], repo_ids=[cfg.dataset.repo_id] if cfg.dataset.repo_id else None,
                          keys=[value.key], progress=False)
     part = index.parts[0]
     glob, ep, frame = dataset_columns(root, part.repo_id, index)
     raw, prog = compute_progress(value, index, goal, cfg.batch_size)
-    out = Path(cfg.output_path) if cfg.output_path is not None else root / DEFAULT_FILENAME
     card = getattr(value.model, "card_info", None) or {}
     provenance = {
         "viva_lerobot_version": __version__,

@@ -37,12 +37,15 @@ import viva_lerobot.rewards  # noqa: F401  (registers viva_icvf as a RewardModel
 from viva_lerobot import features as F
 from viva_lerobot.device import resolve_device
 from viva_lerobot.errors import VivaError
+from viva_lerobot.outputs import atomic_target, check_output_dir, record_outputs, write_atomic
+from viva_lerobot.outputs import resolve as resolve_output
 from viva_lerobot.refs import DatasetRef, ValueRef
 from viva_lerobot.rl.prior import GoalConfig
 from viva_lerobot.scripts import cli
 
 log = logging.getLogger(__name__)
 NAME = "viva-report-card"
+OUTPUT_FILES = ("report_card.json", "report_card.png")
 
 
 @dataclass
@@ -223,7 +226,12 @@ def report_card(cfg: ReportCardConfig, pretrained: tuple[str, list[str]] | None 
     if cfg.batch_size < 1:
         raise VivaError(f"--batch_size must be >= 1, got {cfg.batch_size}")
     rm_cfg, score_name = as_value_score(resolve_reward_config(cfg, pretrained))
-    root = Path(cfg.dataset.root).expanduser().resolve()
+    root = resolve_output(cfg.dataset.root, "--dataset.root")
+    # Checked before any work (viva_lerobot/outputs.py): outside every input, and no file there that it did not write.
+    out = check_output_dir(cfg.output_dir, "--output_dir", OUTPUT_FILES, NAME,
+                           inputs={"dataset": root, "value": getattr(rm_cfg, "value_path", None),
+                                   "reward model": rm_cfg.pretrained_path, "goal dataset": cfg.goal.dataset.root,
+                                   "goal file": cfg.goal.file})
     meta = open_local_metadata(root, cfg.dataset.repo_id)
     episodes = list(range(meta.total_episodes)) if cfg.episodes is None else sorted(set(cfg.episodes))
     bad = [e for e in episodes if not 0 <= e < meta.total_episodes]
@@ -245,11 +253,12 @@ def report_card(cfg: ReportCardConfig, pretrained: tuple[str, list[str]] | None 
         keys = ("goal_state", "goal_image") + (("goal_dataset_root", "goal_episode", "goal_frame")
                                                if rm_cfg.goal_dataset_root is not None else ())
         metrics["reward_model"]["goal"] = {k: getattr(rm_cfg, k) for k in keys if getattr(rm_cfg, k) is not None}
-    out = Path(cfg.output_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    D.plot_report_card(out / "report_card.png", metrics["episodes"], metrics["auroc_end"] or float("nan"),
-                       title=f"{rm_cfg.type} on {meta.repo_id} ({len(episodes)} held-out episodes)", score_name=score_name)
-    (out / "report_card.json").write_text(json.dumps(metrics, indent=2))
+    with atomic_target(out / "report_card.png") as png:
+        D.plot_report_card(png, metrics["episodes"], metrics["auroc_end"] or float("nan"),
+                           title=f"{rm_cfg.type} on {meta.repo_id} ({len(episodes)} held-out episodes)",
+                           score_name=score_name)
+    write_atomic(out / "report_card.json", json.dumps(metrics, indent=2))
+    record_outputs(out, NAME, OUTPUT_FILES)
     value_dir = Path(rm_cfg.value_path) if getattr(rm_cfg, "value_path", None) else None
     if value_dir is not None and (value_dir / "config.json").is_file():
         from viva_lerobot.scripts.eval_value import _update_card
