@@ -174,3 +174,37 @@ def test_invalid_inputs_are_refused():
         ICVFSampler(_dones([3, 3]), ICVFConfig(), segments=np.array([0, 0, 0, 1, 1, 1]), weights=[1.0])
     with pytest.raises(VivaError, match="sum to 1"):
         ICVFConfig(p_trajgoal=0.5, p_randomgoal=0.5, p_currgoal=0.5)
+
+
+@pytest.mark.parametrize("stride", [1, 3])
+def test_geometric_trajectory_goals_follow_the_hand_computed_distribution(stride):
+    """traj_goal=geometric (OGBench's value_geom_sample): the offset in value steps is Geometric(1 - discount) on
+    1, 2, ..., clipped at the episode's end, so P(m) = (1 - p)^(m - 1) p below the clip and the rest of the mass,
+    (1 - p)^(M - 1), sits on the clip M = (end - i) // stride. Every offset's frequency against that, 5 sigma."""
+    discount, length = 0.9, 61
+    dones = _dones([length])
+    sampler = ICVFSampler(dones, ICVFConfig(discount=discount, traj_goal="geometric", frame_stride=stride))
+    rng = np.random.default_rng(2)
+    for start in (0, 40):  # far from the end (the clip rarely bites) and near it (it takes much of the mass)
+        i = np.full(N_SAMPLES, start)
+        goal = sampler.sample_goals(i, rng, 1.0, 0.0, 0.0)
+        offsets, rem = np.divmod(goal - start, stride)
+        assert (rem == 0).all() and (offsets >= 0).all()
+        clip = (length - 1 - start) // stride
+        p = 1.0 - discount
+        expected = {m: (1 - p) ** (m - 1) * p for m in range(1, clip)} | {clip: (1 - p) ** (clip - 1)}
+        assert abs(sum(expected.values()) - 1.0) < 1e-12
+        counts = np.bincount(offsets, minlength=clip + 1)
+        assert counts[0] == 0 and counts.sum() == N_SAMPLES  # never the current state itself, never past the end
+        for m, q in expected.items():
+            _close(counts[m] / N_SAMPLES, q)
+    # the uniform default is unchanged: uniform on the chain i, i + k, ... <= end
+    uniform = ICVFSampler(dones, ICVFConfig(frame_stride=stride)).sample_goals(np.zeros(N_SAMPLES, int), rng, 1, 0, 0)
+    counts = np.bincount(uniform // stride)
+    for c in counts:
+        _close(c / N_SAMPLES, 1.0 / ((length - 1) // stride + 1))
+
+
+def test_an_unknown_trajectory_goal_law_is_refused():
+    with pytest.raises(VivaError, match="icvf.traj_goal must be one of uniform, geometric"):
+        ICVFConfig(traj_goal="poisson")

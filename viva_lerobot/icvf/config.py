@@ -151,6 +151,48 @@ class MultilinearConfig(ICVFModelConfig):
     """Original ICVF: V = sum(A(T(psi(z)) * phi(s)) * B(T(psi(z)) * psi(s+))), kept for the ablation."""
 
 
+@ICVFModelConfig.register_subclass("quasimetric")
+@dataclass
+class QuasimetricConfig(ICVFModelConfig):
+    """Beyond the paper: a quasimetric value (QRL, Wang et al. 2023). d(s, g) is an interval quasimetric embedding
+    (IQE, Wang & Isola 2022) of phi(e(s)) and phi(e(g)), phi an MLP (`hidden_dims`) to `latent_dim`, read in
+    components of `dim_per_component`; it is 0 at g = s and obeys the triangle inequality by construction, and
+    need not be symmetric. Trained by `viva-train` from (s, s', g) alone with QRL's loss (`qrl`), so, like the
+    ICVF, it needs no actions. V(s, g) = -(1 - discount^d) / (1 - discount): the ICVF value's units for the
+    same discount (its V approximates minus the discounted count of steps), so every consumer and every beta
+    reads it unchanged. OGBench's QRL: 3 x 512 LayerNorm, latent 512, 8 per component, batch 1024, random goals."""
+
+    num_heads: int = 1  # one quasimetric (no ensemble)
+    latent_dim: int = 512
+    dim_per_component: int = 8
+    # The discount of V's units; the trainer sets it to --icvf.discount when it makes the model.
+    discount: float = 0.99
+
+    def __post_init__(self):
+        if self.num_heads != 1:
+            raise VivaError(f"model.type=quasimetric has one head (a quasimetric), got num_heads={self.num_heads}")
+        if self.latent_dim % self.dim_per_component:
+            raise VivaError(f"model.latent_dim ({self.latent_dim}) must be a multiple of model.dim_per_component "
+                            f"({self.dim_per_component})")
+        if not 0.0 < self.discount < 1.0:
+            raise VivaError(f"model.discount must be in (0, 1), got {self.discount}")
+
+
+@dataclass
+class QRLConfig:
+    """QRL's loss (Wang et al. 2023, OGBench's `impls/agents/qrl.py`), for --model.type=quasimetric: push random
+    pairs apart, E[100 softplus(5 - d(s, g) / 100)], subject to E[relu(d(s, s') - 1)^2] <= eps (one value step costs
+    at most 1), by a Lagrange multiplier lambda = exp(log_lambda) trained by dual ascent. The goals g are the
+    sampler's outcome goals: OGBench's config draws them all at random (--icvf.p_randomgoal=1)."""
+
+    eps: float = 0.05
+    init_log_lambda: float = 0.0
+
+    def __post_init__(self):
+        if not self.eps > 0:
+            raise VivaError(f"qrl.eps must be positive, got {self.eps}")
+
+
 def model_config_to_dict(cfg: ICVFModelConfig) -> dict:
     """A JSON-able dict that names the model and encoder types (draccus drops the outer one)."""
     return {"type": cfg.type, **draccus.encode(cfg)}
@@ -161,6 +203,9 @@ def model_config_from_dict(data: dict) -> ICVFModelConfig:
 
 
 # --- the ICVF sampler and loss ----------------------------------------------------------------
+
+
+TRAJ_GOALS = ("uniform", "geometric")
 
 
 @dataclass
@@ -181,8 +226,15 @@ class ICVFConfig:
     no_intent: bool = False  # ablation: z is a constant and the advantage is 0
     # One value step = this many frames (s' = s + k; see sampler.py). 1: the reference.
     frame_stride: int = 1
+    # How far along its trajectory a trajectory goal is: uniform on [i, end] (the reference code's) | geometric,
+    # offset ~ Geometric(p = 1 - discount) value steps clipped at the episode's end (OGBench's value_geom_sample).
+    traj_goal: str = "uniform"
 
     def __post_init__(self):
+        if self.traj_goal not in TRAJ_GOALS:
+            raise VivaError(f"icvf.traj_goal must be one of {', '.join(TRAJ_GOALS)}, got {self.traj_goal!r}")
+        if not 0.0 < self.discount < 1.0:
+            raise VivaError(f"icvf.discount must be in (0, 1), got {self.discount}")
         total = self.p_trajgoal + self.p_randomgoal + self.p_currgoal
         if abs(total - 1.0) > 1e-6 or min(self.p_trajgoal, self.p_randomgoal, self.p_currgoal) < 0:
             raise VivaError(
@@ -259,6 +311,7 @@ class TrainConfig:
     dataset: DatasetConfig = field(default_factory=DatasetConfig)
     model: ICVFModelConfig = field(default_factory=MonolithicConfig)
     icvf: ICVFConfig = field(default_factory=ICVFConfig)
+    qrl: QRLConfig = field(default_factory=QRLConfig)  # the loss of --model.type=quasimetric
     optimizer: OptimizerConfig = field(default_factory=OptimizerConfig)
     eval: EvalConfig = field(default_factory=EvalConfig)
     steps: int = 100_000  # final step count (also when resuming)

@@ -6,6 +6,16 @@ computes them:
   w     = alpha if adv >= 0 else 1 - alpha                                    (sign of the INTENT advantage)
   loss  = sum_k mean_batch[ w * (q_k - V_k(s, s+, z))^2 ]
   theta_bar <- (1 - tau) * theta_bar + tau * theta                             every step
+
+and, for a quasimetric value (`--model.type=quasimetric`), QRL's loss (Wang et al. 2023, as OGBench's
+`impls/agents/qrl.py` computes it; `qrl_loss`):
+
+  d_neg = d(s, g), g the outcome goals (random in OGBench's config); d_pos = d(s, s')
+  L     = mean[100 softplus(5 - d_neg / 100)] + sg(lambda) * mean[relu(d_pos - 1)^2]
+          + lambda * (eps - sg(mean[relu(d_pos - 1)^2])),   lambda = exp(log_lambda)
+
+The first term pushes every pair apart (flattening past about 500 steps), the second keeps one step at most 1,
+the third is the multiplier's dual ascent: lambda grows while the constraint is violated by more than eps.
 """
 
 from __future__ import annotations
@@ -56,6 +66,31 @@ def icvf_loss(
         "adv_abs_mean": adv.abs().mean(),
         "adv_pos_frac": (adv >= 0).float().mean(),  # the reference's "accept prob"
         "reward_mean": batch["reward_outcome"].mean(),
+    }
+    return loss, metrics
+
+
+def qrl_loss(model, batch: dict[str, torch.Tensor], eps: float) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    """QRL's loss for a quasimetric value `model` (an ICVFValue with QuasimetricHeads, possibly wrapped for data
+    parallelism: it calls `model(s, g, g)` only through `distance`); see the module docstring."""
+    import torch.nn.functional as F
+
+    net = model.module if hasattr(model, "module") else model
+    s, s_next, g = batch["obs"], batch["next_obs"], batch["outcome"]
+    b = s.shape[0]
+    e = net.embed(torch.cat([s, s_next, g]))
+    lat = net.heads.latent(e)
+    lat_s, lat_next, lat_g = lat.split(b)
+    d_pos = net.heads.distance_of_latents(lat_s, lat_next)
+    d_neg = net.heads.distance_of_latents(lat_s, lat_g)
+    lam = net.heads.log_lambda.float().exp()
+    d_neg_loss = (100.0 * F.softplus(5.0 - d_neg / 100.0)).mean()
+    d_pos_loss = F.relu(d_pos - 1.0).pow(2).mean()
+    loss = d_neg_loss + lam.detach() * d_pos_loss + lam * (eps - d_pos_loss.detach())
+    metrics = {
+        "loss": loss.detach(), "d_neg_loss": d_neg_loss.detach(), "d_pos_loss": d_pos_loss.detach(),
+        "d_neg_mean": d_neg.detach().mean(), "d_pos_mean": d_pos.detach().mean(), "d_pos_max": d_pos.detach().max(),
+        "lambda": lam.detach(), "v_mean": net.heads.value_of_distance(d_neg.detach()).mean(),
     }
     return loss, metrics
 

@@ -164,7 +164,74 @@ class MultilinearHeads(nn.Module):
         return (self.A(t * phi) * self.B(t * psi)).sum(-1)
 
 
+def iqe(x: torch.Tensor, y: torch.Tensor, dim_per_component: int) -> torch.Tensor:
+    """The interval quasimetric embedding's per-component distances (Wang & Isola 2022), (..., C).
+
+    x, y: (..., C * n) latents read as C components of n coordinates. In a component, each coordinate j gives the
+    interval [x_j, y_j] when x_j < y_j (none otherwise), and the component's distance is the length of the union
+    of those intervals: 0 when y = x, and at most d(x, z) + d(z, y) since [x_j, y_j] lies inside [x_j, z_j] and
+    [z_j, y_j] for every z; not symmetric. The union is measured by sorting the 2n endpoints and summing the gaps
+    where at least one interval is open (a start counts +1, an end -1, for valid intervals only).
+    Written here, not imported: torchqmet (the IQE authors' package) is not on PyPI."""
+    n = dim_per_component
+    x = x.reshape(*x.shape[:-1], -1, n)
+    y = y.reshape(*y.shape[:-1], -1, n)
+    x, y = torch.broadcast_tensors(x, y)
+    valid = (x < y).to(x.dtype)
+    points = torch.cat([x, y], dim=-1)  # (..., C, 2n)
+    steps = torch.cat([valid, -valid], dim=-1)  # +1 at a valid interval's start, -1 at its end
+    order = points.argsort(dim=-1)
+    sorted_points = points.gather(-1, order)
+    open_after = steps.gather(-1, order).cumsum(-1)  # intervals open just after each sorted endpoint
+    gaps = sorted_points[..., 1:] - sorted_points[..., :-1]
+    return (gaps * (open_after[..., :-1] > 0.5).to(gaps.dtype)).sum(-1)
+
+
+class QuasimetricHeads(nn.Module):
+    """d(s, g) = alpha * mean_c IQE_c + (1 - alpha) * max_c IQE_c of phi(e(s)), phi(e(g)) (alpha = sigmoid of a learnt
+    scalar, as QRL's IQE head), and V(s, g) in the ICVF value's units: -(1 - discount^d) / (1 - discount).
+    forward(e_s, e_plus, e_z) -> (1, B), V(s, s+) whatever z (a quasimetric has no intent), so V(s, g, g) is V(s, g)
+    for every consumer. `log_lambda` is QRL's Lagrange multiplier (a training variable, kept with the weights)."""
+
+    def __init__(self, emb_dim: int, hidden_dims: list[int], layer_norm: bool, latent_dim: int,
+                 dim_per_component: int, discount: float):
+        super().__init__()
+        self.phi = EnsembleMLP(1, emb_dim, [*hidden_dims, latent_dim], layer_norm, activate_final=False,
+                               fp32_output=True)
+        self.raw_alpha = nn.Parameter(torch.zeros(()))
+        self.log_lambda = nn.Parameter(torch.zeros(()))
+        self.dim_per_component = dim_per_component
+        self.discount = discount
+
+    def latent(self, e: torch.Tensor) -> torch.Tensor:
+        return self.phi(e)[0].float()  # (B, latent), the IQE in float32 (sorting bf16 ties would lose gaps)
+
+    def distance_of_latents(self, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+        with torch.autocast(device_type=a.device.type, enabled=False):
+            comps = iqe(a.float(), b.float(), self.dim_per_component)
+            alpha = torch.sigmoid(self.raw_alpha.float())
+            return alpha * comps.mean(-1) + (1 - alpha) * comps.amax(-1)
+
+    def distance(self, e_s: torch.Tensor, e_g: torch.Tensor) -> torch.Tensor:
+        """d(s, g) >= 0 in value steps, (B,)."""
+        return self.distance_of_latents(self.latent(e_s), self.latent(e_g))
+
+    def value_of_distance(self, d: torch.Tensor) -> torch.Tensor:
+        g = self.discount
+        return -(1.0 - torch.pow(torch.as_tensor(g, dtype=d.dtype, device=d.device), d)) / (1.0 - g)
+
+    def forward(self, e_s: torch.Tensor, e_plus: torch.Tensor, e_z: torch.Tensor) -> torch.Tensor:
+        return self.value_of_distance(self.distance(e_s, e_plus))[None]
+
+
 HEADS = {"monolithic": MonolithicHeads, "multilinear": MultilinearHeads}
+
+
+def make_heads(config: ICVFModelConfig, emb_dim: int) -> nn.Module:
+    if config.type == "quasimetric":
+        return QuasimetricHeads(emb_dim, config.hidden_dims, config.layer_norm, config.latent_dim,
+                                config.dim_per_component, config.discount)
+    return HEADS[config.type](config.num_heads, emb_dim, config.hidden_dims, config.layer_norm)
 
 
 # --- the model --------------------------------------------------------------------------------
@@ -232,8 +299,7 @@ class ICVFValue(
             self.register_buffer("obs_mean", torch.zeros(config.obs_shape))
             self.register_buffer("obs_std", torch.ones(config.obs_shape))
         self.encoder = make_encoder(config.encoder, config.obs_shape)
-        heads_cls = HEADS[config.type]  # --model.type: monolithic | multilinear
-        self.heads = heads_cls(config.num_heads, self.encoder.out_dim, config.hidden_dims, config.layer_norm)
+        self.heads = make_heads(config, self.encoder.out_dim)  # --model.type: monolithic | multilinear | quasimetric
 
     @property
     def device(self) -> torch.device:
@@ -256,6 +322,15 @@ class ICVFValue(
         """V_k(s, s+, z) for every head: (K, B). The three observations share one encoder pass."""
         e_s, e_plus, e_z = self.embed(torch.cat([s, s_plus, z])).split(s.shape[0])
         return self.heads(e_s, e_plus, e_z)
+
+    @property
+    def is_quasimetric(self) -> bool:
+        return isinstance(self.heads, QuasimetricHeads)
+
+    def distance(self, s: torch.Tensor, g: torch.Tensor) -> torch.Tensor:
+        """A quasimetric value's d(s, g) in value steps, (B,); s and g share one encoder pass."""
+        e_s, e_g = self.embed(torch.cat([s, g])).split(s.shape[0])
+        return self.heads.distance(e_s, e_g)
 
     def target_values(self, s: torch.Tensor, s_next: torch.Tensor, s_plus: torch.Tensor, z: torch.Tensor
                       ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -316,6 +391,10 @@ class ICVFValue(
         for module in self.heads.modules():
             if isinstance(module, (EnsembleLinear, EnsembleLayerNorm)):
                 module.reset_parameters()
+        if self.is_quasimetric:
+            with torch.no_grad():
+                self.heads.raw_alpha.zero_()
+                self.heads.log_lambda.zero_()
 
     # --- the model card (README.md): icvf/card.py -------------------------------------------------
     def generate_model_card(self, *args, **kwargs):

@@ -10,7 +10,10 @@ indices is the data index's job. Every draw is vectorised over the batch.
   another episode, so the episode end is treated as absorbing.
 - sample_goal(i): a trajectory goal uniform in [i, end] (end = first done at or after i), a
   random goal (uniform over the data; by weight when datasets are mixed) or the current
-  state i, with probabilities p_trajgoal / p_randomgoal / p_currgoal.
+  state i, with probabilities p_trajgoal / p_randomgoal / p_currgoal. With `traj_goal=geometric`
+  (OGBench's `value_geom_sample`, not the reference's) the trajectory goal is i + G value steps,
+  G ~ Geometric(p = 1 - discount) on 1, 2, ..., clipped at the episode's end: near goals are likelier,
+  in proportion to how much the discount weighs them.
 - intent z = sample_goal(i) (never a random goal with intent_sametraj: its share goes to the
   trajectory goals); outcome s+ = z with probability p_samegoal, else an independent sample.
 - success = (i == goal index); reward = success * scale + shift; mask = 1 - success.
@@ -111,8 +114,12 @@ class ICVFSampler:
         """sample_goal(i) for every row: trajectory / random / current goal by the given mixture."""
         size = len(i)
         end = self.episode_end[i]
-        k = self.stride  # uniform on i, i + k, ... <= end (k = 1: uniform in [i, end])
-        traj = i + k * (rng.random(size) * ((end - i) // k + 1)).astype(np.int64)
+        k = self.stride  # on the chain i, i + k, ... <= end (k = 1: every frame in [i, end])
+        steps_left = (end - i) // k
+        if self.cfg.traj_goal == "geometric":
+            traj = i + k * np.minimum(rng.geometric(1.0 - self.cfg.discount, size), steps_left)
+        else:
+            traj = i + k * (rng.random(size) * (steps_left + 1)).astype(np.int64)
         random = self._uniform_frames(size, rng, exclude_last=False)
         u = rng.random(size)
         return np.where(u < p_trajgoal, traj, np.where(u < p_trajgoal + p_randomgoal, random, i))

@@ -66,7 +66,7 @@ from viva_lerobot.icvf.data import (  # noqa: F401  (re-exported)
     state_stats,
 )
 from viva_lerobot.icvf.evaluation import episode_value_spearman, maze_spearman
-from viva_lerobot.icvf.loss import icvf_loss, polyak_update
+from viva_lerobot.icvf.loss import icvf_loss, polyak_update, qrl_loss
 from viva_lerobot.icvf.model import ICVFValue
 from viva_lerobot.icvf.sampler import ICVFSampler
 from viva_lerobot.icvf.tracking import flat_config, read_log, tracker_name
@@ -108,8 +108,9 @@ def update_step(accelerator, model, target: ICVFValue, optimizer, batch: dict[st
 
     Returns (loss value, metrics); metrics is None when the loss is not finite on some process,
     in which case nothing was updated."""
+    quasimetric = accelerator.unwrap_model(model).is_quasimetric
     with accelerator.autocast():
-        loss, metrics = icvf_loss(model, target, batch, cfg.icvf)
+        loss, metrics = qrl_loss(model, batch, cfg.qrl.eps) if quasimetric else icvf_loss(model, target, batch, cfg.icvf)
     loss_value = loss.item()
     finite = math.isfinite(loss_value)
     if accelerator.num_processes > 1:  # every process stops together
@@ -121,7 +122,8 @@ def update_step(accelerator, model, target: ICVFValue, optimizer, batch: dict[st
     if cfg.optimizer.grad_clip_norm is not None:
         accelerator.clip_grad_norm_(model.parameters(), cfg.optimizer.grad_clip_norm)
     optimizer.step()
-    polyak_update(target, accelerator.unwrap_model(model), cfg.icvf.tau)
+    if not quasimetric:  # QRL has no target network
+        polyak_update(target, accelerator.unwrap_model(model), cfg.icvf.tau)
     return loss_value, metrics
 
 
@@ -225,7 +227,11 @@ def train(cfg: TrainConfig, index: FrameIndex | None = None) -> dict:
                 model.reset_heads()
             log.info("initialised from %s (its architecture and normalisation; --model is ignored)", cfg.value.path)
         else:
-            model = ICVFValue(dataclasses.replace(cfg.model, obs_key=obs_key, obs_shape=obs_shape))
+            extra = {"discount": cfg.icvf.discount} if cfg.model.type == "quasimetric" else {}  # V's units
+            model = ICVFValue(dataclasses.replace(cfg.model, obs_key=obs_key, obs_shape=obs_shape, **extra))
+            if model.is_quasimetric:
+                with torch.no_grad():
+                    model.heads.log_lambda.fill_(cfg.qrl.init_log_lambda)
             if not model.is_image:
                 model.set_normalization(*state_stats(index, obs_key, accelerator if share else None))
         target = copy.deepcopy(model)
