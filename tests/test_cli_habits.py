@@ -358,3 +358,29 @@ def test_viva_rl_the_reward_model_and_the_reward_step_share_the_formulas_default
     # the reward model's defaults.
     built = dataclasses.replace(step, value_path="v", goal_state=[0.0]).reward_model_config("cpu")
     assert all(getattr(built, k) == getattr(model, k) for k in ("beta", "reward_form", "gamma", "reward_shift"))
+
+
+def test_short_path_forms_run_folders_and_no_duplicate_help_lines(tmp_path, capsys):
+    """`--value=PATH` / `--policy=PATH` are read as `--value.path` / `--policy.path` (a .yaml or .json is still a
+    config file for the group, as draccus reads it); a run folder given where its final/ (agent_final/) is meant is
+    that child; --help lists each group's config-file option once."""
+    from viva_lerobot.refs import ValueRef
+    from viva_lerobot.scripts.cli import _path_short_forms, help_text
+    from viva_lerobot.scripts.eval_policy import EvalPolicyConfig, PolicyPathConfig
+    from viva_lerobot.scripts.progress import ProgressConfig
+
+    assert _path_short_forms(ProgressConfig, ["--value=runs/v/final", "--value=group.yaml", "--dataset.root=d"]) == [
+        "--value.path=runs/v/final", "--value=group.yaml", "--dataset.root=d"]
+    assert _path_short_forms(EvalPolicyConfig, ["--policy=runs/a"]) == ["--policy.path=runs/a"]
+    run = tmp_path / "run"
+    (run / "final").mkdir(parents=True)
+    (run / "final" / "config.json").write_text("{}")
+    assert ValueRef(str(run)).path == str(run / "final")
+    assert ValueRef(str(run / "final")).path == str(run / "final")  # the value folder itself is left as it is
+    assert ValueRef(str(tmp_path / "nothing")).path == str(tmp_path / "nothing")  # its reader names a bad path
+    (run / "agent_final").mkdir()
+    (run / "agent_final" / "config.json").write_text("{}")
+    assert PolicyPathConfig(str(run)).path == str(run / "agent_final")
+    text = help_text("viva-progress", ProgressConfig, ["--help"])
+    config_lines = [line for line in text.splitlines() if "Config file for" in line]
+    assert len(config_lines) == len(set(config_lines)) and any("--dataset str" in line for line in config_lines)

@@ -1927,8 +1927,16 @@ def test_no_command_replaces_an_input_or_a_file_it_did_not_write(tmp_path, refer
         ("rl", ["--method=rlpd", f"--dataset.root={data}", f"--output_dir={data / 'run'}", "--steps=10"],
          "lies inside the prior dataset"),
         ("train", [f"--dataset.root={data}", f"--output_dir={data / 'meta' / 'run'}", "--steps=3"], "lies inside the dataset"),
+        ("sweep", ["--recipe=rl_pointmaze_corrupt", f"--results_dir={tmp_path}", "--launch=false"],
+         "holds table.md, which viva-sweep did not write"),
+        ("sweep", ["--recipe=rl_pointmaze_corrupt", "--seeds=[-1]", "--launch=false"], "--seeds must be an integer"),
+        ("demo", [f"--output_dir={user}"], "holds report.md, which viva-demo did not write"),
+        ("demo", [f"--output_dir={user / 'a_file'}"], "is a file"),
     ]
-    before = _snapshot(data, value, agent, user)
+    (tmp_path / "pointmaze_corrupt").mkdir()
+    (tmp_path / "pointmaze_corrupt" / "table.md").write_text("my own table")
+    (user / "report.md").write_text("my report")
+    before = _snapshot(data, value, agent, user, tmp_path / "pointmaze_corrupt")
     failures = []
     for module, args, needle in cases:
         r = _run(module, *args)
@@ -1937,7 +1945,7 @@ def test_no_command_replaces_an_input_or_a_file_it_did_not_write(tmp_path, refer
             failures.append(f"{module} {args[-1]}: exit {r.returncode}: {r.stderr[-600:]}")
         NEWER_REFUSALS.append(f"{module}: {needle}")
     assert not failures, "\n".join(failures)
-    assert _snapshot(data, value, agent, user) == before, "a refused command changed a file"
+    assert _snapshot(data, value, agent, user, tmp_path / "pointmaze_corrupt") == before, "a refused command changed a file"
     # The user's card of a merged dataset is not replaced either (the card check, on a dataset with a foreign card)
     (data / "README.md").write_text("# my own notes about this dataset\n")
     part = tmp_path / "part"

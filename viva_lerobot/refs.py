@@ -27,4 +27,21 @@ class DatasetRef:
 
 @dataclass
 class ValueRef:
-    path: str | None = None  # a value written by viva-train (<output_dir>/final)
+    path: str | None = None  # a value written by viva-train (<output_dir>/final; the run folder means its final/)
+
+    def __post_init__(self):
+        self.path = run_folder_child(self.path, "final", "config.json", "--value.path")
+
+
+def run_folder_child(path, child: str, marker: str, flag: str):
+    """A run folder given where its saved result is meant (viva-train's `<output_dir>` for its `final/`, viva-rl's
+    for its `agent_final/`): the child folder, with a line saying so; any other path as it was."""
+    if path is None:
+        return path
+    p = Path(str(path)).expanduser()
+    if p.is_dir() and not (p / marker).exists() and (p / child / marker).is_file():
+        import logging
+
+        logging.getLogger(__name__).info("%s=%s is a run folder: reading its %s/", flag, path, child)
+        return str(p / child)
+    return path

@@ -352,6 +352,11 @@ def sweep(cfg: SweepConfig) -> list[dict]:
                   variants={k: rename_args(RLConfig, v, f"--variants.{k}") for k, v in cfg.variants.items()})
     if not Path(cfg.recipe).exists():
         raise VivaError(f"{cfg.recipe}: recipe not found")
+    from viva_lerobot.rl.seeding import check_seed
+
+    for s in cfg.seeds:
+        check_seed(s, "--seeds")
+    check_results_dir(cfg)  # before any run starts (viva_lerobot/outputs.py's rule)
     if not cfg.launch:
         return tabulate(cfg, finished_runs(cfg))
     jobs = [(m, s) for s in cfg.seeds for m in cfg.methods]  # seed by seed: every method gets seed 0 first
@@ -403,6 +408,22 @@ def finished_runs(cfg: SweepConfig) -> dict[str, list[dict]]:
     return results
 
 
+TABLE_FILES = ("table.md", "table.csv", "runs.json", "curves.png", "ladder.md", "ladder.csv")
+
+
+def check_results_dir(cfg: SweepConfig) -> Path:
+    """results/<recipe>/: the files a table writes there are replaced only where viva-sweep wrote them (its
+    manifest, or, for a table of an earlier version without one, a table.md made by viva-sweep)."""
+    from viva_lerobot.outputs import MANIFEST, check_output_dir, record_outputs
+
+    out_dir = Path(cfg.results_dir) / recipe_name(cfg.recipe)
+    table = out_dir / "table.md"
+    if out_dir.is_dir() and not (out_dir / MANIFEST).exists() and table.is_file() and not table.is_symlink():
+        if "Made by: `viva-sweep" in table.read_text(errors="replace"):  # an earlier viva-sweep's own table
+            record_outputs(out_dir, "viva-sweep", [f for f in TABLE_FILES if (out_dir / f).is_file()])
+    return check_output_dir(out_dir, "--results_dir", TABLE_FILES, "viva-sweep")
+
+
 def tabulate(cfg: SweepConfig, results: dict[str, list[dict]]) -> list[dict]:
     """table.md, table.csv, curves.png and runs.json of the runs in `results` (method -> runs)."""
     from viva_lerobot.scripts.cli import command_line
@@ -429,6 +450,9 @@ def tabulate(cfg: SweepConfig, results: dict[str, list[dict]]) -> list[dict]:
          for m, runs in results.items()}, indent=2))
     if cfg.ladder:
         write_ladder(results, cfg.ladder, out_dir, name, command_line())
+    from viva_lerobot.outputs import record_outputs
+
+    record_outputs(out_dir, "viva-sweep", [f for f in TABLE_FILES if (out_dir / f).is_file()])
     print((out_dir / "table.md").read_text())
     return rows
 

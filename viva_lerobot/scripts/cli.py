@@ -174,12 +174,37 @@ def _packaged_recipes(argv: list[str]) -> list[str]:
     return out
 
 
+def _path_short_forms(config_class: type, argv: list[str]) -> list[str]:
+    """`--value=PATH` as `--value.path=PATH` (and `--policy=PATH` as `--policy.path=PATH`): for a field whose config
+    is a reference with a `path` (refs.ValueRef, eval-policy's PolicyPathConfig), a value that is not a config file
+    (.yaml, .yml, .json, what draccus reads for `--value`) is the path itself, the form a user first guesses."""
+    import dataclasses
+    import typing
+
+    if not dataclasses.is_dataclass(config_class):
+        return argv
+    try:
+        hints = typing.get_type_hints(config_class)
+    except Exception:  # noqa: BLE001  (an annotation that does not resolve: no short forms)
+        return argv
+    refs = {name for name, hint in hints.items()
+            if dataclasses.is_dataclass(hint) and {f.name for f in dataclasses.fields(hint)} == {"path"}}
+    out = []
+    for arg in argv:
+        flag, eq, value = arg[2:].partition("=") if arg.startswith("--") else ("", "", "")
+        if eq and flag in refs and not value.lower().endswith((".yaml", ".yml", ".json")):
+            arg = f"--{flag}.path={value}"
+        out.append(arg)
+    return out
+
+
 def parse(name: str, config_class: type[T], argv: list[str] | None) -> T:
     """The config from the command line; a bad setting exits 2 with one line naming it."""
     captured = io.StringIO()
     args = list(sys.argv[1:] if argv is None else argv)
     args = _load_plugins(name, config_class, args)
     args = renames.rename_args(config_class, _packaged_recipes(args))
+    args = _path_short_forms(config_class, args)
     if "--help" in args or "-h" in args:
         print_help(name, config_class, args)
         raise SystemExit(0)
@@ -400,7 +425,16 @@ def help_text(name: str, config_class: type, args: list[str]) -> str:
     if table:
         wrapped.append(f"renamed (the old names are read, with a warning, until {renames.REMOVAL}):")
         wrapped += [f"  --{old} -> --{new}" for old, new in table.items()]
-    return out.getvalue().rstrip() + ("\n\n" + "\n".join(wrapped) if wrapped else "") + "\n"
+    # draccus lists a nested group's config-file option by the group's last name, so `--goal.dataset` shows up as a
+    # second `--dataset str  Config file for dataset`: keep each such line once.
+    seen, lines = set(), []
+    for line in out.getvalue().rstrip().splitlines():
+        if "Config file for" in line:
+            if line in seen:
+                continue
+            seen.add(line)
+        lines.append(line)
+    return "\n".join(lines) + ("\n\n" + "\n".join(wrapped) if wrapped else "") + "\n"
 
 
 def print_help(name: str, config_class: type, args: list[str]) -> None:

@@ -57,8 +57,13 @@ def demo(cfg: DemoConfig) -> Path:
     for p in (cfg.data_recipe, cfg.icvf_recipe, cfg.rl_recipe):
         if not Path(p).exists():
             raise VivaError(f"{p}: recipe not found")
-    out = Path(cfg.output_dir).resolve()
+    from viva_lerobot.outputs import check_output_dir, record_outputs
+
+    # A folder of the demo's own (a rerun reuses its finished stages); another command's or the user's files in the
+    # way are refused before any stage runs (viva_lerobot/outputs.py).
+    out = check_output_dir(cfg.output_dir, "--output_dir", ("report.md", "stages.jsonl"), "viva-demo")
     out.mkdir(parents=True, exist_ok=True)
+    record_outputs(out, "viva-demo", ["stages.jsonl", "report.md"])
     log = out / "stages.jsonl"
     data = out / "data" / "pointmaze_large_corrupt"
     value = out / "icvf"

@@ -26,7 +26,12 @@ from viva_lerobot.scripts import cli
 
 @dataclass
 class PolicyPathConfig:
-    path: str | None = None  # a folder written by viva-rl (<output_dir>/agent_final) or a hub repo id
+    path: str | None = None  # a folder written by viva-rl (<output_dir>/agent_final; the run folder means it) or a hub id
+
+    def __post_init__(self):
+        from viva_lerobot.refs import run_folder_child
+
+        self.path = run_folder_child(self.path, "agent_final", "config.json", "--policy.path")
 
 
 @dataclass
