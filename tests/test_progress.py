@@ -101,7 +101,8 @@ def _policy(chunk_size: int):
 def test_progress_file_has_lerobots_columns_and_provenance(good_bad, good_bad_value, tmp_path):
     out = tmp_path / "p.parquet"
     result = P.progress(P.ProgressConfig(value=P.ValuePathConfig(good_bad_value),
-                                         dataset=P.ProgressDatasetConfig(good_bad), output_path=out))
+                                         dataset=P.ProgressDatasetConfig(good_bad), output_path=out,
+                                         normalise="episode", goal_per_episode=True))  # TOPReward's form
     df = pd.read_parquet(out)
     assert list(df.columns) == list(P.PROGRESS_COLUMNS)
     assert [str(df[c].dtype) for c in df.columns] == ["int64"] * 3 + ["float32"] * 2
@@ -130,7 +131,7 @@ def test_progress_file_has_lerobots_columns_and_provenance(good_bad, good_bad_va
 def test_progress_toward_one_goal_rises_along_the_good_episodes(good_bad, good_bad_value, tmp_path):
     out = tmp_path / "p.parquet"
     P.main([f"--value.path={good_bad_value}", f"--dataset.root={good_bad}", f"--goal.state={GOAL}",
-            f"--output_path={out}"])
+            f"--output_path={out}", "--normalise=episode"])
     df = pd.read_parquet(out)
     _, values = _values(good_bad_value, good_bad, GOAL)
     rising = 0
@@ -182,6 +183,79 @@ def test_lerobots_rabc_weights_follow_the_value(good_bad, good_bad_value, tmp_pa
     np.testing.assert_allclose(ws, raw * 32 / (raw.sum() + 1e-6), rtol=1e-5)
 
 
+def _rabc_means(progress_path: Path, root: Path, chunk: int = 4) -> tuple[float, float]:
+    """Mean RA-BC weight (lerobot's make_sample_weighter / RABCWeights on a real LeRobotDataset batch) of the
+    successful (even) and the failed (odd) episodes' frames."""
+    ds = LeRobotDataset("test/good_bad", root=root)
+    batch = next(iter(DataLoader(ds, batch_size=len(ds), shuffle=False)))
+    good = (batch["episode_index"] % 2 == 0).numpy()
+    weighter = make_sample_weighter(SampleWeightingConfig(type="rabc", progress_path=str(progress_path)),
+                                    _policy(chunk), torch.device("cpu"))
+    w = weighter.compute_batch_weights(batch)[0].numpy()
+    return float(w[good].mean()), float(w[~good].mean())
+
+
+RABC_FIGURES: dict[str, tuple[float, float]] = {}  # quoted in docs/lerobot.md
+
+
+def test_the_default_progress_tells_successes_from_failures_in_rabc(good_bad, good_bad_value, tmp_path):
+    """Under the defaults (no goal given): the task's goal, from the success labels (the frame the first successful
+    episode's successful step reached), and one normalisation over the dataset. LeRobot's RABCWeights then gives
+    the successful episodes a clearly higher mean weight than the failed ones; TOPReward's per-episode form (each
+    episode toward its own end, normalised within it) barely tells them apart, since every episode rises to 1."""
+    default, topreward = tmp_path / "default.parquet", tmp_path / "topreward.parquet"
+    P.main([f"--value.path={good_bad_value}", f"--dataset.root={good_bad}", f"--output_path={default}"])
+    P.main([f"--value.path={good_bad_value}", f"--dataset.root={good_bad}", f"--output_path={topreward}",
+            "--normalise=episode", "--goal_per_episode=true"])
+    prov = P.read_provenance(default)
+    assert prov["goal"]["source"] == "task_success" and prov["goal"]["episode"] == 0
+    assert prov["goal"]["frame"] == LENGTH - 1 and prov["goal"]["label"] == "next.success set"
+    assert prov["normalise"] == "dataset"
+    p = pd.read_parquet(default)["progress_sparse"].to_numpy()
+    assert p.min() == 0.0 and p.max() == 1.0  # one min-max over all frames, not per episode
+    good, bad = _rabc_means(default, good_bad)
+    tr_good, tr_bad = _rabc_means(topreward, good_bad)
+    RABC_FIGURES.update(default=(good, bad), topreward=(tr_good, tr_bad))
+    print(f"\nRA-BC mean weight, successes / failures: default {good:.3f} / {bad:.3f}, "
+          f"per-episode {tr_good:.3f} / {tr_bad:.3f}")
+    assert good > 1.3 and bad < 0.7 and good - bad > 0.6, (good, bad)
+    assert good - bad > (tr_good - tr_bad) + 0.15, ((good, bad), (tr_good, tr_bad))  # 0.78 against 0.50 seen
+
+
+def test_a_goal_at_a_success_frame_and_gym_manipulators_reward_label(good_bad, good_bad_value, tmp_path):
+    """--goal.at_success takes the frame a successful step reached; a dataset labelled by next.reward > 0 (what
+    gym_manipulator records) is read as one labelled by next.success."""
+    from viva_lerobot.data import labels
+
+    index = EpisodeIndex([good_bad], keys=[F.OBS_STATE, F.SUCCESS], progress=False)
+    assert labels.success_frame(index, -1) == LENGTH - 1  # episode 0 succeeds at its last step: its last frame
+    assert labels.success_frame(index, 2) == 2 * LENGTH + LENGTH - 1
+    with pytest.raises(Exception, match="episode 1 never succeeds"):
+        labels.success_frame(index, 1)
+    a, b = tmp_path / "a.parquet", tmp_path / "b.parquet"
+    P.main([f"--value.path={good_bad_value}", f"--dataset.root={good_bad}", f"--goal.dataset.root={good_bad}",
+            "--goal.episode=2", "--goal.at_success=true", f"--output_path={a}"])
+    P.main([f"--value.path={good_bad_value}", f"--dataset.root={good_bad}", f"--goal.dataset.root={good_bad}",
+            "--goal.episode=2", "--goal.frame=-1", f"--output_path={b}"])
+    pd.testing.assert_frame_equal(pd.read_parquet(a), pd.read_parquet(b))  # the same frame
+    # next.reward > 0 as the label: the same successes
+    rewarded = tmp_path / "rewarded"
+    ds = LeRobotDataset.create(repo_id="test/rewarded", fps=10, root=rewarded, use_videos=False, features={
+        F.OBS_STATE: {"dtype": "float32", "shape": (2,), "names": ["x", "y"]},
+        F.REWARD: {"dtype": "float32", "shape": (1,), "names": None}})
+    src = EpisodeIndex([good_bad], keys=[F.OBS_STATE, F.SUCCESS], progress=False)
+    flags = src.get(F.SUCCESS, np.arange(src.num_frames)).reshape(-1)
+    for e, (s, t) in enumerate(zip(src.ep_start, src.ep_end)):
+        for i in range(s, t):
+            ds.add_frame({F.OBS_STATE: src.get(F.OBS_STATE, np.array([i]))[0],
+                          F.REWARD: np.array([float(flags[i])], np.float32), "task": "reach"})
+        ds.save_episode()
+    ds.finalize()
+    ridx = EpisodeIndex([rewarded], keys=[F.OBS_STATE, F.REWARD], progress=False)
+    got, name = labels.episode_successes(ridx)
+    assert name == "next.reward > 0" and got.tolist() == [e % 2 == 0 for e in range(EPISODES)]
+
+
 def test_goal_file_npy_equals_goal_state_and_replacing_is_atomic(good_bad, good_bad_value, tmp_path):
     np.save(tmp_path / "goal.npy", np.asarray(GOAL, np.float32))
     a, b = tmp_path / "a.parquet", tmp_path / "b.parquet"
@@ -193,7 +267,7 @@ def test_goal_file_npy_equals_goal_state_and_replacing_is_atomic(good_bad, good_
     assert goal["source"] == "file" and len(goal["sha256"]) == 64
     # Replacing a file: the new one is whole and no temporary file is left beside it.
     P.main([f"--value.path={good_bad_value}", f"--dataset.root={good_bad}", f"--output_path={b}"])
-    assert P.read_provenance(b)["goal"]["source"] == "episode_end"
+    assert P.read_provenance(b)["goal"]["source"] == "task_success"  # the default where success is labelled
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a.parquet", "b.parquet", "goal.npy"]
 
 
@@ -321,7 +395,7 @@ def test_report_card_of_a_lerobot_reward_model_built_from_its_own_config(good_ba
     (["--value.path={value}", "--dataset.root={root}"], "one goal"),
     (["--value.path={value}", "--goal.state=[1.0,0.0]", "--dataset.root={root}", "--episodes=[99]"], "has episodes"),
     (["--value.path={value}", "--goal.state=[1.0,0.0]", "--dataset.root={root}", "--success_key=next.done"],
-     "no 'next.done'"),
+     "no next.done to label"),
     (["--reward_model.path={root}/none", "--dataset.root={root}"], "not a folder"),
 ])
 def test_report_card_bad_settings_are_one_line(good_bad, good_bad_value, tmp_path, capsys, args, words):
@@ -354,9 +428,10 @@ def test_an_image_value_on_a_camera_of_a_dataset_lerobot_wrote(foreign_dataset, 
     value = ICVFValue.from_pretrained(value_dir).eval()
     v = [value.value(index.get(key, np.arange(s, t)), goal[None]).float().numpy()
          for s, t in zip(index.ep_start, index.ep_end)]
+    allv = np.concatenate(v)  # the default normalisation: one min-max over the whole dataset
     for e, ve in enumerate(v):
         p = pa[pa.episode_index == e]["progress_sparse"].to_numpy()
-        np.testing.assert_allclose(p, (ve - ve.min()) / (ve.max() - ve.min()), atol=1e-4)
+        np.testing.assert_allclose(p, (ve - allv.min()) / (allv.max() - allv.min()), atol=1e-4)
     card = _card([f"--value.path={value_dir}", f"--goal.file={tmp_path / 'goal.png'}", f"--dataset.root={foreign_dataset}",
                   "--success_episodes=[1]"], tmp_path)
     for e, ve in enumerate(v):

@@ -97,6 +97,9 @@ class GoalConfig:
     dataset: DatasetRef = field(default_factory=DatasetRef)  # the goal frame's dataset (`--goal.dataset.root`)
     episode: int = 0
     frame: int = -1  # negative: from the end of the episode
+    # Instead of --goal.frame: the frame the episode's first successful step reached (next.success, else next.reward
+    # > 0: viva_lerobot/data/labels.py); with --goal.episode=-1, of the first episode that succeeds.
+    at_success: bool = False
     file: Path | None = None
     state: list[float] | None = None  # a goal state given as numbers
 
@@ -110,7 +113,9 @@ class GoalConfig:
         if self.file is not None:
             return f"file {self.file}"
         if self.dataset.is_set():
-            return f"dataset {self.dataset.root}, episode {self.episode}, frame {self.frame}"
+            where = "the first successful episode" if self.episode == -1 else f"episode {self.episode}"
+            return (f"dataset {self.dataset.root}, {where}, " +
+                    ("the frame its first successful step reached" if self.at_success else f"frame {self.frame}"))
         if self.state is not None:
             return f"state {self.state}"
         return "default"
@@ -142,15 +147,30 @@ def goal_observation(goal: GoalConfig, value_key: str, shape: tuple[int, ...], *
         if root in used:
             raise VivaError(f"--goal.dataset.root={goal.dataset.root}: that dataset is training data of the value or the agent; "
                             "take the goal frame from data kept out of training")
+        from viva_lerobot.data import labels
+
+        keys = [value_key]
+        if goal.at_success:
+            from viva_lerobot.data.local import open_local_metadata
+
+            label = labels.label_key(open_local_metadata(root, goal.dataset.repo_id).features)
+            keys += [label] if label else []
         index = EpisodeIndex([root], repo_ids=[goal.dataset.repo_id] if goal.dataset.repo_id else None,
-                             keys=[value_key], progress=False)
-        if not 0 <= goal.episode < index.num_episodes:
-            raise VivaError(f"--goal.episode={goal.episode}: {root} has {index.num_episodes} episodes")
-        start, end = int(index.ep_start[goal.episode]), int(index.ep_end[goal.episode])
-        frame = goal.frame if goal.frame >= 0 else end - start + goal.frame
-        if not 0 <= frame < end - start:
-            raise VivaError(f"--goal.frame={goal.frame}: episode {goal.episode} of {root} has {end - start} frames")
-        g = np.asarray(index.get(value_key, np.array([start + frame]))[0])
+                             keys=keys, progress=False)
+        if goal.at_success:
+            try:
+                row = labels.success_frame(index, goal.episode)
+            except VivaError as e:
+                raise VivaError(f"--goal.at_success=true: {root}: {e}") from None
+        else:
+            if not 0 <= goal.episode < index.num_episodes:
+                raise VivaError(f"--goal.episode={goal.episode}: {root} has {index.num_episodes} episodes")
+            start, end = int(index.ep_start[goal.episode]), int(index.ep_end[goal.episode])
+            frame = goal.frame if goal.frame >= 0 else end - start + goal.frame
+            if not 0 <= frame < end - start:
+                raise VivaError(f"--goal.frame={goal.frame}: episode {goal.episode} of {root} has {end - start} frames")
+            row = start + frame
+        g = np.asarray(index.get(value_key, np.array([row]))[0])
         if g.shape != tuple(shape):
             raise VivaError(f"goal frame from {root} has shape {g.shape}, the value reads {tuple(shape)}")
         return g

@@ -4,15 +4,19 @@
     lerobot-train ... --sample_weighting.type=rabc \
         --sample_weighting.progress_path=data/so100_pick/viva_progress.parquet
 
-For every frame s_t of every episode: V(s_t, g) of a value saved by `viva-train`, min-max
-normalised to [0, 1] within the episode with lerobot's own `normalize_rewards` (TOPReward's
-RA-BC writer; a one-frame or constant episode is all 1), written as the parquet file that
+For every frame s_t of every episode: V(s_t, g) of a value saved by `viva-train`, min-max normalised to [0, 1]
+over the whole dataset (`--normalise=dataset`, the default: an episode that never nears the goal keeps low
+progress and small steps, so RA-BC weights it below one that gets there), or within each episode
+(`--normalise=episode`: lerobot's own `normalize_rewards`, TOPReward's RA-BC writer; every episode then rises to 1,
+successful or not), written as the parquet file that
 lerobot 0.6.1's `RABCWeights` (lerobot/rewards/sarm/rabc.py) reads: columns `index`,
 `episode_index`, `frame_index` (int64, the dataset's own) and `progress_sparse`,
 `progress_dense` (float32; the same numbers, since a value has one head: either
-`--sample_weighting.head_mode` reads it). The goal g (`--goal.*`, `viva_lerobot.rl.prior.GoalConfig`):
-by default each episode's own last frame; or one goal for every episode: a frame of a LeRobot
-dataset (`--goal.dataset.root`, `--goal.episode`, `--goal.frame`), an image or .npy file
+`--sample_weighting.head_mode` reads it). The goal g (`--goal.*`, `viva_lerobot.rl.prior.GoalConfig`): by
+default the task's goal where the dataset labels success (`next.success`, else `next.reward` > 0;
+viva_lerobot/data/labels.py): the frame the first successful episode's successful step reached; without labels
+each episode's own last frame; or one goal given for every episode: a frame of a LeRobot dataset
+(`--goal.dataset.root`, `--goal.episode`, `--goal.frame` or `--goal.at_success`), an image or .npy file
 (`--goal.file`) or a state (`--goal.state`). The parquet's schema metadata holds
 `reward_model_path` (the key lerobot's own writers use) and `viva_progress` (JSON: the value,
 the goal, the dataset and its fingerprint, the normalisation, the toolkit version, the command).
@@ -45,8 +49,11 @@ log = logging.getLogger(__name__)
 DEFAULT_FILENAME = "viva_progress.parquet"
 PROGRESS_COLUMNS = ("index", "episode_index", "frame_index", "progress_sparse", "progress_dense")
 METADATA_KEY = b"viva_progress"
-NORMALISATION = ("min-max within each episode (lerobot.rewards.topreward.compute_rabc_weights.normalize_rewards; "
-                 "one frame or a constant value: 1)")
+NORMALISATIONS = {
+    "dataset": "min-max over the whole dataset (a constant value: 1)",
+    "episode": ("min-max within each episode (lerobot.rewards.topreward.compute_rabc_weights.normalize_rewards; "
+                "one frame or a constant value: 1)"),
+}
 
 
 ValuePathConfig = ValueRef  # the names these had before viva_lerobot.refs
@@ -60,11 +67,17 @@ class ProgressConfig:
     # Default (none of dataset / file / state given): each episode's own last frame.
     goal: GoalConfig = field(default_factory=GoalConfig)
     output_path: Path | None = None  # default: <dataset.root>/viva_progress.parquet
+    normalise: str = "dataset"  # dataset (over all frames) | episode (within each, TOPReward's)
+    # Each episode's own last frame as its goal even where the dataset labels success (with --normalise=episode:
+    # TOPReward's form of RA-BC progress); a goal given with --goal.* wins.
+    goal_per_episode: bool = False
     batch_size: int = 4096
     device: str | None = None  # None: the GPU when there is one (cuda, else mps), else cpu (viva_lerobot.device)
 
     def __post_init__(self):
         self.device = resolve_device(self.device)
+        if self.normalise not in NORMALISATIONS:
+            raise VivaError(f"--normalise must be one of {', '.join(NORMALISATIONS)}, got {self.normalise!r}")
 
 
 def episode_progress(values: np.ndarray) -> np.ndarray:
@@ -86,7 +99,7 @@ def goal_source(goal: GoalConfig) -> dict:
                 "sha256": file_sha256(path) if path.is_file() else None}
     if goal.dataset.is_set():
         return {"source": "dataset", "dataset": str(Path(goal.dataset.root).expanduser().resolve()),
-                "episode": goal.episode, "frame": goal.frame}
+                "episode": goal.episode, **({"at_success": True} if goal.at_success else {"frame": goal.frame})}
     return {"source": "episode_end", "description": "each episode's own last frame"}
 
 
@@ -119,8 +132,10 @@ def dataset_columns(root: Path, repo_id: str, index) -> tuple[np.ndarray, np.nda
     return glob, ep, frame
 
 
-def compute_progress(value, index, goal: np.ndarray | None, batch_size: int = 4096) -> tuple[np.ndarray, np.ndarray]:
-    """(V(s_t, g), progress) for every frame of `index`: g is `goal`, or each episode's last frame."""
+def compute_progress(value, index, goal: np.ndarray | None, batch_size: int = 4096,
+                     normalise: str = "dataset") -> tuple[np.ndarray, np.ndarray]:
+    """(V(s_t, g), progress) for every frame of `index`: g is `goal`, or each episode's last frame; progress is V
+    min-max normalised over the dataset or within each episode (`normalise`)."""
     raw = np.zeros(index.num_frames, np.float32)
     progress = np.zeros(index.num_frames, np.float32)
     for e, (s, t) in enumerate(zip(index.ep_start, index.ep_end)):
@@ -132,7 +147,26 @@ def compute_progress(value, index, goal: np.ndarray | None, batch_size: int = 40
                             "those frames silently")
         raw[s:t] = v
         progress[s:t] = episode_progress(v)
+    if normalise == "dataset" and len(raw):
+        lo, hi = float(raw.min()), float(raw.max())
+        progress = ((raw - lo) / (hi - lo)).astype(np.float32) if hi > lo else np.ones_like(raw)
     return raw, progress
+
+
+def task_goal(value, index) -> tuple[np.ndarray | None, dict | None]:
+    """The default goal where `index` labels success (viva_lerobot/data/labels.py): the frame the first successful
+    episode's successful step reached, and its record; (None, None) without labels or successes."""
+    from viva_lerobot.data import labels
+
+    key = labels.label_key(index.keys)
+    successes, name = labels.episode_successes(index, key)
+    if successes is None or not successes.any():
+        return None, None
+    row = labels.success_frame(index, -1, key)
+    episode = int(np.flatnonzero(successes)[0])
+    return (np.asarray(index.get(value.key, np.array([row]))[0]),
+            {"source": "task_success", "episode": episode, "frame": int(row - index.ep_start[episode]), "label": name,
+             "description": f"the frame episode {episode}'s first successful step reached ({name})"})
 
 
 def write_progress_parquet(path: Path, index: np.ndarray, episode_index: np.ndarray, frame_index: np.ndarray,
@@ -199,13 +233,21 @@ def progress(cfg: ProgressConfig) -> dict:
                             inputs={"dataset": root, "value": cfg.value.path, "goal dataset": cfg.goal.dataset.root,
                                     "goal file": cfg.goal.file},
                             top_file_of=["dataset"])
+    from viva_lerobot.data.labels import LABEL_KEYS
+    from viva_lerobot.data.local import open_local_metadata
+
     value = FrozenValue(Path(cfg.value.path), cfg.device)
     goal = fixed_goal(cfg.goal, value)
+    features = open_local_metadata(root, cfg.dataset.repo_id).features
     index = EpisodeIndex([root], repo_ids=[cfg.dataset.repo_id] if cfg.dataset.repo_id else None,
-                         keys=[value.key], progress=False)
+                         keys=[value.key, *(k for k in LABEL_KEYS if k in features and k != value.key)], progress=False)
+    goal_record = goal_source(cfg.goal)
+    if goal is None and not cfg.goal_per_episode:  # the task's goal where the data labels success, else each episode's end
+        goal, found = task_goal(value, index)
+        goal_record = found or goal_record
     part = index.parts[0]
     glob, ep, frame = dataset_columns(root, part.repo_id, index)
-    raw, prog = compute_progress(value, index, goal, cfg.batch_size)
+    raw, prog = compute_progress(value, index, goal, cfg.batch_size, cfg.normalise)
     card = getattr(value.model, "card_info", None) or {}
     provenance = {
         "viva_lerobot_version": __version__,
@@ -215,10 +257,11 @@ def progress(cfg: ProgressConfig) -> dict:
                   "obs_shape": list(value.shape), "model_type": value.model.config.type,
                   "steps": card.get("steps"),
                   "trained_on": [d.get("repo_id") or d.get("root") for d in card.get("datasets") or []]},
-        "goal": goal_source(cfg.goal),
+        "goal": goal_record,
         "dataset": {"repo_id": part.repo_id, "root": str(root), "fingerprint": part.fingerprint,
                     "episodes": int(index.num_episodes), "frames": int(index.num_frames)},
-        "progress": f"V(s_t, g), {NORMALISATION}",
+        "progress": f"V(s_t, g), {NORMALISATIONS[cfg.normalise]}",
+        "normalise": cfg.normalise,
         "columns": {"progress_sparse": "the progress", "progress_dense": "the same progress (a value has one head)"},
         "value_range": [float(raw.min()), float(raw.max())] if len(raw) else None,
     }

@@ -58,7 +58,9 @@ class ReportCardConfig:
     goal: GoalConfig = field(default_factory=GoalConfig)
     dataset: DatasetRef = field(default_factory=DatasetRef)
     episodes: list[int] | None = None  # the held-out episodes (default: all of the dataset's)
-    success_key: str = F.SUCCESS
+    # The success label: None reads next.success, else next.reward > 0 (gym_manipulator's), as every command does
+    # (viva_lerobot/data/labels.py); a key names one bool or numeric feature (> 0 is success).
+    success_key: str | None = None
     success_episodes: list[int] | None = None  # explicit labels: these succeeded, the others failed
     output_dir: Path = Path("outputs/report_card")
     batch_size: int = 64
@@ -187,14 +189,24 @@ def success_labels(cfg: ReportCardConfig, dataset, episodes: list[int]) -> dict[
         if unknown:
             raise VivaError(f"--success_episodes names episodes {unknown} that are not among the held-out ones")
         return {e: e in set(cfg.success_episodes) for e in episodes}
+    from viva_lerobot.data import labels
     from viva_lerobot.data.index import _numeric_column
 
-    if cfg.success_key not in dataset.meta.features:
-        raise VivaError(f"{dataset.root}: no {cfg.success_key!r} to label episodes: give --success_key=<a bool feature> "
-                        "or --success_episodes=[...]")
-    flags = np.asarray(_numeric_column(dataset.hf_dataset, cfg.success_key)).reshape(len(dataset.hf_dataset), -1)
+    key = cfg.success_key or labels.label_key(dataset.meta.features)
+    if key is None or key not in dataset.meta.features:
+        raise VivaError(f"{dataset.root}: no {key or ' or '.join(labels.LABEL_KEYS)} to label episodes: give "
+                        "--success_key=<a bool or numeric feature> or --success_episodes=[...]")
+    flags = np.asarray(_numeric_column(dataset.hf_dataset, key), np.float64).reshape(len(dataset.hf_dataset), -1)
+    if not np.all(np.isfinite(flags)):
+        raise VivaError(f"{dataset.root}: {key} holds NaN or inf; success labels must be finite")
     ep_col = np.asarray(_numeric_column(dataset.hf_dataset, "episode_index")).reshape(-1)
-    return {e: bool(np.any(flags[ep_col == e])) for e in episodes}
+    return {e: bool(np.any(flags[ep_col == e] > 0)) for e in episodes}
+
+
+def _label_name(meta) -> str:
+    from viva_lerobot.data import labels
+
+    return labels.describe(labels.label_key(meta.features))
 
 
 def card_metrics(scores: dict[int, np.ndarray], labels: dict[int, bool]) -> dict:
@@ -247,7 +259,7 @@ def report_card(cfg: ReportCardConfig, pretrained: tuple[str, list[str]] | None 
     metrics.update({"reward_model": {"type": rm_cfg.type, "path": model_desc, "score": score_name},
                     "dataset": {"root": str(root), "repo_id": meta.repo_id, "episodes": episodes},
                     "labels": (f"--success_episodes={cfg.success_episodes}" if cfg.success_episodes is not None
-                               else f"{cfg.success_key} set at any frame"),
+                               else f"{cfg.success_key or _label_name(meta)} at any frame"),
                     "command": cli.command_line()})
     if rm_cfg.type == "viva_icvf":
         keys = ("goal_state", "goal_image") + (("goal_dataset_root", "goal_episode", "goal_frame")
