@@ -128,10 +128,24 @@ class ICVFModelConfig(draccus.ChoiceRegistry):
     obs_key: str | None = None
     obs_shape: list[int] | None = None
     normalize_obs: bool = True  # state inputs: (x - mean) / std with dataset stats kept as buffers
+    # Image values: what the encoder sees of the camera's frame, LeRobot's crop_dataset_roi convention (HIL-SERL):
+    # crop [top, left, height, width] in the camera's pixels, then resize to [height, width] (bilinear, antialiased).
+    # Part of the value (config.json), so every consumer (viva-rl, the reward model, the viva_reward step,
+    # viva-progress, the report card) gives it the camera's own frames and sees them the same way.
+    crop: list[int] | None = None
+    resize: list[int] | None = None
 
     @property
     def type(self) -> str:
         return self.get_choice_name(self.__class__)
+
+    def check_transform(self) -> None:
+        if (self.crop is not None or self.resize is not None) and not self.encoder.is_image:
+            raise VivaError("model.crop / model.resize are for image values; this value's encoder reads a state")
+        if self.crop is not None and (len(self.crop) != 4 or min(self.crop[2:]) < 1 or min(self.crop[:2]) < 0):
+            raise VivaError(f"model.crop must be [top, left, height, width] with a positive size, got {self.crop}")
+        if self.resize is not None and (len(self.resize) != 2 or min(self.resize) < 1):
+            raise VivaError(f"model.resize must be [height, width], got {self.resize}")
 
     def resolved_hidden_dims(self) -> list[int]:
         if self.hidden_dims is not None:

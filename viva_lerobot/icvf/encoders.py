@@ -44,6 +44,40 @@ def to_float_image(images: torch.Tensor) -> torch.Tensor:
     return images.float().div_(255.0)
 
 
+class ImageTransform(nn.Module):
+    """uint8 (B, H, W, 3) -> uint8 (B, h, w, 3): crop [top, left, height, width], then resize to [h, w], as LeRobot's
+    crop_dataset_roi does it (torchvision's crop and bilinear antialiased resize on [0, 1] floats, clamped), then
+    back to uint8 so the encoders scale their input once as ever. Identity when neither is given."""
+
+    def __init__(self, obs_shape: list[int], crop: list[int] | None, resize: list[int] | None):
+        super().__init__()
+        h, w = int(obs_shape[0]), int(obs_shape[1])
+        if crop is not None:
+            top, left, ch, cw = (int(v) for v in crop)
+            if top + ch > h or left + cw > w:
+                raise ValueError(f"crop {list(crop)} (top, left, height, width) reaches outside the {h}x{w} frame")
+        self.crop = None if crop is None else [int(v) for v in crop]
+        self.resize = None if resize is None else [int(v) for v in resize]
+        out_h, out_w = self.resize or (self.crop[2:] if self.crop else [h, w])
+        self.out_shape = [out_h, out_w, int(obs_shape[2])]
+
+    @property
+    def active(self) -> bool:
+        return self.crop is not None or self.resize is not None
+
+    def forward(self, images: torch.Tensor) -> torch.Tensor:
+        if not self.active:
+            return images
+        import torchvision.transforms.v2.functional as TF
+
+        x = images.permute(0, 3, 1, 2).float().div_(255.0)
+        if self.crop is not None:
+            x = TF.crop(x, *self.crop)
+        if self.resize is not None:
+            x = TF.resize(x, self.resize, antialias=True)
+        return x.clamp_(0.0, 1.0).mul_(255.0).round_().to(torch.uint8).permute(0, 2, 3, 1).contiguous()
+
+
 def xavier_linear(in_dim: int, out_dim: int) -> nn.Linear:
     """nn.Linear with the reference's init: variance scaling, fan_avg, uniform (= Xavier uniform)."""
     layer = nn.Linear(in_dim, out_dim)

@@ -27,7 +27,7 @@ from viva_lerobot.errors import VivaError
 from viva_lerobot.features import is_image_key
 from viva_lerobot.files import read_json_object, sha256_of
 from viva_lerobot.icvf.config import ICVFModelConfig, model_config_from_dict, model_config_to_dict
-from viva_lerobot.icvf.encoders import GELU_APPROXIMATE, LAYER_NORM_EPS, make_encoder
+from viva_lerobot.icvf.encoders import GELU_APPROXIMATE, LAYER_NORM_EPS, ImageTransform, make_encoder
 from viva_lerobot.ops import batched_matvec
 
 MIN_OBS_STD = 1e-3  # floor of the per-dimension std used to normalise state inputs
@@ -298,7 +298,10 @@ class ICVFValue(
         if not self.is_image:
             self.register_buffer("obs_mean", torch.zeros(config.obs_shape))
             self.register_buffer("obs_std", torch.ones(config.obs_shape))
-        self.encoder = make_encoder(config.encoder, config.obs_shape)
+        config.check_transform()
+        # an image value's crop and resize (config.crop / config.resize), applied before the encoder in `embed`
+        self.transform = (ImageTransform(config.obs_shape, config.crop, config.resize) if self.is_image else None)
+        self.encoder = make_encoder(config.encoder, self.transform.out_shape if self.transform else config.obs_shape)
         self.heads = make_heads(config, self.encoder.out_dim)  # --model.type: monolithic | multilinear | quasimetric
 
     @property
@@ -316,6 +319,8 @@ class ICVFValue(
         """e(obs): one encoder pass for any stack of observations (B, *obs_shape) -> (B, E)."""
         if not self.is_image:
             obs = (obs.float() - self.obs_mean) / self.obs_std
+        elif self.transform.active:
+            obs = self.transform(obs)
         return self.encoder(obs)
 
     def forward(self, s: torch.Tensor, s_plus: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
