@@ -4,6 +4,7 @@ normalisation (`state_stats`)."""
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Protocol
@@ -14,6 +15,8 @@ import torch
 from viva_lerobot.errors import VivaError
 from viva_lerobot.features import OBS_STATE, is_image_key
 from viva_lerobot.icvf.config import TrainConfig
+
+log = logging.getLogger(__name__)
 
 
 class FrameIndex(Protocol):
@@ -106,6 +109,11 @@ def resolve_obs_key(index: FrameIndex, requested: str | None) -> str:
             raise VivaError(f"dataset {where} has no feature {requested!r}; it has {sorted(index.keys)}")
         return requested
     if OBS_STATE in index.keys:
+        cameras = list(getattr(index, "image_keys", []) or [])
+        if cameras:  # never silently: a robot dataset with cameras most likely wants an image value
+            log.warning("dataset %s: no --dataset.obs_key, so the value reads %s (a state value); it also has the "
+                        "camera(s) %s: --dataset.obs_key=<camera> trains an image value on one of them",
+                        where, OBS_STATE, ", ".join(cameras))
         return OBS_STATE
     if len(index.image_keys) == 1:
         return index.image_keys[0]
