@@ -4,6 +4,7 @@ Two settings, each run through the trainer's own `update_step` (loss, backward, 
 - state: the maze recipe (recipes/icvf_antmaze.yaml): monolithic, 2 heads of [512, 512, 512],
   batch 256, a 29-D state like AntMaze; synthetic episodes of 1000 frames held in memory.
 - image: IMPALA encoder, 64x64 uint8 frames, batch 64, 2 heads of [256, 256], crop padding 4.
+- kitchen: the kitchen value recipe (recipes/icvf_franka_cpu.yaml): d4pg 16-32-64-64, 64x64, batch 32, crop 4.
 
 "without pipeline" feeds one fixed batch that is already on the device; "with pipeline" feeds
 the trainer's BatchStream (sampler + frame fetch + crop) through its DataLoader, as `train`
@@ -67,6 +68,15 @@ def image_setting(num_frames: int) -> tuple[TrainConfig, ArrayIndex]:
     frames = np.random.default_rng(0).integers(0, 256, size=(num_frames, 64, 64, 3), dtype=np.uint8)
     dones = np.arange(num_frames) % 100 == 99
     return cfg, ArrayIndex({OBS_IMAGE: frames}, dones, name="synthetic-video")
+
+
+def kitchen_setting(num_frames: int) -> tuple[TrainConfig, ArrayIndex]:
+    """The kitchen value recipe (recipes/icvf_franka_cpu.yaml) as it trains: d4pg 16-32-64-64, 64x64, batch 32,
+    crop padding 4."""
+    cfg = draccus.parse(TrainConfig, config_path=RECIPES / "icvf_franka_cpu.yaml", args=["--output_dir=unused"])
+    frames = np.random.default_rng(0).integers(0, 256, size=(num_frames, 64, 64, 3), dtype=np.uint8)
+    dones = np.arange(num_frames) % 50 == 49
+    return cfg, ArrayIndex({OBS_IMAGE: frames}, dones, name="synthetic-kitchen")
 
 
 def measure(cfg: TrainConfig, index: ArrayIndex, seconds: float, num_workers: int, rounds: int = 4,
@@ -142,7 +152,7 @@ def main() -> None:
     # auto: bf16 only where the hardware has it (viva_lerobot.precision), as the trainer does.
     parser.add_argument("--mixed_precision", default="auto", choices=["auto", "no", "bf16"])
     parser.add_argument("--threads", type=int, default=None, help="torch intra-op threads (default: torch's)")
-    parser.add_argument("--only", choices=["state", "image"], default=None)
+    parser.add_argument("--only", choices=["state", "image", "kitchen"], default=None)
     parser.add_argument("--roofline_rounds", type=int, default=5, help="alternating rounds of step and products")
     parser.add_argument("--roofline_seconds", type=float, default=1.0, help="seconds per round and callable")
     args = parser.parse_args()
@@ -155,7 +165,8 @@ def main() -> None:
     chosen = resolve(args.mixed_precision, device)
     result: dict = {"device": device, **perf.cpu_report(), "mixed_precision": chosen.label,
                     "precision_reason": chosen.reason}
-    for name, setting, frames in (("state", state_setting, 200_000), ("image", image_setting, 5_000)):
+    for name, setting, frames in (("state", state_setting, 200_000), ("image", image_setting, 5_000),
+                                  ("kitchen", kitchen_setting, 5_000)):
         if args.only and args.only != name:
             continue
         cfg, index = setting(frames)
