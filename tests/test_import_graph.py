@@ -128,6 +128,34 @@ def test_the_package_has_no_import_circle():
     assert not found, "import circles:\n" + "\n".join(lines)
 
 
+SCRIPTS = f"{PACKAGE}.scripts"
+
+
+def arrows_up_into_scripts(graph: dict[str, set[str]]) -> list[str]:
+    """Imports of the command line (viva_lerobot.scripts.*) by any module that is not itself one of the commands:
+    the library sits below the commands, which parse and call it."""
+    return sorted(f"{m} imports {sorted(t for t in targets if t == SCRIPTS or t.startswith(SCRIPTS + '.'))}"
+                  for m, targets in graph.items()
+                  if not (m == SCRIPTS or m.startswith(SCRIPTS + "."))
+                  and any(t == SCRIPTS or t.startswith(SCRIPTS + ".") for t in targets))
+
+
+def test_no_library_module_imports_the_command_line():
+    found = arrows_up_into_scripts(import_graph())
+    assert not found, "the library imports the command line (move what it needs below scripts/):\n" + "\n".join(found)
+
+
+def test_the_arrow_check_sees_an_import_of_the_command_line(tmp_path, monkeypatch):
+    pkg = tmp_path / PACKAGE
+    (pkg / "scripts").mkdir(parents=True)
+    (pkg / "__init__.py").write_text("")
+    (pkg / "scripts" / "__init__.py").write_text("")
+    (pkg / "scripts" / "cli.py").write_text("from viva_lerobot import lib\n")  # down: allowed
+    (pkg / "lib.py").write_text("def f():\n    from viva_lerobot.scripts.cli import g\n")  # up, lazily
+    monkeypatch.setattr(sys.modules[__name__], "SOURCES", {pkg: PACKAGE})
+    assert arrows_up_into_scripts(import_graph()) == [f"{PACKAGE}.lib imports ['{PACKAGE}.scripts.cli']"]
+
+
 def test_the_graph_reader_sees_lazy_relative_and_package_imports(tmp_path, monkeypatch):
     """The reader itself: a circle of a lazy import, a relative one and a `from pkg import sub` is found."""
     pkg = tmp_path / PACKAGE

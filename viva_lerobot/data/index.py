@@ -341,3 +341,20 @@ class _ConcatFrames:
             m = which == p
             out[m] = self.parts[p][idx[m] - self.offsets[p]]
         return out[0] if scalar else out
+
+
+def dataset_columns(root: Path, repo_id: str, index) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The dataset's own `index`, `episode_index`, `frame_index` (what LeRobotDataset batches carry),
+    row-aligned with `index` (an EpisodeIndex of that one dataset); checked against its episodes."""
+    from viva_lerobot.data.local import open_local_dataset
+
+    hf = open_local_dataset(root, repo_id).hf_dataset
+    cols = [np.asarray(_numeric_column(hf, k), np.int64).reshape(-1) for k in ("index", "episode_index", "frame_index")]
+    if any(len(c) != index.num_frames for c in cols):
+        raise VivaError(f"{root}: the data files hold {len(cols[0])} frames, meta/episodes {index.num_frames}")
+    glob, ep, frame = cols
+    for s, t in zip(index.ep_start, index.ep_end):
+        if np.any(ep[s:t] != ep[s]) or np.any(frame[s:t] != np.arange(t - s)):
+            raise VivaError(f"{root}: frames {s}..{t - 1} are not one episode in order (episode_index / frame_index "
+                            "disagree with meta/episodes)")
+    return glob, ep, frame

@@ -22,7 +22,7 @@ import numpy as np
 from viva_lerobot import __version__
 from viva_lerobot.data.writer import VIVA_META_FILE, _json_default, dataset_card, read_viva_meta
 from viva_lerobot.errors import VivaError
-from viva_lerobot.scripts.cli import command_line
+from viva_lerobot.invocation import command_line
 
 REBUILD_HINT = "viva-merge-meta --dataset.root=<merged> --parts='[<part>, ...]' rebuilds it from the merged parts"
 

@@ -32,7 +32,7 @@ from viva_lerobot import __version__
 from viva_lerobot.errors import SourceError, VivaError
 from viva_lerobot.features import LEROBOT_INDEX_KEYS
 from viva_lerobot.files import check_output_path
-from viva_lerobot.scripts.cli import command_line
+from viva_lerobot.invocation import command_line
 
 log = logging.getLogger(__name__)
 

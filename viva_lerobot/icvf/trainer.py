@@ -329,7 +329,7 @@ def train(cfg: TrainConfig, index: FrameIndex | None = None) -> dict:
     }
     if main:
         from viva_lerobot.icvf.card import training_info
-        from viva_lerobot.scripts.cli import command_line
+        from viva_lerobot.invocation import command_line
 
         init_card = unwrapped.card_info if cfg.value.path is not None else None  # read by from_pretrained
         unwrapped.card_info = training_info(cfg, index, metrics_out, command_line(), init_card)  # the model card's record

@@ -82,7 +82,7 @@ def relabel_dataset(source: str | Path, output: str | Path, viva: VivaRewardStep
     from viva_lerobot.data import writer
     from viva_lerobot.data.index import EpisodeIndex
     from viva_lerobot.files import check_output_path
-    from viva_lerobot.scripts.progress import dataset_columns
+    from viva_lerobot.data.index import dataset_columns
 
     viva.check_settings()
     if batch_size < 1:

@@ -426,7 +426,7 @@ def check_results_dir(cfg: SweepConfig) -> Path:
 
 def tabulate(cfg: SweepConfig, results: dict[str, list[dict]]) -> list[dict]:
     """table.md, table.csv, curves.png and runs.json of the runs in `results` (method -> runs)."""
-    from viva_lerobot.scripts.cli import command_line
+    from viva_lerobot.invocation import command_line
 
     name = recipe_name(cfg.recipe)
     out_dir = Path(cfg.results_dir) / name

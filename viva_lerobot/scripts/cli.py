@@ -29,7 +29,6 @@ import contextlib
 import io
 import logging
 import re
-import shlex
 import signal
 import sys
 import textwrap
@@ -40,21 +39,14 @@ import draccus
 
 from viva_lerobot import renames
 from viva_lerobot.errors import VivaError
+from viva_lerobot.invocation import set_command
 
 T = TypeVar("T")
 EXIT_USER_ERROR = 2
 EXIT_INTERRUPTED = 130
 EXIT_TERMINATED = 143
-_command: list[str] | None = None
-
-
 class Terminated(KeyboardInterrupt):
     """SIGTERM, raised in the main thread so that clean-up code runs as for Ctrl-C."""
-
-
-def command_line() -> str:
-    """The command being run, as a user would type it (recorded in dataset cards and run folders)."""
-    return " ".join(shlex.quote(a) for a in (_command if _command is not None else sys.argv))
 
 
 def _config_errors() -> tuple[type[BaseException], ...]:
@@ -452,8 +444,7 @@ def _on_sigterm(signum, frame):
 
 def run(name: str, config_class: type[T], fn: Callable[[T], object], argv: list[str] | None = None) -> None:
     """Parse `config_class` from the command line (`--config_path=...` and `--a.b=c` overrides), run `fn`."""
-    global _command
-    _command = [name, *(sys.argv[1:] if argv is None else argv)]
+    set_command([name, *(sys.argv[1:] if argv is None else argv)])
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     cfg = parse(name, config_class, argv)
     previous = None

@@ -42,6 +42,8 @@ from viva_lerobot.outputs import check_output_file
 from viva_lerobot.outputs import resolve as resolve_output
 from viva_lerobot.refs import DatasetRef, ValueRef
 from viva_lerobot.rl.prior import GoalConfig
+from viva_lerobot.data.index import dataset_columns
+from viva_lerobot.invocation import command_line
 from viva_lerobot.scripts import cli
 
 log = logging.getLogger(__name__)
@@ -112,24 +114,6 @@ def fixed_goal(goal: GoalConfig, value) -> np.ndarray | None:
     # No dataset is refused as the goal's source: weighting imitation data by progress toward a
     # frame of that same data (a successful demonstration's end) is what RA-BC is for.
     return goal_observation(goal, value.key, value.shape, trained_on=[])
-
-
-def dataset_columns(root: Path, repo_id: str, index) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The dataset's own `index`, `episode_index`, `frame_index` (what LeRobotDataset batches carry),
-    row-aligned with `index` (an EpisodeIndex of that one dataset); checked against its episodes."""
-    from viva_lerobot.data.index import _numeric_column
-    from viva_lerobot.data.local import open_local_dataset
-
-    hf = open_local_dataset(root, repo_id).hf_dataset
-    cols = [np.asarray(_numeric_column(hf, k), np.int64).reshape(-1) for k in ("index", "episode_index", "frame_index")]
-    if any(len(c) != index.num_frames for c in cols):
-        raise VivaError(f"{root}: the data files hold {len(cols[0])} frames, meta/episodes {index.num_frames}")
-    glob, ep, frame = cols
-    for s, t in zip(index.ep_start, index.ep_end):
-        if np.any(ep[s:t] != ep[s]) or np.any(frame[s:t] != np.arange(t - s)):
-            raise VivaError(f"{root}: frames {s}..{t - 1} are not one episode in order (episode_index / frame_index "
-                            "disagree with meta/episodes)")
-    return glob, ep, frame
 
 
 def compute_progress(value, index, goal: np.ndarray | None, batch_size: int = 4096,
@@ -252,7 +236,7 @@ def progress(cfg: ProgressConfig) -> dict:
     provenance = {
         "viva_lerobot_version": __version__,
         "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-        "command": cli.command_line(),
+        "command": command_line(),
         "value": {"path": str(Path(cfg.value.path).expanduser().resolve()), "obs_key": value.key,
                   "obs_shape": list(value.shape), "model_type": value.model.config.type,
                   "steps": card.get("steps"),

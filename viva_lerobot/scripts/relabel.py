@@ -20,6 +20,7 @@ from pathlib import Path
 from viva_lerobot.errors import VivaError
 from viva_lerobot.refs import DatasetRef, ValueRef
 from viva_lerobot.rewards.reward_step import VivaRewardStepConfig
+from viva_lerobot.invocation import command_line
 from viva_lerobot.scripts import cli
 
 
@@ -54,7 +55,7 @@ def relabel(cfg: RelabelConfig) -> dict:
                         "saved viva_icvf reward model) is required")
     out = relabel_dataset(cfg.dataset.root, cfg.output.root, cfg.viva_reward, repo_id=cfg.dataset.repo_id,
                           output_repo_id=cfg.output.repo_id, overwrite=cfg.overwrite, batch_size=cfg.batch_size,
-                          command=cli.command_line())
+                          command=command_line())
     lo, hi = out["reward_range"] or (float("nan"), float("nan"))
     print(f"relabelled {out['frames']} frames ({out['episodes']} episodes) of {cfg.dataset.root}: next.reward is the "
           f"ViVa reward ({cfg.viva_reward.reward_form} form, {lo:.4g} .. {hi:.4g}) -> {out['path']}")

@@ -41,6 +41,7 @@ from viva_lerobot.outputs import atomic_target, check_output_dir, record_outputs
 from viva_lerobot.outputs import resolve as resolve_output
 from viva_lerobot.refs import DatasetRef, ValueRef
 from viva_lerobot.rl.prior import GoalConfig
+from viva_lerobot.invocation import command_line
 from viva_lerobot.scripts import cli
 
 log = logging.getLogger(__name__)
@@ -260,7 +261,7 @@ def report_card(cfg: ReportCardConfig, pretrained: tuple[str, list[str]] | None 
                     "dataset": {"root": str(root), "repo_id": meta.repo_id, "episodes": episodes},
                     "labels": (f"--success_episodes={cfg.success_episodes}" if cfg.success_episodes is not None
                                else f"{cfg.success_key or _label_name(meta)} at any frame"),
-                    "command": cli.command_line()})
+                    "command": command_line()})
     if rm_cfg.type == "viva_icvf":
         keys = ("goal_state", "goal_image") + (("goal_dataset_root", "goal_episode", "goal_frame")
                                                if rm_cfg.goal_dataset_root is not None else ())
