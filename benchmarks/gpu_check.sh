@@ -9,7 +9,7 @@
 #   1. rl_updates.py: SAC-RLPD updates/s against lerobot's SACAlgorithm on the GPU (state, antmaze settings);
 #   2. rl_updates.py --pixels 48: the pixel agent (DrQ-RLPD, the COG/Franka settings) updates/s;
 #   3. rl_run_cost.py --recipes cog --methods viva: a short COG viva run on CUDA (the agent and the value on the
-#      GPU, the simulator on the CPU): seconds per 1,000 env steps before/after, split into env step, render,
+#      GPU, the simulator on the CPU): seconds per 1,000 env steps, split into env step, render,
 #      value, updates, evaluation, rest (env steps/s = 1000 / s_per_1000_steps).
 # Every step has its own time limit, so one that hangs cannot eat the allowance; the last line says which passed.
 set -uo pipefail

@@ -1,5 +1,5 @@
-"""What one whole `viva-rl` run costs: seconds per 1,000 env steps of each RL recipe and method, before
-and after the run-cost changes, in one process, with the time split into its parts.
+"""What one whole `viva-rl` run costs: seconds per 1,000 env steps of each RL recipe and method, in one process,
+with the time split into its parts.
 
     python benchmarks/rl_run_cost.py                                  # maze, cog, franka_hinge x viva, rlpd, jsrl
     python benchmarks/rl_run_cost.py --recipes cog --methods viva rlpd --steps 600
@@ -8,13 +8,8 @@ and after the run-cost changes, in one process, with the time split into its par
 
 For each recipe the benchmark makes (once, cached under `--work_dir`) a small prior dataset with the
 recipe's own converter settings (fewer episodes) and a value with the recipe's architecture trained for
-two steps: the weights do not change what a step costs, only the shapes do. Then, for each method, two
-real short runs of `viva-lerobot`'s runner with the same seed, alternating:
-- `before`: `legacy_costs=true` (every env renders at every step, the goal is encoded again with every
-  state) and the recipe's old evaluation schedule (`LEGACY_SCHEDULE`: every 500 steps, 5 or 10 episodes,
-  JSRL's combined policy at every point);
-- `after`: the recipe as it is now (images only where something reads them, the goal encoded once, the
-  recipe's evaluation schedule).
+two steps: the weights do not change what a step costs, only the shapes do. Then, for each method,
+`--rounds` real short runs of `viva-lerobot`'s runner with the same seed.
 
 Each short run is `--steps` env steps with training from `--start` on; the time is split, exclusively,
 into env step (the training env, less its rendering), reset (the training env's resets), render (the training env's images), value (the
@@ -29,11 +24,11 @@ episodes_R (measured per-episode cost; an evaluation episode of a trained maze p
 goal is shorter than the untrained one measured here, so the maze's evaluation figure is an upper bound).
 Setting up (the prior data, its values, JSRL's guide) is printed as `setup_s`, not in the per-1,000 figure.
 
-Prints one JSON line per short run and a summary line with, per (recipe, method), the median over
-`--rounds` alternating before/after pairs and their ratio, and the CPU; `speedup_same_updates` counts
-the two modes' pooled update time in both (they make the same updates: on a loaded machine their
-measured difference is noise, and it is most of a maze run). `--from_jsonl FILE` prints the summary of
-an earlier run's lines.
+Prints one JSON line per short run and a summary line with, per (recipe, method), the median over the rounds and
+the CPU. The costs before the run-cost changes (every env rendering at every step, the goal encoded with every
+state, the old evaluation schedules), which this benchmark measured beside these until the code that reproduced
+them was removed, are in docs/benchmarks.md ("What a run costs"). `--from_jsonl FILE` prints the summary of an
+earlier run's lines.
 """
 
 from __future__ import annotations
@@ -55,13 +50,6 @@ RECIPES = {
     "maze": "rl_pointmaze_corrupt.yaml",
     "cog": "rl_cog_pickplace.yaml",
     "franka_hinge": "rl_franka_hinge.yaml",
-}
-# The evaluation schedules the recipes had before the run-cost changes (commit e14edbd): a point every
-# 500 env steps with this many episodes, including the untrained policy's.
-LEGACY_SCHEDULE = {
-    "maze": {"eval_every": 500, "eval_episodes": 10},
-    "cog": {"eval_every": 500, "eval_episodes": 5},
-    "franka_hinge": {"eval_every": 500, "eval_episodes": 5},
 }
 SECTIONS = ("env_step", "reset", "render", "value", "updates", "evaluation", "setup")
 
@@ -204,7 +192,9 @@ def timed_run(cfg, sections: Sections) -> tuple[dict, float, float]:
     runner.Setup = TimedSetup
     sections.wrap(roboverse_scene, "render", "render")
     sections.wrap(kitchen_render.KitchenRenderer, "render", "render")
-    sections.wrap(runner.FrozenValue, "values", "value")
+    from viva_lerobot.rl.frozen_value import FrozenValue
+
+    sections.wrap(FrozenValue, "values", "value")
     sections.wrap(agent_mod.SACRLPD, "update", "updates")
     sections.wrap(runner, "evaluate", "evaluation")
     sections.wrap(runner, "multistart_eval", "evaluation")
@@ -221,19 +211,15 @@ def timed_run(cfg, sections: Sections) -> tuple[dict, float, float]:
     return result, setup_s.get("s", 0.0), total - setup_s.get("s", 0.0)
 
 
-def eval_episodes_of(cfg, method: str, legacy: dict | None) -> int:
-    """Evaluation episodes a whole run of `cfg` plays (JSRL's curriculum doubles them)."""
+def eval_episodes_of(cfg, method: str) -> int:
+    """The evaluation episodes of the recipe's whole run (JSRL's combined policy doubles them)."""
     from viva_lerobot.rl.evaluation import eval_episodes_at
 
-    if legacy is not None:  # the old rule: every eval_every steps and at the end, eval_episodes each
-        points = sum(1 for s in range(1, cfg.steps + 1) if s % legacy["eval_every"] == 0 or s == cfg.steps)
-        n = points * legacy["eval_episodes"]
-        return 2 * n if method == "jsrl" else n
     n = sum(eval_episodes_at(cfg, s) for s in range(1, cfg.steps + 1))
     return 2 * n if method == "jsrl" and not cfg.jsrl.random else n
 
 
-def measure(recipe: str, method: str, mode: str, paths: dict, args, out_root: Path) -> dict:
+def measure(recipe: str, method: str, paths: dict, args, out_root: Path) -> dict:
     import draccus
 
     from viva_lerobot.rl.config import RLConfig
@@ -242,10 +228,9 @@ def measure(recipe: str, method: str, mode: str, paths: dict, args, out_root: Pa
     full = draccus.parse(RLConfig, config_path=str(recipe_path), args=[])
     overrides = [f"--method={method}", f"--dataset.root={paths['dataset_root']}", f"--value.path={paths['value_dir']}",
                  f"--steps={args.steps}", f"--start_training={args.start}", f"--save_freq={10 ** 9}",
-                 f"--seed={args.seed}", f"--output_dir={out_root / f'{recipe}_{method}_{mode}'}", "--progress=false",
+                 f"--seed={args.seed}", f"--output_dir={out_root / f'{recipe}_{method}'}", "--progress=false",
                  f"--torch_threads={args.threads}", f"--eval_freq={10 ** 9}", f"--eval_episodes={args.eval_episodes}",
-                 "--curve_episodes=0", "--eval_from=0", f"--legacy_costs={'true' if mode == 'before' else 'false'}",
-                 f"--device={args.device}"]
+                 "--curve_episodes=0", "--eval_from=0", f"--device={args.device}"]
     if "goal_dataset" in paths:
         overrides += [f"--goal.dataset.root={paths['goal_dataset']}", "--goal.episode=0", "--goal.frame=-1"]
     if "goal_file" in paths:
@@ -264,14 +249,13 @@ def measure(recipe: str, method: str, mode: str, paths: dict, args, out_root: Pa
     per_step["rest"] = rest / steps
     per_update = tot["updates"] / max(updates, 1)
     per_eval_episode = tot["evaluation"] / max(eval_eps, 1)
-    legacy = LEGACY_SCHEDULE[recipe] if mode == "before" else None
-    episodes_full = eval_episodes_of(full, method, legacy)
+    episodes_full = eval_episodes_of(full, method)
     steps_full, start_full = full.steps, full.start_training
     parts = {k: 1000 * v for k, v in per_step.items()}
     parts["updates"] = 1000 * per_update * (steps_full - start_full + 1) / steps_full
     parts["evaluation"] = 1000 * per_eval_episode * episodes_full / steps_full
     return {
-        "recipe": recipe, "method": method, "mode": mode,
+        "recipe": recipe, "method": method,
         "s_per_1000_steps": round(sum(parts.values()), 2),
         "parts_s_per_1000": {k: round(v, 2) for k, v in parts.items()},
         "recipe_eval_episodes": episodes_full, "recipe_steps": steps_full,
@@ -282,20 +266,12 @@ def measure(recipe: str, method: str, mode: str, paths: dict, args, out_root: Pa
 
 
 def summarise(recipe: str, method: str, rows: list[dict]) -> dict:
-    """Before / after medians over the rounds, and the same with the updates pooled: both modes make the
-    same update calls on the same shapes (the training is bit-equal, tests/test_run_cost.py), so their
-    measured difference is the machine's noise; `speedup_same_updates` counts the pooled mean in both."""
-    by = {m: [r for r in rows if r["mode"] == m] for m in ("before", "after")}
-    med = {m: float(np.median([r["s_per_1000_steps"] for r in by[m]])) for m in by}
-    upd = {m: float(np.median([r["parts_s_per_1000"]["updates"] for r in by[m]])) for m in by}
-    pooled = (upd["before"] + upd["after"]) / 2
-    same = {m: med[m] - upd[m] + pooled for m in by}
-    return {"recipe": recipe, "method": method, "before_s_per_1000": round(med["before"], 2),
-            "after_s_per_1000": round(med["after"], 2), "speedup": round(med["before"] / max(med["after"], 1e-9), 2),
-            "updates_s_per_1000": round(pooled, 2),
-            "before_same_updates": round(same["before"], 2), "after_same_updates": round(same["after"], 2),
-            "speedup_same_updates": round(same["before"] / max(same["after"], 1e-9), 2),
-            "rounds": len(by["before"])}
+    """The medians over the rounds: the whole-run cost per 1,000 env steps and each part of it."""
+    parts = sorted({k for r in rows for k in r["parts_s_per_1000"]})
+    return {"recipe": recipe, "method": method,
+            "s_per_1000_steps": round(float(np.median([r["s_per_1000_steps"] for r in rows])), 2),
+            "parts_s_per_1000": {k: round(float(np.median([r["parts_s_per_1000"][k] for r in rows])), 2) for k in parts},
+            "rounds": len(rows)}
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -306,7 +282,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--start", type=int, default=200, help="env steps before the first update")
     parser.add_argument("--eval_episodes", type=int, default=2, help="evaluation episodes at each of the two points")
     parser.add_argument("--threads", type=int, default=1)
-    parser.add_argument("--rounds", type=int, default=2, help="before/after pairs per method (medians are reported)")
+    parser.add_argument("--rounds", type=int, default=2, help="short runs per method (medians are reported)")
     parser.add_argument("--from_jsonl", type=Path, default=None, help="summarise the per-run lines an earlier run printed")
     parser.add_argument("--seed", type=int, default=100)
     parser.add_argument("--work_dir", type=Path, default=Path(os.environ.get("VIVA_CACHE", Path.home() / ".cache/viva-lerobot"))
@@ -326,7 +302,7 @@ def main(argv: list[str] | None = None) -> None:
     if args.from_jsonl:  # the summary of an earlier run's lines
         for line in Path(args.from_jsonl).read_text().splitlines():
             row = json.loads(line)
-            if "mode" in row:
+            if "parts_s_per_1000" in row and "round" in row:
                 got_rows.setdefault((row["recipe"], row["method"]), []).append(row)
         rows = [summarise(r, m, v) for (r, m), v in got_rows.items()]
         print(json.dumps({"benchmark": "rl_run_cost", "from": str(args.from_jsonl), "cpu": cpu_model(), "runs": rows}))
@@ -336,12 +312,11 @@ def main(argv: list[str] | None = None) -> None:
             paths = prepare(recipe, args.work_dir)
             for method in args.methods:
                 got_rows[(recipe, method)] = []
-                for r in range(args.rounds):  # alternating order, so a changing load falls on both alike
-                    for mode in (("before", "after") if r % 2 == 0 else ("after", "before")):
-                        row = measure(recipe, method, mode, paths, args, Path(tmp) / f"round{r}")
-                        row["round"] = r
-                        got_rows[(recipe, method)].append(row)
-                        print(json.dumps(row), flush=True)
+                for r in range(args.rounds):
+                    row = measure(recipe, method, paths, args, Path(tmp) / f"round{r}")
+                    row["round"] = r
+                    got_rows[(recipe, method)].append(row)
+                    print(json.dumps(row), flush=True)
                 rows.append(summarise(recipe, method, got_rows[(recipe, method)]))
     print(json.dumps({"benchmark": "rl_run_cost", "cpu": cpu_model(), "device": device_name(args.device),
                       "threads": args.threads, "steps": args.steps,

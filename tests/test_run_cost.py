@@ -5,8 +5,7 @@
 - the evaluation schedule: the tables' two points (halfway, final) with `eval_episodes`, curve points
   with `curve_episodes` from `eval_from` on;
 - the frozen value's goal is encoded once, and V is the same as encoding it with every state;
-- the same seed gives the same training transitions and the same agent whether the old costs
-  (`legacy_costs`: render everything, encode the goal per state) and the old schedule are on or not.
+- the same seed gives the same training transitions and the same agent whatever the evaluation schedule.
 """
 
 from __future__ import annotations
@@ -100,9 +99,6 @@ def test_a_state_run_on_roboverse_never_renders(tmp_path, count_roboverse_render
     result = run(cfg)
     assert len(result["history"]) == 2  # halfway and final: the schedule ran its evaluations
     assert count_roboverse_renders["n"] == 0
-    cfg.output_dir, cfg.legacy_costs = tmp_path / "sac_legacy", True  # the old cost: a frame at every step
-    run(cfg)
-    assert count_roboverse_renders["n"] >= 40 + 2 * 10
 
 
 def test_the_evaluation_schedule():
@@ -146,11 +142,11 @@ def test_the_goal_is_encoded_once_and_gives_the_same_values(tmp_path):
         fv.model.embed = counted
         v_once = np.concatenate([fv.values(obs[i:i + 1], goal) for i in range(len(obs))])
         assert calls["n"] == len(obs) + 1  # every state once, the goal once for all 33 calls
-        fv.legacy_goal, calls["n"] = True, 0
-        v_each = np.concatenate([fv.values(obs[i:i + 1], goal) for i in range(len(obs))])
-        assert calls["n"] == 2 * len(obs)
+        fv.model.embed = real_embed
+        # the goal encoded with every state (expanded to the batch): the same V
+        v_each = np.concatenate([model.value(torch.as_tensor(obs[i:i + 1]), torch.as_tensor(goal)[None]).numpy()
+                                 for i in range(len(obs))])
         np.testing.assert_allclose(v_once, v_each, rtol=1e-5, atol=1e-5)
-        fv.legacy_goal = False
         np.testing.assert_allclose(fv.values(obs, goal), v_each, rtol=1e-5, atol=1e-5)  # a batch, one goal
         # Another goal replaces the kept one.
         np.testing.assert_allclose(fv.values(obs, goal[::-1].copy()),
@@ -158,12 +154,10 @@ def test_the_goal_is_encoded_once_and_gives_the_same_values(tmp_path):
                                    rtol=1e-5, atol=1e-5)
 
 
-def test_the_cost_changes_leave_the_training_transitions_and_updates_unchanged(tmp_path, reach_prior):
-    """viva on PixelReach with a state value and the goal from a held-out dataset: the old costs (images rendered
-    where nothing reads them, the goal encoded with every state) and the old evaluation schedule against the
-    new ones, same seed: the same replay buffer and the same agent, bit for bit. (A state value's encoder gives
-    bit-equal e(s) whether the goal is in its batch or not; a conv encoder's oneDNN kernels differ by ~1e-6
-    between batch sizes, so an image value's V agrees to 1e-5, tested above, and training then drifts by as much.)"""
+def test_the_evaluation_schedule_leaves_the_training_transitions_and_updates_unchanged(tmp_path, reach_prior):
+    """viva on PixelReach with a state value and the goal from a held-out dataset: the old evaluation schedule
+    (a point every 50 steps, 4 episodes each) against the new one (the tables' two points with 4, curve points with
+    1), same seed: the same replay buffer and the same agent, bit for bit."""
     from test_rl_visual import _cfg
 
     from viva_lerobot.rl.prior import GoalConfig
@@ -181,7 +175,7 @@ def test_the_cost_changes_leave_the_training_transitions_and_updates_unchanged(t
     state.policy_obs = "state"
     common = dict(method="viva", env=state, dataset=DatasetRef(reach_prior), value=ValueRef(value_dir), steps=300, start_training=100,
                   beta=0.1, goal=GoalConfig(dataset=DatasetRef(held_out), episode=0, frame=-1), keep_replay=True)
-    old = run(_cfg(tmp_path, "old", legacy_costs=True, eval_freq=50, eval_episodes=4, **common))
+    old = run(_cfg(tmp_path, "old", eval_freq=50, eval_episodes=4, **common))
     new = run(_cfg(tmp_path, "new", eval_freq=50, eval_episodes=4, curve_episodes=1, eval_from=200, **common))
     assert [h["step"] for h in old["history"]] == list(range(50, 301, 50))
     assert [(h["step"], h["eval_episodes"]) for h in new["history"]] == [(150, 4), (200, 1), (250, 1), (300, 4)]

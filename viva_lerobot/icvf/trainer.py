@@ -11,7 +11,6 @@ a module each, as LeRobot's training script has its utils:
   config), written to a temporary folder and moved into place with os.replace; `last` is a symlink to the
   newest one. `--resume=true` continues from it to the same final step count;
 - icvf/evaluation.py: the in-training diagnostics; icvf/tracking.py: the tracker's names and the loss log.
-Their names are importable from here as before.
 
 Outputs: output_dir/final/ (ICVFValue.from_pretrained reads it), metrics.json, log.jsonl (one line per
 logged step), train_config.yaml and the tracker's logs (tensorboard or wandb).
@@ -35,32 +34,20 @@ from tqdm import tqdm
 
 from viva_lerobot.errors import VivaError
 from viva_lerobot.files import check_output_path, read_json_object
-from viva_lerobot.icvf.augment import random_crop  # noqa: F401  (re-exported)
 from viva_lerobot.icvf.batches import BatchStream, batch_to_device, make_loader
-from viva_lerobot.icvf.checkpoint import (  # noqa: F401  (re-exported)
+from viva_lerobot.icvf.checkpoint import (
     CHECKPOINTS_DIR,
-    CHECKSUMS_FILE,
     CONFIG_FILE,
     FINAL_DIR,
-    LAST_LINK,
-    LOSS_BLOWUP,
-    WEIGHT_BOUND,
     checkpoint_health,
-    checkpoints,
-    last_checkpoint,
-    load_checkpoint,
     load_latest_good_checkpoint,
-    max_abs_weight,
     restore_rng_state,
     save_checkpoint,
     save_final,
-    verify_checkpoint,
 )
 from viva_lerobot.icvf.config import TrainConfig
-from viva_lerobot.icvf.data import (  # noqa: F401  (re-exported)
-    ArrayIndex,
+from viva_lerobot.icvf.data import (
     FrameIndex,
-    dataset_roots,
     open_index,
     resolve_obs_key,
     state_stats,

@@ -86,10 +86,6 @@ class RLConfig:
     device: str | None = None  # None: the GPU when there is one (cuda, else mps), else cpu (viva_lerobot.device)
     torch_threads: int = 0  # 0: leave torch's default
     progress: bool = True
-    # benchmarks/rl_run_cost.py only: the costs before they were cut (RoboVerse and the toy env render at every
-    # step, the kitchen renderer draws every geom, the goal is encoded again with every state); the training
-    # transitions are the same either way.
-    legacy_costs: bool = False
     keep_replay: bool = False  # also write the final replay buffer (replay.npz) beside agent_final/
     # Also write every finished training episode as a LeRobot dataset, <output_dir>/online_dataset (rl/export.py).
     record_dataset: bool = False

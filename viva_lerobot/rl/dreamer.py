@@ -36,7 +36,6 @@ import gymnasium as gym
 import numpy as np
 
 from viva_lerobot.errors import VivaError
-from viva_lerobot.rl.config import DreamerConfig  # noqa: F401  (re-exported: its home was here)
 
 log = logging.getLogger(__name__)
 

@@ -29,7 +29,6 @@ class FrozenValue:
         self.shape = tuple(self.model.config.obs_shape)
         self.path = Path(path)
         self._goal_cache: tuple[np.ndarray, torch.Tensor] | None = None
-        self.legacy_goal = False  # benchmarks/rl_run_cost.py: the cost before the goal was cached
 
     def values(self, obs: np.ndarray, goal: np.ndarray, batch_size: int = 4096) -> np.ndarray:
         """V(o, g) of a batch (N, *shape), float32 (N,). The goal's encoding is kept between calls
@@ -37,11 +36,7 @@ class FrozenValue:
         out = []
         for i in range(0, len(obs), batch_size):
             s = torch.from_numpy(np.ascontiguousarray(obs[i:i + batch_size]))
-            if self.legacy_goal:  # the goal expanded to the batch and encoded with every state (the old cost)
-                g = torch.as_tensor(np.asarray(goal))[None].expand(len(s), *np.shape(goal))
-                v = self.model.value(s, g)
-            else:
-                v = self.model.value(s, goal_embedding=self.goal_embedding(goal))
+            v = self.model.value(s, goal_embedding=self.goal_embedding(goal))
             out.append(v.float().cpu().numpy())
         return np.concatenate(out).reshape(-1) if out else np.zeros(0, np.float32)
 

@@ -18,12 +18,6 @@ from viva_lerobot.rl.reward import check_reward_form
 log = logging.getLogger(__name__)
 
 
-def _had_render_switch(env) -> bool:
-    """Whether `env` honoured render_images before the run-cost changes (legacy_costs reproduces them): the
-    Franka Kitchen env did; RoboVerse and the toy task rendered at every step."""
-    return type(env).__module__.startswith("viva_lerobot.envs.kitchen")  # (no import: mujoco may be absent)
-
-
 def run_goal(cfg: RLConfig, value: FrozenValue, prior_states: Callable[[], np.ndarray | None]) -> tuple[np.ndarray, str]:
     """The goal g of a run's V(s, g) and where it came from (the run, and `viva-eval-policy --trace_dir`, which
     has no prior data loaded and reads the maze's states itself): the one given (`--goal.*`), else, on a maze,
@@ -73,11 +67,7 @@ class Setup:
         images_eval = cfg.env.policy_obs == "image" or cfg.method == "vptr"
         for e, wanted in ((self.env, images_train), (self.eval_env, images_eval)):
             if hasattr(e.unwrapped, "render_images"):
-                e.unwrapped.render_images = wanted or (cfg.legacy_costs and not _had_render_switch(e.unwrapped))
-            if cfg.legacy_costs and getattr(getattr(e.unwrapped, "renderer", None), "cull", None) is not None:
-                e.unwrapped.renderer.cull = False  # the kitchen renderer drew every geom before
-        if self.value is not None:
-            self.value.legacy_goal = cfg.legacy_costs
+                e.unwrapped.render_images = wanted
         space = self.env.observation_space
         for kind in set(cfg.env.policy_keys()) | ({self.value.kind} if self.value else set()):
             if kind not in space.spaces:

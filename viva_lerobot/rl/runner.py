@@ -28,7 +28,7 @@ writes the finished training episodes as a LeRobot dataset, `<output_dir>/online
 
 This module is the loop (`run`); its parts have a module each: the settings (rl/config.py), setting up a
 run (rl/run_setup.py), the frozen value (rl/frozen_value.py), evaluation (rl/evaluation.py), checkpoints
-(rl/checkpoint.py) and metrics.json (rl/metrics.py). Their names are importable from here as before.
+(rl/checkpoint.py) and metrics.json (rl/metrics.py).
 """
 
 from __future__ import annotations
@@ -46,34 +46,27 @@ import torch
 from viva_lerobot.errors import VivaError
 from viva_lerobot.files import check_output_path, read_json_object, read_jsonl
 from viva_lerobot.outputs import check_not_inside_inputs
-from viva_lerobot.rl.agent import SACRLPD, SACRLPDConfig  # noqa: F401  (SACRLPDConfig re-exported)
+from viva_lerobot.rl.agent import SACRLPD
 from viva_lerobot.rl.checkpoint import load_checkpoint as _load_checkpoint
 from viva_lerobot.rl.checkpoint import save_checkpoint as _save_checkpoint
-from viva_lerobot.rl.config import METHODS, PRIOR_METHODS, DreamerConfig, RLConfig  # noqa: F401  (re-exported)
-from viva_lerobot.rl.envs import EnvConfig, MazeEnvConfig, obs_kind_of  # noqa: F401  (re-exported)
-from viva_lerobot.rl.evaluation import (  # noqa: F401  (re-exported)
+from viva_lerobot.rl.config import METHODS, RLConfig
+from viva_lerobot.rl.envs import MazeEnvConfig
+from viva_lerobot.rl.evaluation import (
     check_schedule,
     eval_diagnostics,
     eval_episodes_at,
     evaluate,
-    halfway_step,
     multistart_eval,
-    run_episode,
 )
 from viva_lerobot.rl.export import OnlineRecorder, env_fps, save_agent
-from viva_lerobot.rl.frozen_value import (  # noqa: F401  (make_reward_fn, per_frame re-exported)
-    FrozenValue,
+from viva_lerobot.rl.frozen_value import (
     batch_rewards,
-    make_reward_fn,
-    per_frame,
-    state_values,
 )
-from viva_lerobot.rl.jsrl import Curriculum, JSRLConfig, guide_horizon, train_bc  # noqa: F401  (JSRLConfig)
-from viva_lerobot.rl.metrics import halfway, halfway_success, steps_to, write_run_metrics  # noqa: F401
-from viva_lerobot.rl.prior import GoalConfig  # noqa: F401  (re-exported)
+from viva_lerobot.rl.jsrl import Curriculum, guide_horizon, train_bc
+from viva_lerobot.rl.metrics import write_run_metrics
 from viva_lerobot.rl.replay import REWARDS, VALUES, ReplayBuffer, sample_symmetric
-from viva_lerobot.rl.reward import REWARD_FORMS, check_reward_form, viva_reward  # noqa: F401  (re-exported)
-from viva_lerobot.rl.run_setup import Setup, _had_render_switch  # noqa: F401  (re-exported)
+from viva_lerobot.rl.reward import viva_reward
+from viva_lerobot.rl.run_setup import Setup
 from viva_lerobot.sysutil import release_free_memory
 
 log = logging.getLogger(__name__)

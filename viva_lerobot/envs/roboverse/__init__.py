@@ -16,8 +16,9 @@ Scripted policies: `viva_lerobot.envs.roboverse.policies`. The original as a tes
 `viva_lerobot.envs.roboverse.original`.
 """
 
-from viva_lerobot.envs.roboverse.env import Widow250Env, Widow250Task
-from viva_lerobot.envs.roboverse.registration import ENV_IDS, TASKS, full_id, register_all, task_of
+from viva_lerobot.envs.roboverse.env import Widow250Env
+from viva_lerobot.envs.roboverse.registration import ENV_IDS, full_id, register_all, task_of
+from viva_lerobot.envs.roboverse.tasks import TASKS, Widow250Task
 
 register_all()
 

@@ -30,7 +30,7 @@ import numpy as np
 
 from viva_lerobot.envs.render_switch import RenderSwitch
 from viva_lerobot.envs.roboverse import scene as S
-from viva_lerobot.envs.roboverse.tasks import REWARDS, SCENES, TASKS, Widow250Task  # noqa: F401  (re-exported)
+from viva_lerobot.envs.roboverse.tasks import TASKS, Widow250Task
 
 # Control (envs/widow250.py): the same for every task.
 XYZ_ACTION_SCALE = 0.2

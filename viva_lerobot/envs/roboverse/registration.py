@@ -1,11 +1,11 @@
 """The registered ids: gymnasium ids (RoboVerse's) of the tasks in tasks.py, under the `viva/` namespace.
 
-The tasks themselves, RoboVerse's settings of each and the COG horizons, are `tasks.TASKS` (re-exported here).
+The tasks themselves, RoboVerse's settings of each and the COG horizons, are `tasks.TASKS`.
 """
 
 from __future__ import annotations
 
-from viva_lerobot.envs.roboverse.tasks import TASKS, Widow250Task  # (TASKS: also importable from here)
+from viva_lerobot.envs.roboverse.tasks import TASKS, Widow250Task
 
 NAMESPACE = "viva"
 ENTRY_POINT = "viva_lerobot.envs.roboverse.env:Widow250Env"
