@@ -71,7 +71,8 @@ def test_launch_false_tabulates_the_finished_runs_only(tmp_path):
     runs = json.loads((tmp_path / "results" / "pointmaze_corrupt" / "runs.json").read_text())
     assert [r["seed"] for r in runs["viva"]] == [1, 2, 3] and [r["seed"] for r in runs["rlpd"]] == [2]
     with pytest.raises(VivaError, match="no finished run"):
-        sweep(SweepConfig(recipe=cfg.recipe, methods=["sac"], seeds=[1], runs_dir=cfg.runs_dir, launch=False))
+        sweep(SweepConfig(recipe=cfg.recipe, methods=["sac"], seeds=[1], runs_dir=cfg.runs_dir,
+                          results_dir=cfg.results_dir, launch=False))
 
 
 def test_the_table_says_whether_every_seed_read_the_same_value(tmp_path):

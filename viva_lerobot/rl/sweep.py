@@ -414,13 +414,13 @@ TABLE_FILES = ("table.md", "table.csv", "runs.json", "curves.png", "ladder.md", 
 def check_results_dir(cfg: SweepConfig) -> Path:
     """results/<recipe>/: the files a table writes there are replaced only where viva-sweep wrote them (its
     manifest, or, for a table of an earlier version without one, a table.md made by viva-sweep)."""
-    from viva_lerobot.outputs import MANIFEST, check_output_dir, record_outputs
+    from viva_lerobot.outputs import MANIFEST, check_output_dir
 
     out_dir = Path(cfg.results_dir) / recipe_name(cfg.recipe)
     table = out_dir / "table.md"
     if out_dir.is_dir() and not (out_dir / MANIFEST).exists() and table.is_file() and not table.is_symlink():
         if "Made by: `viva-sweep" in table.read_text(errors="replace"):  # an earlier viva-sweep's own table
-            record_outputs(out_dir, "viva-sweep", [f for f in TABLE_FILES if (out_dir / f).is_file()])
+            return check_output_dir(out_dir, "--results_dir", (), "viva-sweep")  # its files are the sweep's
     return check_output_dir(out_dir, "--results_dir", TABLE_FILES, "viva-sweep")
 
 
