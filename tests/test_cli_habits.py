@@ -10,194 +10,21 @@ import contextlib
 import dataclasses
 import importlib
 import io
-import json
 import sys
-import types
-import typing
-import warnings
-from pathlib import Path
 
 import pytest
-import yaml
-from conftest import ROOT
 
-from viva_lerobot import renames
 from viva_lerobot.icvf.config import TrainConfig
-from viva_lerobot.renames import RENAMED, RenamedSettingWarning
 from viva_lerobot.rl.config import RLConfig
-from viva_lerobot.rl.sweep import SweepConfig
 from viva_lerobot.scripts import cli
-from viva_lerobot.scripts.convert import ConvertConfig
 from viva_lerobot.scripts.eval_value import EvalValueConfig
-from viva_lerobot.scripts.merge_meta import MergeMetaConfig
 from viva_lerobot.scripts.progress import ProgressConfig
-from viva_lerobot.scripts.relabel import RelabelConfig
 from viva_lerobot.scripts.report_card import ReportCardConfig
 
 
 def _parse(cls, args):
     return cli.parse("viva-test", cls, list(args))
 
-
-def _parse_without_renames(cls, args):
-    with warnings.catch_warnings():
-        warnings.simplefilter("error", RenamedSettingWarning)
-        return _parse(cls, args)
-
-
-# --- one name per artefact; the old names still read, with a warning --------------------------------------
-
-OLD_AND_NEW = [
-    (ConvertConfig, ["--repo_id=me/pm", "--root=data/pm"], ["--dataset.repo_id=me/pm", "--dataset.root=data/pm"]),
-    (MergeMetaConfig, ["--root=data/m", "--repo_id=me/m"], ["--dataset.root=data/m", "--dataset.repo_id=me/m"]),
-    (TrainConfig, ["--init_from=runs/pre/final", "--log_every=5", "--save_every=7", "--output_dir=o"],
-     ["--value.path=runs/pre/final", "--log_freq=5", "--save_freq=7", "--output_dir=o"]),
-    (EvalValueConfig, ["--model_dir=runs/v/final"], ["--value.path=runs/v/final"]),
-    (RLConfig, ["--dataset_root=data/p", "--value_dir", "runs/v/final", "--goal.dataset=data/g",
-                "--eval_every=50", "--checkpoint_every=100"],
-     ["--dataset.root=data/p", "--value.path", "runs/v/final", "--goal.dataset.root=data/g",
-      "--eval_freq=50", "--save_freq=100"]),
-    (ProgressConfig, ["--goal.dataset=data/g"], ["--goal.dataset.root=data/g"]),
-    (ReportCardConfig, ["--goal.dataset=data/g"], ["--goal.dataset.root=data/g"]),
-    (RelabelConfig, ["--viva_reward.value_path=runs/v/final"], ["--value.path=runs/v/final"]),
-]
-
-
-@pytest.mark.parametrize("cls, old, new", OLD_AND_NEW, ids=[c.__name__ for c, _, _ in OLD_AND_NEW])
-def test_an_old_flag_warns_and_gives_the_config_of_its_new_flag(cls, old, new, caplog):
-    with pytest.warns(RenamedSettingWarning) as record:
-        from_old = _parse(cls, old)
-    from_new = _parse_without_renames(cls, new)
-    assert from_old == from_new
-    old_flags = [a.split("=")[0] for a in old if a.startswith("--") and a.split("=")[0] not in
-                 {f.split("=")[0] for f in new}]
-    assert len(record) == len(old_flags)
-    for flag, w in zip(old_flags, record):
-        new_flag = "--" + renames.renames(cls)[flag[2:]]
-        assert flag in str(w.message) and new_flag in str(w.message)
-        assert any(new_flag in r.getMessage() for r in caplog.records)  # and logged, which a command shows
-
-
-def test_the_renames_name_settings_that_exist_and_old_ones_that_do_not():
-    def has(cls, dotted: str) -> bool:
-        for part in dotted.split("."):
-            if not (isinstance(cls, type) and dataclasses.is_dataclass(cls)):
-                return False
-            f = {f.name: f for f in dataclasses.fields(cls)}.get(part)
-            if f is None:
-                return False
-            hint = typing.get_type_hints(cls)[part]
-            args = [a for a in typing.get_args(hint) if a is not type(None)]
-            cls = args[0] if len(args) == 1 else hint
-        return True
-
-    assert set(RENAMED) >= {"viva_lerobot.rl.config.RLConfig", "viva_lerobot.icvf.config.TrainConfig"}
-    for key, table in RENAMED.items():
-        module, _, name = key.rpartition(".")
-        cls = getattr(importlib.import_module(module), name)
-        for old, new in table.items():
-            assert has(cls, new), (key, new)
-            # The reward step's own setting keeps its name (the step's saved config and settings files use it);
-            # on viva-relabel's command line it is --value.path.
-            if (key, old) != ("viva_lerobot.scripts.relabel.RelabelConfig", "viva_reward.value_path"):
-                assert not has(cls, old) or new.startswith(old + "."), (key, old)
-
-
-def _recipe_class(path: Path):
-    return {"data": ConvertConfig, "icvf": TrainConfig, "rl": RLConfig, "sweep": SweepConfig,
-            "pilot": SweepConfig}[path.name.split("_")[0]]
-
-
-def _with_old_names(cls, data: dict) -> dict:
-    """A recipe mapping written with the old names (the inverse of viva_lerobot.renames)."""
-    data = json.loads(json.dumps(data))
-    for old, new in renames.renames(cls).items():
-        *path, leaf = new.split(".")
-        parents = [data]
-        for part in path:
-            parents.append(parents[-1].get(part) if isinstance(parents[-1], dict) else None)
-        if not isinstance(parents[-1], dict) or leaf not in parents[-1]:
-            continue
-        value = parents[-1].pop(leaf)
-        for parent, part in reversed(list(zip(parents[:-1], path))):  # drop sections left empty
-            if parent[part] == {}:
-                del parent[part]
-        *old_path, old_leaf = old.split(".")
-        target = data
-        for part in old_path:
-            target = target.setdefault(part, {})
-        target[old_leaf] = value
-    return data
-
-
-@pytest.mark.parametrize("recipe", sorted((ROOT / "recipes").glob("*.yaml")), ids=lambda p: p.stem)
-def test_every_recipe_uses_the_new_names_and_its_old_form_gives_the_same_config(recipe, tmp_path):
-    cls = _recipe_class(recipe)
-    extra = ["--output_dir=o"] if cls is TrainConfig else []
-    new = _parse_without_renames(cls, [f"--config_path={recipe}", *extra])
-    data = yaml.safe_load(recipe.read_text())
-    old_data = _with_old_names(cls, data)
-    old_file = tmp_path / recipe.name
-    old_file.write_text(yaml.safe_dump(old_data))
-    with warnings.catch_warnings(record=True) as record:
-        warnings.simplefilter("always", RenamedSettingWarning)
-        old = _parse(cls, [f"--config_path={old_file}", *extra])
-    assert old == new
-    assert bool(record) == (old_data != data)
-    if cls is SweepConfig:  # its variants are viva-rl arguments: renamed when the sweep runs them
-        for args in new.variants.values():
-            assert renames.rename_args(RLConfig, args) == args
-
-
-def test_a_recipe_with_both_names_of_a_setting_is_one_clear_error(tmp_path, capsys):
-    both = tmp_path / "both.yaml"
-    both.write_text("dataset_root: a\ndataset:\n  root: b\n")
-    with pytest.raises(SystemExit) as e:
-        _parse(RLConfig, [f"--config_path={both}"])
-    err = capsys.readouterr().err.strip()
-    assert e.value.code == 2 and len(err.splitlines()) == 1 and "dataset.root" in err, err
-
-
-def test_a_saved_agent_config_with_the_old_names_still_loads():
-    from viva_lerobot.rl.export import SACRLPDPolicy, model_card_text
-
-    saved = {"run": {"method": "vptr", "dataset_root": "data/p", "value_dir": "runs/v/final", "eval_every": 50,
-                     "checkpoint_every": 100, "goal": {"dataset": "data/g", "episode": 2}}}
-    with warnings.catch_warnings():
-        warnings.simplefilter("error", RenamedSettingWarning)  # a saved file is upgraded quietly
-        cfg = SACRLPDPolicy.run_config(types.SimpleNamespace(config=saved))
-        card = model_card_text(saved)
-    assert (str(cfg.dataset.root), cfg.value.path, cfg.eval_freq, cfg.save_freq) == ("data/p", "runs/v/final", 50, 100)
-    assert str(cfg.goal.dataset.root) == "data/g" and cfg.goal.episode == 2
-    assert "runs/v/final" in card and "data/p" in card
-
-
-def test_sweep_overrides_and_variants_reach_viva_rl_with_the_new_names(monkeypatch, tmp_path):
-    from viva_lerobot.rl import sweep as sweep_module
-
-    seen = []
-    monkeypatch.setattr(sweep_module, "finished_runs", lambda cfg: seen.append(cfg) or {})
-    monkeypatch.setattr(sweep_module, "tabulate", lambda cfg, results: [])
-    cfg = SweepConfig(recipe=ROOT / "recipes" / "rl_pointmaze_corrupt.yaml", launch=False,
-                      overrides=["--value_dir=v", "--steps=10"], variants={"x": ["--method=viva", "--dataset_root=d"]})
-    with pytest.warns(RenamedSettingWarning):
-        sweep_module.sweep(cfg)
-    assert seen[0].overrides == ["--value.path=v", "--steps=10"]
-    assert seen[0].variants == {"x": ["--method=viva", "--dataset.root=d"]}
-    assert "--value.path=v" in sweep_module.run_command(seen[0], "x", 0)
-
-
-def test_viva_hilserl_takes_value_path_and_reads_its_old_name():
-    from viva_lerobot.scripts import hilserl
-
-    new = hilserl.split_args(["--value.path=v", "--viva_reward.beta=0.3", "--policy.device=cpu"])
-    assert new == (["--value_path=v", "--beta=0.3"], ["--policy.device=cpu"])
-    with pytest.warns(RenamedSettingWarning, match="--value.path"):
-        old = hilserl.split_args(["--viva_reward.value_path=v", "--viva_reward.beta=0.3", "--policy.device=cpu"])
-    assert old == new
-
-
-# --- scoped --help -------------------------------------------------------------------------------------------
 
 def _help(module: str, *args: str) -> str:
     out = io.StringIO()
@@ -224,7 +51,6 @@ def test_help_shows_the_chosen_choice_only_and_lists_the_others():
     for other in ("--env.robot", "--env.task", "--jsrl.stages", "--dreamer.size"):  # a choice's or method's own
         assert other not in text, other
     assert "--jsrl.*: only with --method=jsrl" in text
-    assert "--dataset_root -> --dataset.root" in text and "--value_dir -> --value.path" in text
     scoped = _help("rl", "--env.type=maze", "--method=jsrl")
     assert "--env.robot" in scoped and "--jsrl.stages" in scoped
     assert "--env.task" not in scoped and "--dreamer.size" not in scoped
@@ -284,15 +110,6 @@ def test_discover_packages_path_errors_are_one_line(env_plugin, capsys):
             _parse(RLConfig, args)
         err = capsys.readouterr().err.strip()
         assert e.value.code == 2 and len(err.splitlines()) == 1 and needle in err, err
-
-
-def test_an_old_flag_is_read_when_the_command_runs_as_a_module(tmp_path):
-    """`python -m viva_lerobot.scripts.X` runs the config's module as __main__: the renames still apply."""
-    import subprocess
-
-    r = subprocess.run([sys.executable, "-m", "viva_lerobot.scripts.eval_value", f"--model_dir={tmp_path / 'v'}"],
-                       capture_output=True, text=True, cwd=ROOT, timeout=300, check=False)
-    assert r.returncode == 2 and "--value.path" in r.stderr and "not a saved value" in r.stderr, r.stderr[-2000:]
 
 
 # --- --device: the GPU when there is one ---------------------------------------------------------------------

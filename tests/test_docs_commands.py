@@ -201,9 +201,6 @@ def _viva_module(cmd: list[str]) -> tuple[str, list[str]]:
 
 
 def test_the_toolkit_commands_show_help_and_parse_every_example(monkeypatch):
-    import warnings
-
-    from viva_lerobot.renames import RenamedSettingWarning
     from viva_lerobot.scripts import cli
 
     examples = defaultdict(list)
@@ -216,39 +213,34 @@ def test_the_toolkit_commands_show_help_and_parse_every_example(monkeypatch):
     parsed: list = []
     monkeypatch.setattr(cli, "run", lambda name, cls, fn, argv=None: parsed.append(cli.parse(name, cls, argv)))
     failures = []
-    # The pages show the new setting names only (viva_lerobot.renames): an old one warns.
-    with warnings.catch_warnings(record=True) as old_names:
-        warnings.simplefilter("always", RenamedSettingWarning)
-        for module, cases in sorted(examples.items()):
-            main = importlib.import_module(module).main
-            out = io.StringIO()
-            with contextlib.redirect_stdout(out), pytest.raises(SystemExit) as e:
-                main(["--help"])
-            assert e.value.code == 0 and out.getvalue().startswith("usage:"), module
-            for where, argv in cases:
-                err = io.StringIO()
-                if module == "viva_lerobot.scripts.hilserl":
-                    # viva-hilserl hands everything but --viva_reward.* to lerobot's own program, which would run:
-                    # here its program name and its own settings are checked, and its pass-through split.
-                    from viva_lerobot.scripts import hilserl
+    for module, cases in sorted(examples.items()):
+        main = importlib.import_module(module).main
+        out = io.StringIO()
+        with contextlib.redirect_stdout(out), pytest.raises(SystemExit) as e:
+            main(["--help"])
+        assert e.value.code == 0 and out.getvalue().startswith("usage:"), module
+        for where, argv in cases:
+            err = io.StringIO()
+            if module == "viva_lerobot.scripts.hilserl":
+                # viva-hilserl hands everything but --viva_reward.* to lerobot's own program, which would run:
+                # here its program name and its own settings are checked, and its pass-through split.
+                from viva_lerobot.scripts import hilserl
 
-                    assert argv and argv[0] in hilserl.PROGRAMS, (where, argv)
-                    ours, _theirs = hilserl.split_args(argv[1:])
-                    try:
-                        with contextlib.redirect_stderr(err):
-                            parsed.append(hilserl.parse_viva(ours))
-                    except SystemExit as e:
-                        failures.append(f"{where}\n    {module} {argv}: exit {e.code}: {err.getvalue().strip()[-500:]}")
-                    continue
+                assert argv and argv[0] in hilserl.PROGRAMS, (where, argv)
+                ours, _theirs = hilserl.split_args(argv[1:])
                 try:
                     with contextlib.redirect_stderr(err):
-                        main(argv)
+                        parsed.append(hilserl.parse_viva(ours))
                 except SystemExit as e:
                     failures.append(f"{where}\n    {module} {argv}: exit {e.code}: {err.getvalue().strip()[-500:]}")
+                continue
+            try:
+                with contextlib.redirect_stderr(err):
+                    main(argv)
+            except SystemExit as e:
+                failures.append(f"{where}\n    {module} {argv}: exit {e.code}: {err.getvalue().strip()[-500:]}")
     assert not failures, "examples that do not parse:\n" + "\n".join(failures)
     assert len(parsed) == sum(len(c) for c in examples.values())
-    old = [str(w.message) for w in old_names if issubclass(w.category, RenamedSettingWarning)]
-    assert not old, "the pages show old setting names:\n" + "\n".join(old)
 
 
 # --- the benchmark scripts -------------------------------------------------------------------------------

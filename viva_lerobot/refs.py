@@ -6,8 +6,6 @@
 - A value saved by viva-train: `--value.path` (`ValueRef`), as `lerobot-train --policy.path=...`
   loads a saved policy. viva-train's `--value.path` is the value it starts from (fine-tuning),
   the way `--policy.path` is for lerobot-train; every other command reads the value it is given.
-
-The old names of these settings are still read for one release (viva_lerobot.renames).
 """
 
 from __future__ import annotations

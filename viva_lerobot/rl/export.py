@@ -36,7 +36,6 @@ from torch import nn
 from viva_lerobot import __version__
 from viva_lerobot import features as F
 from viva_lerobot.errors import VivaError
-from viva_lerobot.renames import rename_mapping
 from viva_lerobot.rl.agent import SACRLPD, SACRLPDConfig
 from viva_lerobot.rl.pixels import PixelConfig
 from viva_lerobot.rl.reward import viva_reward
@@ -103,7 +102,6 @@ class SACRLPDPolicy(
         run = dict(self.config.get("run") or {})
         if not run:
             raise VivaError("this agent's config.json records no run config, so it cannot be evaluated alone")
-        run = rename_mapping(RLConfig, run, "the agent's run config", warn=False)  # saved before the renames
         check_saved_run(run, "the agent's config.json")
         known = {f.name for f in fields(RLConfig)}
         try:
@@ -283,9 +281,7 @@ def save_agent(out: Path, agent: SACRLPD, cfg, final: dict | None = None, goal: 
 
 def model_card_text(config: dict, repo_id: str | None = None) -> str:
     run, card = config.get("run") or {}, config.get("card") or {}
-    from viva_lerobot.rl.config import RLConfig
 
-    run = rename_mapping(RLConfig, run, "the agent's run config", warn=False)  # saved before the renames
     env = run.get("env") or {}
     task = env.get("id") or (f"{env.get('robot', '')}maze {env.get('maze', '')}".strip() if env.get("type") == "maze"
                              else env.get("type", "?"))

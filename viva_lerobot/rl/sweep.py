@@ -343,13 +343,7 @@ def plot_curves(results: dict[str, list[dict]], path: Path, title: str) -> None:
 
 
 def sweep(cfg: SweepConfig) -> list[dict]:
-    from viva_lerobot.renames import rename_args
-    from viva_lerobot.rl.config import RLConfig
-
-    # A file, else the packaged recipe of that name; viva-rl's old setting names in the overrides and variants
-    # are written with their new names (a warning here, once, not in every run's log).
-    cfg = replace(cfg, recipe=recipe_path(cfg.recipe), overrides=rename_args(RLConfig, cfg.overrides, "--overrides"),
-                  variants={k: rename_args(RLConfig, v, f"--variants.{k}") for k, v in cfg.variants.items()})
+    cfg = replace(cfg, recipe=recipe_path(cfg.recipe))  # a file, else the packaged recipe of that name
     if not Path(cfg.recipe).exists():
         raise VivaError(f"{cfg.recipe}: recipe not found")
     from viva_lerobot.rl.seeding import check_seed

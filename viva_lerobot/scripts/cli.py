@@ -8,8 +8,6 @@
   (`--agent.hidden_dims 256 256`), as `256,256`, and as draccus's own `'[256,256]'`.
 - `--config_path` takes any recipe file, or the name of a packaged recipe (`rl_pointmaze_corrupt`,
   `recipes/rl_pointmaze_corrupt.yaml` outside the clone): viva_lerobot.recipe_files.
-- Renamed settings (viva_lerobot.renames): an old name on the command line or in a recipe file is read
-  as its new, LeRobot name, with a warning naming the new flag.
 - `--<field>.discover_packages_path=PKG`, as LeRobot's parser has it: for a field that is a registry
   of choices (`--env.type`, `--source.type`, `--model.type`, `--reward_model.type`), PKG and its
   submodules are imported before parsing (lerobot.configs.parser.load_plugin), so a third-party
@@ -37,7 +35,6 @@ from typing import TypeVar
 
 import draccus
 
-from viva_lerobot import renames
 from viva_lerobot.errors import VivaError
 from viva_lerobot.invocation import set_command
 
@@ -195,14 +192,12 @@ def parse(name: str, config_class: type[T], argv: list[str] | None) -> T:
     captured = io.StringIO()
     args = list(sys.argv[1:] if argv is None else argv)
     args = _load_plugins(name, config_class, args)
-    args = renames.rename_args(config_class, _packaged_recipes(args))
+    args = _packaged_recipes(args)
     args = _path_short_forms(config_class, args)
     if "--help" in args or "-h" in args:
         print_help(name, config_class, args)
         raise SystemExit(0)
-    recipe_copy = None
     try:
-        args, recipe_copy = _recipe_with_new_names(config_class, args)
         args = _bracket_number_lists(config_class, args)
         # argparse prints the whole usage (hundreds of lines for a nested config) before its error
         # line: keep only the error line.
@@ -218,9 +213,6 @@ def parse(name: str, config_class: type[T], argv: list[str] | None) -> T:
     except _config_errors() as e:
         text = _one_line(e)
         _fail(name, text if isinstance(e, VivaError) or "Underlying error" in str(e) else f"bad setting: {text}")
-    finally:
-        if recipe_copy is not None:
-            recipe_copy.unlink(missing_ok=True)
     raise AssertionError("unreachable")
 
 
@@ -245,40 +237,6 @@ def _read_recipe(path: str) -> dict | None:
         return None
     return data if isinstance(data, dict) else None
 
-
-def _recipe_with_new_names(config_class: type, args: list[str]):
-    """(args, temporary file): a recipe file that uses old setting names is read through a copy with the
-    new names (a warning for each); one without any is passed on as it is (None)."""
-    import json
-    import os
-    import tempfile
-    from pathlib import Path
-
-    import yaml
-
-    found = _config_path_arg(args)
-    if found is None or not renames.renames(config_class):
-        return args, None
-    i, path = found
-    data = _read_recipe(path)
-    if data is None:
-        return args, None
-    new = renames.rename_mapping(config_class, data, path)
-    if new == data:
-        return args, None
-    suffix = Path(path).suffix.lower()
-    fd, tmp = tempfile.mkstemp(prefix=".viva-recipe-", suffix=suffix if suffix in (".json", ".yaml", ".yml") else ".yaml")
-    with os.fdopen(fd, "w", encoding="utf-8") as f:
-        if suffix == ".json":
-            json.dump(new, f)
-        else:
-            yaml.safe_dump(new, f, sort_keys=False)
-    out = list(args)
-    out[i] = f"--config_path={tmp}" if out[i].startswith("--config_path=") else tmp
-    return out, Path(tmp)
-
-
-# --- plugins: --<field>.discover_packages_path ---------------------------------------------------------
 
 def choice_fields(config_class: type, prefix: str = "") -> dict[str, tuple[type, str | None]]:
     """{dotted field: (its choice registry, the default choice's name or None)} of every field of
@@ -337,12 +295,21 @@ def _load_plugins(name: str, config_class: type, args: list[str]) -> list[str]:
 
 # --- scoped --help -------------------------------------------------------------------------------------
 
+def _lookup(mapping: dict, path: list[str]):
+    """mapping[a][b]... for the dotted path a.b..., None where it is not there."""
+    for key in path:
+        if not isinstance(mapping, dict) or key not in mapping:
+            return None
+        mapping = mapping[key]
+    return mapping
+
+
 def _chosen(config_class: type, args: list[str], fields: dict) -> dict[str, str]:
     """{dotted setting: value} of the choices that scope --help: each choice field's `type` and each
     setting named in the config's HELP_ONLY_WITH, from the command line, else the recipe file."""
     wanted = [f"{f}.type" for f in fields] + sorted({s for s, _ in getattr(config_class, "HELP_ONLY_WITH", {}).values()})
     found = _config_path_arg(args)
-    recipe = renames.rename_mapping(config_class, _read_recipe(found[1]) or {}, found[1]) if found else {}
+    recipe = (_read_recipe(found[1]) or {}) if found else {}
     chosen = {}
     for dotted in wanted:
         for i, arg in enumerate(args):
@@ -351,7 +318,7 @@ def _chosen(config_class: type, args: list[str], fields: dict) -> dict[str, str]
             elif arg == f"--{dotted}" and i + 1 < len(args):
                 chosen[dotted] = args[i + 1]
         if dotted not in chosen:
-            value = renames._parent(recipe, dotted.split("."))
+            value = _lookup(recipe, dotted.split("."))
             if isinstance(value, (str, int, float)):
                 chosen[dotted] = str(value)
     return chosen
@@ -413,10 +380,6 @@ def help_text(name: str, config_class: type, args: list[str]) -> str:
                      f"register (fields: {', '.join(fields)})")
     wrapped = [textwrap.fill(n, 100, subsequent_indent="    ", break_on_hyphens=False, break_long_words=False)
                for n in notes]
-    table = renames.renames(config_class)
-    if table:
-        wrapped.append(f"renamed (the old names are read, with a warning, until {renames.REMOVAL}):")
-        wrapped += [f"  --{old} -> --{new}" for old, new in table.items()]
     # draccus lists a nested group's config-file option by the group's last name, so `--goal.dataset` shows up as a
     # second `--dataset str  Config file for dataset`: keep each such line once.
     seen, lines = set(), []

@@ -33,15 +33,11 @@ NAME = "viva-hilserl"
 
 def split_args(argv: list[str]) -> tuple[list[str], list[str]]:
     """(the ViVa step's flags without their prefix, lerobot's arguments); `--value.path` is the step's
-    `--value_path` (its old name `--viva_reward.value_path` is read too, with a warning)."""
-    from viva_lerobot.renames import warn_renamed
-
+    `--value_path`."""
     ours, theirs = [], []
     i = 0
     while i < len(argv):
         arg = argv[i]
-        if arg.split("=", 1)[0] == f"{PREFIX}value_path":
-            warn_renamed(f"{PREFIX}value_path", VALUE_FLAG.removeprefix("--"), "the command line")
         if arg.split("=", 1)[0] == VALUE_FLAG:
             arg = f"{PREFIX}value_path" + arg[len(VALUE_FLAG):]
         if arg.startswith(PREFIX):
