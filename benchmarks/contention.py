@@ -163,7 +163,7 @@ def main() -> None:
         worker(args.role, args.threads, args.seconds, args.warmup)
         return
 
-    from viva_lerobot import perf
+    import perf
     from viva_lerobot.distributed import available_cores, thread_share
 
     cores, share = available_cores(), thread_share(2)

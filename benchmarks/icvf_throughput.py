@@ -10,7 +10,7 @@ Two settings, each run through the trainer's own `update_step` (loss, backward, 
 the trainer's BatchStream (sampler + frame fetch + crop) through its DataLoader, as `train`
 does. pipeline_fraction = 1 - with / without: the share of a step the pipeline costs.
 
-roofline_fraction (viva_lerobot/perf.py): the step's matrix products alone (the same shapes, counted
+roofline_fraction (benchmarks/perf.py): the step's matrix products alone (the same shapes, counted
 from the model: target encoder and heads, online forward and backward), run back to back in the
 same process and threads, against the whole step on the fixed batch; both timed in alternating
 rounds. 1.0 would be a step doing nothing but its matmuls at the rate the matmul library reaches
@@ -41,7 +41,7 @@ import draccus
 import numpy as np
 import torch
 
-from viva_lerobot import perf
+import perf
 from viva_lerobot.features import OBS_IMAGE, OBS_STATE
 from viva_lerobot.icvf.batches import BatchStream, batch_to_device, make_loader
 from viva_lerobot.icvf.config import ImpalaEncoderConfig, MonolithicConfig, OptimizerConfig, TrainConfig

@@ -28,7 +28,7 @@ import draccus
 import numpy as np
 import torch
 
-from viva_lerobot import perf
+import perf
 
 RECIPES = Path(__file__).resolve().parents[1] / "recipes"
 

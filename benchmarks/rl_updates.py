@@ -15,7 +15,7 @@ NxN images and 8-dim actions, against lerobot's SACAlgorithm with its own traine
 the closest settings (`make_lerobot_pixels`), in alternating rounds: what one env step of image RL
 costs in learning.
 
-Both modes also print `roofline_fraction` (viva_lerobot/perf.py): this project's update against its
+Both modes also print `roofline_fraction` (benchmarks/perf.py): this project's update against its
 own matrix products alone (the shapes counted from the agent: next actions, per critic step the
 target heads and the ensemble's forward and backward, the actor step; conv layers as im2col
 products), run back to back in the same process and threads, timed in alternating rounds. 1.0
@@ -55,7 +55,7 @@ from itertools import cycle
 
 import torch
 
-from viva_lerobot import perf
+import perf
 from viva_lerobot.rl import SACRLPD, SACRLPDConfig
 
 STATE_DIM, ACTION_DIM = 29, 8  # antmaze
@@ -82,7 +82,7 @@ def make_viva(batches: list[dict], bf16: bool, device: str = "cpu"):
 
 
 def roofline(agent, step, rounds: int, seconds: float) -> dict:
-    """The update against its own matrix products (viva_lerobot/perf.py), in the agent's precision. A bf16
+    """The update against its own matrix products (benchmarks/perf.py), in the agent's precision. A bf16
     agent keeps its critics' first and output layers and the actor in float32; its fraction is taken
     against all products in bf16, the faster bound."""
     dtype = torch.bfloat16 if agent.precision.is_bf16 else torch.float32

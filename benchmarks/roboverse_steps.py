@@ -9,7 +9,7 @@ action sequence and its layout; then, in alternating rounds (so that each pair o
 load of a busy machine), the original replays that sequence from the same seeded reset, and the port from the
 same layout (`reset(options=layout)`). The two simulate the same thing (the equivalence test shows
 the same trajectories), so the ratio compares implementations, not workloads. The original runs
-in a worker process of its own (viva_lerobot.envs.roboverse.original), the port in this one;
+in a worker process of its own (benchmarks/roboverse_original.py), the port in this one;
 both with one thread. `steps_per_s` counts env.step calls (each one 10 physics steps, or 75 for a
 gripper move, plus the 48x48 image); `reset_s` is per episode.
 """
@@ -85,7 +85,7 @@ def summary(runs: list[dict]) -> dict:
 def run(cfg: BenchConfig) -> dict:
     import torch
 
-    from viva_lerobot.envs.roboverse.original import Original, unavailable_reason
+    from roboverse_original import Original, unavailable_reason
 
     torch.set_num_threads(1)
     reason = unavailable_reason()

@@ -1,4 +1,5 @@
 import os
+import sys
 from pathlib import Path
 
 import pytest
@@ -11,6 +12,9 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 torch.set_num_threads(1)
 
 ROOT = Path(__file__).resolve().parents[1]
+# The benchmarks' helpers that tests use too (the roofline counts, the original RoboVerse as an oracle) live beside
+# the benchmarks, not in the package.
+sys.path.insert(0, str(ROOT / "benchmarks"))
 SHARED_DATA = ROOT.parent / "shared" / "data"
 
 

@@ -20,7 +20,7 @@ import pytest
 import viva_lerobot.envs.roboverse  # noqa: F401
 from viva_lerobot import features as F
 from viva_lerobot.envs.roboverse.collect import collect_trajectory
-from viva_lerobot.envs.roboverse.original import Original, unavailable_reason
+from roboverse_original import Original, unavailable_reason
 from viva_lerobot.envs.roboverse.policies import make_policy
 from viva_lerobot.scripts.convert import main as convert_main
 

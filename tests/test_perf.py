@@ -1,4 +1,4 @@
-"""The roofline module (viva_lerobot/perf.py): its FLOP counts against hand computations, against
+"""The roofline module (benchmarks/perf.py): its FLOP counts against hand computations, against
 torch's own count (FlopCounterMode) of the real modules, and against torch's count of whole real
 steps (the value trainer's update_step, SACRLPD.update), so a layer the count forgets, or a pass
 the code does twice, shows up here."""
@@ -12,7 +12,7 @@ import pytest
 import torch
 from torch.utils.flop_counter import FlopCounterMode
 
-from viva_lerobot import perf
+import perf
 from viva_lerobot.icvf.config import (
     D4PGEncoderConfig,
     FourierEncoderConfig,

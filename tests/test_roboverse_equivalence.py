@@ -1,4 +1,4 @@
-"""The port against the original RoboVerse (viva_lerobot.envs.roboverse.original runs it as an oracle).
+"""The port against the original RoboVerse (benchmarks/roboverse_original.py runs it as an oracle).
 
 - Trajectories: the original runs its own scripted policy from a seeded reset; the port rebuilds
   the same layout (the original's recorded random draws) and replays the same actions. The
@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from viva_lerobot.envs.roboverse.original import Original, unavailable_reason
+from roboverse_original import Original, unavailable_reason
 
 REASON = unavailable_reason()
 pytestmark = pytest.mark.skipif(REASON is not None, reason=REASON or "")

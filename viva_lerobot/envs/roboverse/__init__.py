@@ -13,7 +13,7 @@ Importing this package registers the ids under the `viva/` namespace:
     info["success"]                                 # the task's flag (place_success_target here)
 
 Scripted policies: `viva_lerobot.envs.roboverse.policies`. The original as a test oracle:
-`viva_lerobot.envs.roboverse.original`.
+`benchmarks/roboverse_original.py`.
 """
 
 from viva_lerobot.envs.roboverse.env import Widow250Env

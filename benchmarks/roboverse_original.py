@@ -34,7 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
-DEFAULT_SOURCE = Path(__file__).resolve().parents[3].parent / "shared" / "vendor" / "roboverse"
+DEFAULT_SOURCE = Path(__file__).resolve().parents[1].parent / "shared" / "vendor" / "roboverse"
 POLICY_ACTION_DIM = 8
 EPSILON = 0.1  # scripted_collect.py
 
