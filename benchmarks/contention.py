@@ -87,11 +87,11 @@ def make_step():
 
 def worker(role: str, threads: int, seconds: float, warmup: int) -> None:
     if os.environ.pop("CONTENTION_TOOLKIT", None):
-        # A toolkit command as a user starts it: the package is imported before torch, so its defaults
-        # (viva_lerobot.sysutil.cpu_defaults: the OpenMP wait policy, the thread count on a busy machine) apply.
-        import torch
+        # A toolkit command as a user starts it: the commands' package is imported before torch, so its defaults
+        # (viva_lerobot.sysutil.cpu_defaults: the OpenMP wait policy) apply.
+        import viva_lerobot.scripts  # noqa: F401  (before torch: OpenMP reads its wait policy once)
 
-        import viva_lerobot  # noqa: F401
+        import torch
 
         threads = torch.get_num_threads()
     else:

@@ -5,10 +5,6 @@ __version__ = "0.1.0"
 import os as _os
 import sys as _sys
 
-from viva_lerobot.sysutil import cpu_defaults as _cpu_defaults
-
-_cpu_defaults()  # before torch is imported: OpenMP reads its wait policy once (sysutil.cpu_defaults)
-
 
 def clone_folder(name: str) -> str | None:
     """The repository's top-level folder `name` when this package runs from a clone, else None.

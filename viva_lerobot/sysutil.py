@@ -34,8 +34,8 @@ def release_free_memory() -> bool:
 
 
 def cpu_defaults() -> None:
-    """The toolkit's OpenMP default, set when the package is imported (before torch, whose OpenMP runtime
-    reads it once, at load): idle OpenMP threads sleep at a barrier instead of spinning
+    """The toolkit's OpenMP default, set when a command starts (viva_lerobot/scripts/__init__.py, before torch,
+    whose OpenMP runtime reads it once, at load): idle OpenMP threads sleep at a barrier instead of spinning
     (OMP_WAIT_POLICY=PASSIVE), unless the user chose otherwise. A spinning thread pool beside another busy
     process waits on cores that process holds: a 2-thread step ran at 0.17 of its speed beside one other
     2-thread torch process, 0.66 with passive waiting (benchmarks/contention.py; docs/benchmarks.md, "Sharing
