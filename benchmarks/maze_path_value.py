@@ -28,6 +28,7 @@ from viva_lerobot.icvf.model import ICVFValue
 from viva_lerobot.mazes import eval_start_xy
 from viva_lerobot.rl.agent import SACRLPD
 from viva_lerobot.rl.checkpoint import AGENT_STEM
+from viva_lerobot.rl.export import SACRLPDPolicy
 from viva_lerobot.rl.envs import FlatMazeEnv, MazeEnvConfig
 from viva_lerobot.rl.frozen_value import state_values
 from viva_lerobot.rl.prior import goal_state, load_prior
@@ -71,7 +72,7 @@ def main() -> None:
     for run in args.runs:
         ck = Path(run) / "checkpoint" / AGENT_STEM
         if not tree_files(ck)[1].exists() and (Path(run) / "agent_final").is_dir():  # a finished run
-            agent = SACRLPD.from_pretrained(Path(run) / "agent_final")
+            agent = SACRLPDPolicy.from_pretrained(Path(run) / "agent_final").agent
         else:  # a run in progress: its last checkpoint (a tensor tree, rl/checkpoint.py)
             agent = SACRLPD.from_state_dict(load_tree(ck)["agent"])
         episodes = []

@@ -119,7 +119,7 @@ def test_the_agent_is_saved_in_the_hub_format_and_acts_as_the_run_left_it(viva_r
     with np.load(Path(cfg.output_dir) / "replay.npz") as z:
         obs = z["observations"]
     np.testing.assert_array_equal(policy.act(obs), agent.act(obs, deterministic=True))
-    np.testing.assert_array_equal(SACRLPD.from_pretrained(folder).act(obs[:5], deterministic=True),
+    np.testing.assert_array_equal(SACRLPDPolicy.from_pretrained(folder).agent.act(obs[:5], deterministic=True),
                                   agent.act(obs[:5], deterministic=True))
     live = {f"actor.{k}": v for k, v in agent.actor.state_dict().items()}
     live |= {f"critic.{k}": v for k, v in agent.critic.state_dict().items()}

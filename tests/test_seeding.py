@@ -11,6 +11,7 @@ import torch
 
 from viva_lerobot.errors import VivaError
 from viva_lerobot.rl.agent import SACRLPD
+from viva_lerobot.rl.export import SACRLPDPolicy
 from viva_lerobot.rl.seeding import SEEDING_VERSION, STREAMS, check_seed, derive, run_seeds
 from viva_lerobot.rl.sweep import seeding_note
 from viva_lerobot.scripts.rl import main as viva_rl
@@ -45,7 +46,7 @@ def _run(tmp_path, name: str, seed: int) -> tuple[SACRLPD, dict]:
              "--steps=40", "--start_training=1000", f"--seed={seed}", "--eval_freq=40", "--eval_episodes=1",
              "--agent.num_critics=2", "--agent.hidden_dims=[16,16]", "--agent.precision=no", "--torch_threads=1",
              f"--output_dir={out}", "--progress=false"])
-    return SACRLPD.from_pretrained(out / "agent_final"), json.loads((out / "metrics.json").read_text())
+    return SACRLPDPolicy.from_pretrained(out / "agent_final").agent, json.loads((out / "metrics.json").read_text())
 
 
 def _random_tensors(agent: SACRLPD) -> dict[str, torch.Tensor]:

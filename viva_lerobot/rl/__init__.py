@@ -1,8 +1,5 @@
-"""Online RL guided by a frozen value: the SAC-RLPD agent, its networks and its data.
-
-rl/export.py (the agent in the hub's folder format) is imported here, so `SACRLPD.from_pretrained` always
-has its loader (rl/agent.py) without rl/agent.py importing the floor above it.
-"""
+"""Online RL guided by a frozen value: the SAC-RLPD agent, its networks and its data; a saved agent (the hub's
+folder format) loads with `SACRLPDPolicy.from_pretrained(path)` (rl/export.py), its agent as `.agent`."""
 
 from viva_lerobot.rl.agent import (
     SACRLPD,

@@ -18,7 +18,6 @@ from __future__ import annotations
 import copy
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, fields
-from typing import ClassVar
 
 import numpy as np
 import torch
@@ -363,17 +362,6 @@ class SACRLPD:
         agent = cls(obs_dim, state["action_dim"], SACRLPDConfig(**config), device)
         agent.load_state_dict(state)
         return agent
-
-    # The hub's folder format is rl/export.py's SACRLPDPolicy, a floor above this module (it wraps this class).
-    # It names itself here when imported, and importing viva_lerobot.rl imports it (rl/__init__.py), so
-    # from_pretrained always finds it without this module importing the floor above.
-    hub_model: ClassVar[type | None] = None
-
-    @classmethod
-    def from_pretrained(cls, path, device: str | torch.device = "cpu") -> SACRLPD:
-        """The agent viva-rl saved in the hub's folder format (`<output_dir>/agent_final`, or a hub repo id);
-        its networks and temperature (the optimiser state is in the run's checkpoints only). rl/export.py."""
-        return cls.hub_model.from_pretrained(path, device=device).agent
 
 
 def _adam(params, lr: float) -> torch.optim.Adam:

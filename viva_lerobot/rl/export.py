@@ -195,9 +195,6 @@ class SACRLPDPolicy(
             ) from e
 
 
-SACRLPD.hub_model = SACRLPDPolicy  # what SACRLPD.from_pretrained loads through (rl/agent.py)
-
-
 def check_saved_run(run: dict, where: str) -> None:
     """A saved run config is data: it may name only registered choices and may make the command import nothing.
 
@@ -323,22 +320,19 @@ def model_card_text(config: dict, repo_id: str | None = None) -> str:
 
 # ----------------------------------------------------------------------------- evaluation alone
 class Observer:
-    """What the agent reads of an env observation, as in the run (`Setup.policy_obs`), without its prior data."""
+    """What the agent reads of an env observation, as in the run (run_setup.policy_observation), without its prior
+    data: V-PTR's agent reads its value's encoder, the others the task's keys."""
 
     def __init__(self, cfg, device: str = "cpu"):
-        from viva_lerobot.rl.frozen_value import FrozenValue
+        from viva_lerobot.rl.frozen_value import run_value
 
         self.cfg = cfg
-        self.value = None
-        if cfg.method == "vptr":  # the agent reads the frozen value's encoder features
-            if cfg.value.path is None:
-                raise VivaError("a V-PTR agent reads its value's encoder, and its run config names no value.path")
-            self.value = FrozenValue(Path(cfg.value.path), device)
+        self.value = run_value(cfg, device) if cfg.method == "vptr" else None
 
     def __call__(self, obs: dict) -> np.ndarray:
-        from viva_lerobot.rl.run_setup import Setup
+        from viva_lerobot.rl.run_setup import policy_observation
 
-        return Setup.policy_obs(self, obs)
+        return policy_observation(self.cfg, self.value, obs)
 
 
 def _saved_agent_env(policy: SACRLPDPolicy, device: str, render: bool = False):
@@ -391,13 +385,13 @@ def trace_policy(policy: SACRLPDPolicy, out_dir: str | Path, seed: int | None = 
     beside that V curve (`curve_video.py`; viva agents only, the curve is V). The episode is the first of the
     run's final evaluation by default (seed 10_000 + steps), the same actions, so its return is that episode's."""
     from viva_lerobot.rl.evaluation import run_episode
-    from viva_lerobot.rl.frozen_value import FrozenValue
+    from viva_lerobot.rl.frozen_value import run_value
     from viva_lerobot.rl.run_setup import run_goal
 
     cfg = policy.run_config()
     value = goal = None
     if cfg.method == "viva" and cfg.value.path is not None:
-        value = FrozenValue(Path(cfg.value.path), device)
+        value = run_value(cfg, device)
         goal, goal_source = run_goal(cfg, value, lambda: _prior_states(cfg))
     # With a value, render every step: the frames for the video and an image value's input (a state agent
     # still reads the state); without one, only what the agent reads, as in the run.

@@ -14,6 +14,17 @@ from viva_lerobot.rl.replay import MASKS, NEXT_VALUES, REWARDS, VALUES
 from viva_lerobot.rl.reward import check_reward_form, viva_reward
 
 
+def run_value(cfg, device: str | None = None) -> FrozenValue | None:
+    """The frozen value a run reads (`--value.path`): viva's reward term and V-PTR's encoder; None for the methods
+    that read none. The one place a run's value is loaded: the run itself (rl/run_setup.py), a saved agent's
+    evaluation and its trace (rl/export.py)."""
+    if cfg.method not in ("viva", "vptr"):
+        return None
+    if cfg.value.path is None:
+        raise VivaError(f"--method={cfg.method} needs a frozen value: --value.path=<viva-train output>/final")
+    return FrozenValue(Path(cfg.value.path), device or cfg.device)
+
+
 class FrozenValue:
     """A value saved by viva-train, frozen: V(o, g) of batches of observations, and its encoder e(o) (V-PTR)."""
 

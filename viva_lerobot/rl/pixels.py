@@ -24,7 +24,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import torch
-import torch.nn.functional as F
 from torch import nn
 
 LAYER_NORM_EPS = 1e-6  # flax's default, as in the reference code

@@ -12,7 +12,7 @@ from viva_lerobot.errors import VivaError
 from viva_lerobot.files import sha256_of
 from viva_lerobot.rl.config import METHODS, PRIOR_METHODS, RLConfig
 from viva_lerobot.rl.envs import MazeEnvConfig
-from viva_lerobot.rl.frozen_value import FrozenValue, per_frame
+from viva_lerobot.rl.frozen_value import FrozenValue, per_frame, run_value
 from viva_lerobot.rl.reward import check_reward_form
 
 log = logging.getLogger(__name__)
@@ -35,6 +35,23 @@ def run_goal(cfg: RLConfig, value: FrozenValue, prior_states: Callable[[], np.nd
     return goal_observation(cfg.goal, value.key, value.shape, trained_on=trained + value.training_roots()), cfg.goal.describe()
 
 
+def policy_observation(cfg: RLConfig, value: FrozenValue | None, obs: dict) -> np.ndarray:
+    """What the agent of a run with `cfg` reads of an env observation: the task's policy keys (one state or image,
+    or several state keys concatenated), and for V-PTR the frozen value's encoder features e(o) (beside the state
+    keys with a state policy, alone with an image policy). The run (`Setup.policy_obs`) and a saved agent's
+    evaluation (rl/export.py) both call it."""
+    keys = cfg.env.policy_keys()
+    if cfg.method == "vptr":
+        e = value.features(np.asarray(obs[value.kind])[None])[0]
+        if cfg.env.policy_obs != "state":
+            return e
+        return np.concatenate([*(np.asarray(obs[k], np.float32).reshape(-1) for k in keys), e])
+    if len(keys) == 1:
+        x = obs[keys[0]]
+        return x if cfg.env.policy_obs == "image" else np.asarray(x, np.float32)
+    return np.concatenate([np.asarray(obs[k], np.float32).reshape(-1) for k in keys])
+
+
 class Setup:
     """What a run needs besides the agent: env, prior data, value, goal, observation mapping."""
 
@@ -52,10 +69,8 @@ class Setup:
         # What the run read, by content (metrics.json's `inputs`): runs made on different machines from files
         # made again there can be tabled together only where these agree (viva-sweep checks).
         self.inputs: dict[str, str] = {}
-        if cfg.method in ("viva", "vptr"):
-            if cfg.value.path is None:
-                raise VivaError(f"--method={cfg.method} needs a frozen value: --value.path=<viva-train output>/final")
-            self.value = FrozenValue(Path(cfg.value.path), cfg.device)
+        self.value = run_value(cfg)
+        if self.value is not None:
             from viva_lerobot.icvf.model import WEIGHTS_FILE
 
             self.inputs["value_sha256"] = sha256_of(Path(cfg.value.path) / WEIGHTS_FILE)
@@ -140,16 +155,7 @@ class Setup:
     # --- observations ---
     def policy_obs(self, obs: dict) -> np.ndarray:
         """What the agent reads of an env observation."""
-        keys = self.cfg.env.policy_keys()
-        if self.cfg.method == "vptr":
-            e = self.value.features(np.asarray(obs[self.value.kind])[None])[0]
-            if self.cfg.env.policy_obs != "state":
-                return e
-            return np.concatenate([*(np.asarray(obs[k], np.float32).reshape(-1) for k in keys), e])
-        if len(keys) == 1:
-            x = obs[keys[0]]
-            return x if self.cfg.env.policy_obs == "image" else np.asarray(x, np.float32)
-        return np.concatenate([np.asarray(obs[k], np.float32).reshape(-1) for k in keys])
+        return policy_observation(self.cfg, self.value, obs)
 
     def value_of(self, obs: dict) -> float | None:
         if self.cfg.method != "viva":
