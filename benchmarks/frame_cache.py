@@ -21,7 +21,8 @@ import numpy as np
 
 from viva_lerobot import features as F
 from viva_lerobot.data.index import EpisodeIndex
-from viva_lerobot.data.writer import Episode, Provenance, write_dataset
+from viva_lerobot.data.episodes import Episode, Provenance
+from viva_lerobot.data.writer import write_dataset
 
 SIZE = 128
 VIDEOS = Path(__file__).resolve().parents[2] / "shared" / "data" / "videos"

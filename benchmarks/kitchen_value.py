@@ -86,7 +86,7 @@ class Bench:
 
     @staticmethod
     def image_settings(root: Path) -> tuple[int, dict]:
-        from viva_lerobot.data.writer import read_viva_meta
+        from viva_lerobot.data.card import read_viva_meta
 
         images = read_viva_meta(root).get("extra", {}).get("images")
         if not images:

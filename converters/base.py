@@ -15,7 +15,7 @@ from pathlib import Path
 
 import draccus
 
-from viva_lerobot.data.writer import Episode, Provenance
+from viva_lerobot.data.episodes import Episode, Provenance
 from viva_lerobot.errors import SourceError
 
 

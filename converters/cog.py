@@ -39,7 +39,7 @@ import numpy as np
 from viva_lerobot import features as F
 from viva_lerobot.converters.base import Conversion, SourceConfig
 from viva_lerobot.data.safe_npy import load_npy
-from viva_lerobot.data.writer import Episode, Provenance
+from viva_lerobot.data.episodes import Episode, Provenance
 from viva_lerobot.errors import SourceError, VivaError
 
 COG_FPS = 10  # not stated by COG or RoboVerse; a step is 10 (or 75) physics steps of 1/240 s

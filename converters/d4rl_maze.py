@@ -16,7 +16,7 @@ import numpy as np
 from viva_lerobot import features as F
 from viva_lerobot.converters.base import Conversion, MazeSourceFields, SourceConfig
 from viva_lerobot.converters.pointmaze import corruption_for, maze_extra, maze_features
-from viva_lerobot.data.writer import Episode, Provenance
+from viva_lerobot.data.episodes import Episode, Provenance
 from viva_lerobot.errors import SourceError, VivaError
 from viva_lerobot.mazes import MazeGrid, eval_goal_xy, gym_to_d4rl_xy
 

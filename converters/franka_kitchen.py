@@ -34,7 +34,7 @@ import numpy as np
 from viva_lerobot import __version__
 from viva_lerobot import features as F
 from viva_lerobot.converters.base import Conversion, SourceConfig
-from viva_lerobot.data.writer import Episode, Provenance, Shard, ShardedEpisodes, shard_name
+from viva_lerobot.data.episodes import Episode, Provenance, Shard, ShardedEpisodes, shard_name
 from viva_lerobot.distributed import available_cores, thread_share
 from viva_lerobot.errors import SourceError, VivaError
 

@@ -15,7 +15,7 @@ import numpy as np
 
 from viva_lerobot import features as F
 from viva_lerobot.converters.base import Conversion, MazeSourceFields, SourceConfig
-from viva_lerobot.data.writer import Episode, Provenance
+from viva_lerobot.data.episodes import Episode, Provenance
 from viva_lerobot.errors import VivaError
 from viva_lerobot.mazes import SUCCESS_RADIUS, Corruption, MazeGrid, env_id, eval_goal_xy, make_maze_env
 

@@ -17,7 +17,7 @@ key, steps, size, task); any field given on the command line overrides it, and `
 multiplies the size (the recipes `recipes/data_cog_*.yaml` use a fraction of the paper's sizes that
 generates in minutes on a CPU). Attempts run in worker processes, `shard_episodes` kept
 attempts per shard, each shard with its own seed (`seed`, shard index), written as a dataset of
-its own and reused by a rerun after an interruption (`viva_lerobot.data.writer.ShardedEpisodes`).
+its own and reused by a rerun after an interruption (`viva_lerobot.data.episodes.ShardedEpisodes`).
 The card records attempts, successes and the success rate.
 """
 
@@ -39,7 +39,7 @@ from viva_lerobot.converters.cog import (
     cog_features,
     trajectory_episode,
 )
-from viva_lerobot.data.writer import Episode, Provenance, Shard, ShardedEpisodes, shard_name
+from viva_lerobot.data.episodes import Episode, Provenance, Shard, ShardedEpisodes, shard_name
 from viva_lerobot.distributed import available_cores
 from viva_lerobot.errors import VivaError
 

@@ -17,7 +17,7 @@ duration if it knows one. From there every source works the same way:
   that fails part-way keeps the episodes already written and is listed as cut short.
 - Scale: clips are grouped in order into shards of about `shard_frames` sampled frames; the
   one dataset writer writes shards in worker processes and aggregates them (see
-  `viva_lerobot.data.writer.ShardedEpisodes`), so an interrupted conversion resumes.
+  `viva_lerobot.data.episodes.ShardedEpisodes`), so an interrupted conversion resumes.
 """
 
 from __future__ import annotations
@@ -34,7 +34,7 @@ import numpy as np
 from viva_lerobot import __version__
 from viva_lerobot import features as F
 from viva_lerobot.converters.base import Conversion
-from viva_lerobot.data.writer import Episode, Provenance, Shard, ShardedEpisodes, shard_name
+from viva_lerobot.data.episodes import Episode, Provenance, Shard, ShardedEpisodes, shard_name
 from viva_lerobot.distributed import available_cores, thread_share
 from viva_lerobot.errors import SourceError, VivaError
 

@@ -265,7 +265,7 @@ def test_generation_in_process(tmp_path):
 def test_generation_in_worker_processes(tmp_path):
     """Two shards written by two worker processes; each shard's episodes follow from its own seed."""
     from viva_lerobot.converters.roboverse import GenerationShard, RoboverseSource, env_schema
-    from viva_lerobot.data.writer import Provenance
+    from viva_lerobot.data.episodes import Provenance
 
     root = tmp_path / "gen"
     convert_main([*GEN, "--source.num_workers=2", "--dataset.repo_id=test/cog", f"--dataset.root={root}"])

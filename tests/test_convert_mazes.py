@@ -11,7 +11,7 @@ from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 from viva_lerobot import features as F
 from viva_lerobot.converters.pointmaze import PointMazeSource, generate_pointmaze
-from viva_lerobot.data.writer import read_viva_meta
+from viva_lerobot.data.card import read_viva_meta
 from viva_lerobot.mazes import MazeGrid, near_goal
 from viva_lerobot.scripts.convert import main as convert_main
 

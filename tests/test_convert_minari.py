@@ -5,7 +5,7 @@ import pytest
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 from viva_lerobot import features as F
-from viva_lerobot.data.writer import read_viva_meta
+from viva_lerobot.data.card import read_viva_meta
 from viva_lerobot.scripts.convert import main as convert_main
 
 minari = pytest.importorskip("minari", reason="the minari extra is not installed")

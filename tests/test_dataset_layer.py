@@ -6,7 +6,9 @@ from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 from viva_lerobot import features as F
 from viva_lerobot.data.index import EpisodeIndex
-from viva_lerobot.data.writer import Episode, Provenance, push_to_hub, read_viva_meta, write_dataset
+from viva_lerobot.data.card import push_to_hub, read_viva_meta
+from viva_lerobot.data.episodes import Episode, Provenance
+from viva_lerobot.data.writer import write_dataset
 from viva_lerobot.errors import VivaError
 
 

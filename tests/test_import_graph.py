@@ -14,12 +14,9 @@ break it by moving what both sides need one floor down, into a module that both 
 from __future__ import annotations
 
 import ast
-import os
-import subprocess
 import sys
 from pathlib import Path
 
-import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = "viva_lerobot"

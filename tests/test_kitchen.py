@@ -13,7 +13,7 @@ import pytest
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 from viva_lerobot import features as F
-from viva_lerobot.data.writer import read_viva_meta
+from viva_lerobot.data.card import read_viva_meta
 from viva_lerobot.envs.kitchen import CabinetExpert, KitchenCabinetEnv, rollout, task_error
 from viva_lerobot.scripts.convert import main as convert_main
 
@@ -145,7 +145,7 @@ def test_failure_dataset_roundtrip_state_and_image(tmp_path):
 def test_generation_is_seeded():
     """Attempt k of shard i draws from SeedSequence([seed, i, k]): the same options, the same episodes."""
     from viva_lerobot.converters.franka_kitchen import KitchenShard
-    from viva_lerobot.data.writer import Provenance
+    from viva_lerobot.data.episodes import Provenance
 
     def first(seed):
         shard = KitchenShard("slide", index=0, failures=1, noise=0.3, horizon=6, image_size=0, seed=seed,

@@ -23,7 +23,7 @@ from test_convert_mazes import write_d4rl
 
 from viva_lerobot.data.index import dataset_fingerprint
 from viva_lerobot.data.merge import meta_problem
-from viva_lerobot.data.writer import push_to_hub, read_viva_meta
+from viva_lerobot.data.card import push_to_hub, read_viva_meta
 from viva_lerobot.errors import VivaError
 from viva_lerobot.provenance import file_sha256
 from viva_lerobot.scripts.convert import main as convert_main

@@ -20,7 +20,7 @@ from viva_lerobot import features as F
 from viva_lerobot.errors import VivaError
 from viva_lerobot.refs import DatasetRef, ValueRef
 from viva_lerobot.rl import export, runner
-from viva_lerobot.rl.agent import SACRLPD, SACRLPDConfig
+from viva_lerobot.rl.agent import SACRLPDConfig
 from viva_lerobot.rl.config import RLConfig
 from viva_lerobot.rl.export import NEXT_VALUE, VALUE, VIVA_REWARD, SACRLPDPolicy
 from viva_lerobot.rl.prior import GoalConfig

@@ -42,7 +42,8 @@ def expert(obs: dict) -> np.ndarray:
 def reach_prior(tmp_path_factory) -> Path:
     """Expert rollouts of PixelReach (state, 16x16 image, action, reward, success) as a LeRobot dataset."""
     import viva_lerobot.envs  # noqa: F401
-    from viva_lerobot.data.writer import Episode, Provenance, write_dataset
+    from viva_lerobot.data.episodes import Episode, Provenance
+    from viva_lerobot.data.writer import write_dataset
 
     env = gym.make("viva/PixelReach-v0")
     episodes = []

@@ -95,7 +95,7 @@ def test_datatrove_conversion_with_two_tasks_equals_the_in_process_one(tmp_path)
 
     from conftest import shared_videos
 
-    from viva_lerobot.data.writer import read_viva_meta
+    from viva_lerobot.data.card import read_viva_meta
     from viva_lerobot.scripts.convert import main
 
     pytest.importorskip("datatrove", reason="the distributed extra is not installed")

@@ -325,7 +325,7 @@ def test_sampling_and_splitting_rules():
 
 def test_clip_cut_short_keeps_written_episodes(tmp_path):
     from viva_lerobot.converters.video_common import Clip, VideoSettings, clip_episodes
-    from viva_lerobot.data.writer import Provenance
+    from viva_lerobot.data.episodes import Provenance
 
     faststart_copy(VIDEOS / "generic/bikes.mp4", tmp_path / "fast.mp4")
     data = (tmp_path / "fast.mp4").read_bytes()

@@ -124,7 +124,7 @@ def test_eval_value_video_writes_the_value_video(tiny_value, tmp_path):
 def test_curve_frames_match_the_converted_dataset(tiny_video_dataset, tmp_path):
     """value_curve decodes a file as the converter did: its observations vs the stored (AV1) frames."""
     from viva_lerobot.data.index import EpisodeIndex
-    from viva_lerobot.data.writer import read_viva_meta
+    from viva_lerobot.data.card import read_viva_meta
     from viva_lerobot.value_curve import VideoPreprocessing, video_frames
 
     prep = VideoPreprocessing.from_dataset_meta(read_viva_meta(tiny_video_dataset))

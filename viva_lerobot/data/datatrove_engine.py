@@ -121,7 +121,8 @@ def write_with_datatrove(sharded, *, repo_id: str, root: Path, fps: int, feature
     """Write `sharded` (ShardedEpisodes) into `root` with datatrove executors; see the module docstring."""
     import shutil
 
-    from viva_lerobot.data.writer import check_output_folder, clean_stale_temporaries, shard_work_dir
+    from viva_lerobot.data.dataset_folder import check_output_folder, clean_stale_temporaries
+    from viva_lerobot.data.writer import shard_work_dir
 
     cfg.check()
     WriteShards, AggregateShards = _make_steps()

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from viva_lerobot.data.writer import read_viva_meta
+from viva_lerobot.data.card import read_viva_meta
 from viva_lerobot.errors import VivaError
 from viva_lerobot.features import LEROBOT_INDEX_KEYS
 

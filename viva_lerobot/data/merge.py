@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from viva_lerobot import __version__
-from viva_lerobot.data.writer import VIVA_META_FILE, _json_default, dataset_card, read_viva_meta
+from viva_lerobot.data.card import VIVA_META_FILE, dataset_card, json_default, read_viva_meta
 from viva_lerobot.errors import VivaError
 from viva_lerobot.invocation import command_line
 
@@ -114,7 +114,7 @@ def _merge_entry(key: str, values: list):
     summed = SUMMED_EXTRA.get(key, ())
     if key in SUMMED_EXTRA and all(isinstance(v, dict) for v in values):
         fields = set().union(*values) if summed is None else set(summed)
-        rest = [json.dumps({k: x for k, x in v.items() if k not in fields}, sort_keys=True, default=_json_default)
+        rest = [json.dumps({k: x for k, x in v.items() if k not in fields}, sort_keys=True, default=json_default)
                 for v in values]
         if len(set(rest)) == 1:
             merged = dict(values[0])
@@ -122,7 +122,7 @@ def _merge_entry(key: str, values: list):
                 if all(isinstance(v.get(f), (int, float)) for v in values):
                     merged[f] = sum(v[f] for v in values)
             return merged
-    encoded = [json.dumps(v, sort_keys=True, default=_json_default) for v in values]
+    encoded = [json.dumps(v, sort_keys=True, default=json_default) for v in values]
     if len(set(encoded)) == 1:
         return values[0]
     raise ValueError("; ".join(encoded))
@@ -142,7 +142,7 @@ def _common_extra(metas: list[dict], parts: list[Path]) -> tuple[dict, dict[str,
             common[k] = _merge_entry(k, [m["extra"][k] for m in metas])
         except ValueError:
             conflicts[k] = "the parts differ: " + "; ".join(
-                f"{p.name}: {json.dumps(m['extra'][k], sort_keys=True, default=_json_default)[:120]}"
+                f"{p.name}: {json.dumps(m['extra'][k], sort_keys=True, default=json_default)[:120]}"
                 for p, m in zip(parts, metas))
     return common, conflicts
 
@@ -198,7 +198,7 @@ def rebuild_merged_meta(root: str | Path, parts: list[str | Path], repo_id: str 
     if summary["extra_conflicts"]:
         card += "\nSource metadata the parts disagree on (not in `extra`):\n" + "".join(
             f"- `{k}`: {why}\n" for k, why in summary["extra_conflicts"].items())
-    for rel, text in ((VIVA_META_FILE, json.dumps(summary, indent=2, default=_json_default)), ("README.md", card)):
+    for rel, text in ((VIVA_META_FILE, json.dumps(summary, indent=2, default=json_default)), ("README.md", card)):
         path = root / rel
         tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
         tmp.write_text(text)

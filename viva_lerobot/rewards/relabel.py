@@ -79,7 +79,7 @@ def relabel_dataset(source: str | Path, output: str | Path, viva: VivaRewardStep
                     repo_id: str | None = None, output_repo_id: str | None = None, overwrite: bool = False,
                     batch_size: int = 4096, command: str | None = None) -> dict:
     """Write the dataset at `source` again at `output` with `next.reward` the ViVa reward. Returns a summary."""
-    from viva_lerobot.data import writer
+    from viva_lerobot.data import dataset_folder as writer
     from viva_lerobot.data.index import EpisodeIndex
     from viva_lerobot.files import check_output_path
     from viva_lerobot.data.index import dataset_columns
@@ -104,7 +104,7 @@ def relabel_dataset(source: str | Path, output: str | Path, viva: VivaRewardStep
             raise VivaError(f"{dst}: exists and is not a folder; choose another --output.root")
         if not overwrite:
             raise VivaError(f"{dst}: output folder already exists (pass --overwrite=true to replace it)")
-        writer._check_replaceable(dst)
+        writer.check_replaceable(dst)
 
     model = viva.build_reward_model()
     index = EpisodeIndex([src], repo_ids=[repo_id] if repo_id else None, progress=False,
@@ -116,7 +116,7 @@ def relabel_dataset(source: str | Path, output: str | Path, viva: VivaRewardStep
 
     dst.parent.mkdir(parents=True, exist_ok=True)
     writer.clean_stale_temporaries(dst)
-    tmp = writer._tmp_path(dst)
+    tmp = writer.tmp_folder_of(dst)
     shutil.rmtree(tmp, ignore_errors=True)
     try:
         tmp.mkdir()
@@ -143,7 +143,7 @@ def relabel_dataset(source: str | Path, output: str | Path, viva: VivaRewardStep
             (tmp / "meta" / "viva.json").write_text(json.dumps(viva_meta, indent=2))
         summary = _provenance(src, part, viva, model, out, index, added, command, output_repo_id)
         (tmp / RELABEL_META_FILE).write_text(json.dumps(summary, indent=2))
-        writer._move_into_place(tmp, dst, overwrite)
+        writer.move_into_place(tmp, dst, overwrite)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise

@@ -506,7 +506,8 @@ class OnlineRecorder:
 
     def write(self, fps: int | None = None, task: str | None = None, progress: bool = False) -> Path | None:
         """The dataset of every finished episode (None, with a warning, when no episode finished)."""
-        from viva_lerobot.data.writer import Episode, NoEpisodes, Provenance, write_dataset
+        from viva_lerobot.data.episodes import Episode, NoEpisodes, Provenance
+        from viva_lerobot.data.writer import write_dataset
 
         files = [self.work / _episode_name(k) for k in range(self.count)]
         if not files:

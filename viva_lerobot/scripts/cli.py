@@ -17,7 +17,7 @@
   with how to see one, and the renamed settings.
 - Ctrl-C and SIGTERM both stop the run through the same path (exit 130 / 143), so the
   `finally` and `except BaseException` clean-ups (temporary folders, writer threads) run for
-  both. Only SIGKILL leaves debris; the next run cleans it (see writer.clean_stale_temporaries).
+  both. Only SIGKILL leaves debris; the next run cleans it (see data/dataset_folder.py, clean_stale_temporaries).
 - Anything else is a bug and keeps its traceback.
 """
 

@@ -111,7 +111,7 @@ def sweep_rows(methods: list[str], table: Path | None = None) -> tuple[Path, lis
 
 
 def write_report(cfg: DemoConfig, out: Path, data: Path, evald: Path, seconds: float) -> Path:
-    from viva_lerobot.data.writer import read_viva_meta
+    from viva_lerobot.data.card import read_viva_meta
 
     meta = read_viva_meta(data)
     vm = json.loads((evald / "value_metrics.json").read_text())

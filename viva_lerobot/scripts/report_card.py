@@ -34,7 +34,6 @@ import numpy as np
 from lerobot.configs.rewards import RewardModelConfig
 
 import viva_lerobot.rewards  # noqa: F401  (registers viva_icvf as a RewardModelConfig choice)
-from viva_lerobot import features as F
 from viva_lerobot.device import resolve_device
 from viva_lerobot.errors import VivaError
 from viva_lerobot.outputs import atomic_target, check_output_dir, record_outputs, write_atomic
