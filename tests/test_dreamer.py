@@ -73,7 +73,7 @@ def test_dreamerv2_runs_on_a_toolkit_task_and_writes_viva_rl_metrics(tmp_path):
     48x48 images, 40-step episodes): metrics.json / log.jsonl as viva-rl writes them, the sweep tables them,
     and the recorded evaluation is what the saved checkpoint plays."""
     pytest.importorskip("sheeprl", reason=NO_SHEEPRL)
-    from viva_lerobot.rl.sweep import summarize, write_table
+    from viva_lerobot.rl.sweep_tables import summarize, write_table
     from viva_lerobot.scripts.rl import main
 
     out = tmp_path / "run"

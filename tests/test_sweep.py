@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from viva_lerobot.errors import VivaError
-from viva_lerobot.rl.sweep import SweepConfig, run_command, summarize, write_table
+from viva_lerobot.rl.sweep import SweepConfig, run_command
+from viva_lerobot.rl.sweep_tables import summarize, write_table
 
 
 def _run(seed, final, half, metric="success", reached=None):
@@ -221,7 +222,7 @@ def test_a_ladder_of_budgets_gets_a_budget_column_and_every_table_its_cost(tmp_p
 
 
 def test_the_ladder_reads_each_budget_off_the_runs_evaluations(tmp_path):
-    from viva_lerobot.rl.sweep import ladder_rows, write_ladder
+    from viva_lerobot.rl.sweep_tables import ladder_rows, write_ladder
 
     def run(seed, returns, walls):
         hist = [{"step": s, "success": 0.0, "return": r, "eval_episodes": 10, "wall_s": w}
