@@ -28,9 +28,9 @@ from viva_lerobot.icvf.model import ICVFValue
 from viva_lerobot.mazes import eval_start_xy
 from viva_lerobot.rl.agent import SACRLPD
 from viva_lerobot.rl.checkpoint import AGENT_STEM
-from viva_lerobot.rl.export import SACRLPDPolicy
 from viva_lerobot.rl.envs import FlatMazeEnv, MazeEnvConfig
 from viva_lerobot.rl.frozen_value import state_values
+from viva_lerobot.rl.hub_policy import SACRLPDPolicy
 from viva_lerobot.rl.prior import goal_state, load_prior
 from viva_lerobot.tensor_tree import load_tree, tree_files
 

@@ -1,4 +1,4 @@
-"""What an online run leaves (rl/export.py): its training episodes as a LeRobot dataset read back by
+"""What an online run leaves (rl/online_recorder.py, rl/hub_policy.py, rl/saved_agent.py): its training episodes as a LeRobot dataset read back by
 lerobot's own `LeRobotDataset`, the agent in the hub's folder format (`from_pretrained`, `push_to_hub`,
 the hub intercepted at HfApi as in test_value_card.py), and `viva-eval-policy` evaluating it alone.
 
@@ -19,12 +19,14 @@ from test_rl_visual import TINY_PIXELS, reach_env, reach_prior  # noqa: F401  (r
 from viva_lerobot import features as F
 from viva_lerobot.errors import VivaError
 from viva_lerobot.refs import DatasetRef, ValueRef
-from viva_lerobot.rl import export, runner
+from viva_lerobot.rl import hub_policy, online_recorder, runner
 from viva_lerobot.rl.agent import SACRLPDConfig
 from viva_lerobot.rl.config import RLConfig
-from viva_lerobot.rl.export import NEXT_VALUE, VALUE, VIVA_REWARD, SACRLPDPolicy
+from viva_lerobot.rl.hub_policy import SACRLPDPolicy
+from viva_lerobot.rl.online_recorder import NEXT_VALUE, VALUE, VIVA_REWARD
 from viva_lerobot.rl.prior import GoalConfig
 from viva_lerobot.rl.runner import run
+from viva_lerobot.rl.saved_agent import evaluate_policy
 
 
 def _cfg(out: Path, **kw) -> RLConfig:
@@ -77,8 +79,8 @@ def viva_run(tmp_path_factory, reach_prior):  # noqa: F811
 def test_the_online_episodes_are_a_lerobot_dataset_of_what_the_run_stored(viva_run):
     cfg, result, _ = viva_run
     out = Path(cfg.output_dir)
-    assert not (out / export.EPISODES_DIR).exists()  # the work folder is gone once the dataset is written
-    ds, cols = _read(out / export.DATASET_DIR)
+    assert not (out / online_recorder.EPISODES_DIR).exists()  # the work folder is gone once the dataset is written
+    ds, cols = _read(out / online_recorder.DATASET_DIR)
     episodes = result["history"][-1]["episodes"]  # finished training episodes by the last step
     assert ds.num_episodes == episodes > 50
     with np.load(out / "replay.npz") as z:
@@ -106,13 +108,13 @@ def test_the_online_episodes_are_a_lerobot_dataset_of_what_the_run_stored(viva_r
     # A frame as LeRobotDataset gives it to a trainer.
     frame = ds[int(np.cumsum(lengths)[0])]
     assert frame["episode_index"] == 1 and frame["frame_index"] == 0
-    meta = json.loads((out / export.DATASET_DIR / "meta" / "viva.json").read_text())
+    meta = json.loads((out / online_recorder.DATASET_DIR / "meta" / "viva.json").read_text())
     assert meta["extra"]["method"] == "viva" and meta["config"]["beta"] == 0.5
 
 
 def test_the_agent_is_saved_in_the_hub_format_and_acts_as_the_run_left_it(viva_run):
     cfg, result, agent = viva_run
-    folder = Path(cfg.output_dir) / export.AGENT_DIR
+    folder = Path(cfg.output_dir) / hub_policy.AGENT_DIR
     assert {"model.safetensors", "config.json", "README.md"} <= {p.name for p in folder.iterdir()}
     assert not (Path(cfg.output_dir) / "agent_final.pt").exists()
     policy = SACRLPDPolicy.from_pretrained(folder)
@@ -137,20 +139,20 @@ def test_eval_policy_alone_gives_the_runs_final_evaluation(viva_run, tmp_path, c
     from viva_lerobot.scripts.eval_policy import main
 
     cfg, result, _ = viva_run
-    main([f"--policy.path={Path(cfg.output_dir) / export.AGENT_DIR}", f"--output_dir={tmp_path}"])
+    main([f"--policy.path={Path(cfg.output_dir) / hub_policy.AGENT_DIR}", f"--output_dir={tmp_path}"])
     got = json.loads((tmp_path / "eval_metrics.json").read_text())
     final = result["history"][-1]
     assert (got["success"], got["return"], got["length"]) == (final["success"], final["return"], final["length"])
     assert got["episodes"] == cfg.eval_episodes and got["seed"] == 10_000 + cfg.steps
     assert f"success {final['success']:.3f}" in capsys.readouterr().out
     # Other seeds: another evaluation of the same agent.
-    main([f"--policy.path={Path(cfg.output_dir) / export.AGENT_DIR}", "--eval_episodes=3", "--seed=5"])
+    main([f"--policy.path={Path(cfg.output_dir) / hub_policy.AGENT_DIR}", "--eval_episodes=3", "--seed=5"])
     assert "3 episodes from seed 5" in capsys.readouterr().out
 
 
 def test_push_to_hub_uploads_the_saved_folder(viva_run, monkeypatch):
     cfg, _, _ = viva_run
-    policy = SACRLPDPolicy.from_pretrained(Path(cfg.output_dir) / export.AGENT_DIR)
+    policy = SACRLPDPolicy.from_pretrained(Path(cfg.output_dir) / hub_policy.AGENT_DIR)
     uploaded = {}
 
     def create_repo(self, repo_id, **kwargs):
@@ -177,7 +179,7 @@ def test_push_to_hub_uploads_the_saved_folder(viva_run, monkeypatch):
 
 def test_push_to_hub_offline_fails_with_a_clear_message(viva_run):
     cfg, _, _ = viva_run
-    policy = SACRLPDPolicy.from_pretrained(Path(cfg.output_dir) / export.AGENT_DIR)
+    policy = SACRLPDPolicy.from_pretrained(Path(cfg.output_dir) / hub_policy.AGENT_DIR)
     with pytest.raises(VivaError, match=r"push_to_hub\('me/x'\) failed: .*agent_final"):
         policy.push_to_hub("me/x")
 
@@ -187,7 +189,7 @@ def test_a_pixel_agent_round_trips_and_its_images_are_recorded(tmp_path):
                eval_episodes=3)
     cfg.agent.pixels = TINY_PIXELS
     result = run(cfg)
-    ds, cols = _read(tmp_path / "pix" / export.DATASET_DIR)
+    ds, cols = _read(tmp_path / "pix" / online_recorder.DATASET_DIR)
     assert ds.num_episodes == result["history"][-1]["episodes"] and VALUE not in cols
     with np.load(tmp_path / "pix" / "replay.npz") as z:
         frames, index = z["frames"], z["obs_index"]
@@ -195,10 +197,10 @@ def test_a_pixel_agent_round_trips_and_its_images_are_recorded(tmp_path):
     assert first.shape == (3, 16, 16)
     np.testing.assert_array_equal((first.permute(1, 2, 0).numpy() * 255).round().astype(np.uint8), frames[index[0]])
     assert ds.meta.features["observation.state"]["shape"] == (2,)  # the env's state is recorded beside the image
-    policy = SACRLPDPolicy.from_pretrained(tmp_path / "pix" / export.AGENT_DIR)
+    policy = SACRLPDPolicy.from_pretrained(tmp_path / "pix" / hub_policy.AGENT_DIR)
     assert policy.agent.is_pixel
     images = frames[index[:8]]
-    again = SACRLPDPolicy.from_pretrained(tmp_path / "pix" / export.AGENT_DIR)
+    again = SACRLPDPolicy.from_pretrained(tmp_path / "pix" / hub_policy.AGENT_DIR)
     np.testing.assert_array_equal(policy.act(images), again.act(images))
     assert {k for k in policy.state_dict() if k.startswith("encoders.")}
 
@@ -219,12 +221,12 @@ def test_resume_records_each_episode_once(tmp_path, monkeypatch):
     with pytest.raises(KeyboardInterrupt):
         run(cfg)
     ck = json.loads((tmp_path / "r" / "checkpoint" / "state.json").read_text())
-    recorded = sorted((tmp_path / "r" / export.EPISODES_DIR).glob("episode_*.npz"))
+    recorded = sorted((tmp_path / "r" / online_recorder.EPISODES_DIR).glob("episode_*.npz"))
     assert ck["step"] == 200 and len(recorded) > ck["episodes"]  # episodes after the checkpoint were written
     monkeypatch.setattr(runner.ReplayBuffer, "insert", insert)
     cfg.resume = True
     result = run(cfg)
-    ds, cols = _read(tmp_path / "r" / export.DATASET_DIR)
+    ds, cols = _read(tmp_path / "r" / online_recorder.DATASET_DIR)
     assert ds.num_episodes == result["history"][-1]["episodes"]
     with np.load(tmp_path / "r" / "replay.npz") as z:
         actions = z["actions"]
@@ -253,12 +255,12 @@ def test_a_maze_run_records_its_states_and_evaluates_again_alone(tmp_path):
     cfg = _cfg(tmp_path / "maze", env=env, steps=300, start_training=200, eval_freq=300, eval_episodes=2,
                reward_shift=-1.0)
     result = run(cfg)
-    ds, cols = _read(tmp_path / "maze" / export.DATASET_DIR)
+    ds, cols = _read(tmp_path / "maze" / online_recorder.DATASET_DIR)
     with np.load(tmp_path / "maze" / "replay.npz") as z:
         states = z["observations"]
     assert ds.num_episodes == result["history"][-1]["episodes"] >= 2
     np.testing.assert_array_equal(cols[F.OBS_STATE], states[:ds.num_frames])
     assert ds.fps == 100  # one MuJoCo step of 0.01 s a frame, as in the converters' PointMaze datasets
-    ev = export.evaluate_policy(SACRLPDPolicy.from_pretrained(tmp_path / "maze" / export.AGENT_DIR))
+    ev = evaluate_policy(SACRLPDPolicy.from_pretrained(tmp_path / "maze" / hub_policy.AGENT_DIR))
     final = result["history"][-1]
     assert (ev["success"], ev["return"], ev["length"]) == (final["success"], final["return"], final["length"])

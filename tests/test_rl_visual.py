@@ -263,7 +263,8 @@ def test_vptr_reads_the_frozen_encoder_and_viva_stores_image_values(tmp_path, re
     assert result["method"] == "vptr" and len(result["history"]) == 1
     agent = json.loads((tmp_path / "vptr" / "agent_final" / "config.json").read_text())
     assert agent["obs_shape"] == [16]  # the agent read the encoder's 16 features, not pixels
-    from viva_lerobot.rl.export import SACRLPDPolicy, evaluate_policy  # alone, it reads the encoder again
+    from viva_lerobot.rl.hub_policy import SACRLPDPolicy
+    from viva_lerobot.rl.saved_agent import evaluate_policy  # alone, it reads the encoder again
 
     ev = evaluate_policy(SACRLPDPolicy.from_pretrained(tmp_path / "vptr" / "agent_final"))
     assert (ev["success"], ev["return"]) == (result["history"][-1]["success"], result["history"][-1]["return"])

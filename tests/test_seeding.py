@@ -11,7 +11,7 @@ import torch
 
 from viva_lerobot.errors import VivaError
 from viva_lerobot.rl.agent import SACRLPD
-from viva_lerobot.rl.export import SACRLPDPolicy
+from viva_lerobot.rl.hub_policy import SACRLPDPolicy
 from viva_lerobot.rl.seeding import SEEDING_VERSION, STREAMS, check_seed, derive, run_seeds
 from viva_lerobot.rl.sweep_tables import seeding_note
 from viva_lerobot.scripts.rl import main as viva_rl

@@ -23,6 +23,11 @@ PATH_MAX = 4096  # bytes of a whole path (Linux)
 GLOB_CHARS = "[]*?"
 
 
+def jsonable(x):
+    """`x` (a draccus-encoded config, say) as plain JSON types: tuples become lists, anything else unknown a string."""
+    return json.loads(json.dumps(x, default=lambda o: list(o) if isinstance(o, tuple) else str(o)))
+
+
 def sha256_of(path: str | Path) -> str:
     """The sha256 of a file's bytes, read in 1 MiB blocks."""
     h = hashlib.sha256()

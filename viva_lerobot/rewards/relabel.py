@@ -80,9 +80,8 @@ def relabel_dataset(source: str | Path, output: str | Path, viva: VivaRewardStep
                     batch_size: int = 4096, command: str | None = None) -> dict:
     """Write the dataset at `source` again at `output` with `next.reward` the ViVa reward. Returns a summary."""
     from viva_lerobot.data import dataset_folder as writer
-    from viva_lerobot.data.index import EpisodeIndex
+    from viva_lerobot.data.index import EpisodeIndex, dataset_columns
     from viva_lerobot.files import check_output_path
-    from viva_lerobot.data.index import dataset_columns
 
     viva.check_settings()
     if batch_size < 1:

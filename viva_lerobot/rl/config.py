@@ -1,7 +1,7 @@
 """The settings of a `viva-rl` run: `RLConfig` (the command line) and `DreamerConfig` (its `--dreamer.*`).
 
 The floor below every module that reads a run's settings (runner.py, the loop; run_setup.py; evaluation.py;
-metrics.py; export.py; dreamer.py, the DreamerV2 adapter), so none of them imports another to get them.
+metrics.py; hub_policy.py, saved_agent.py, online_recorder.py; dreamer.py, the DreamerV2 adapter), so none of them imports another to get them.
 """
 
 from __future__ import annotations
@@ -87,7 +87,7 @@ class RLConfig:
     torch_threads: int = 0  # 0: leave torch's default
     progress: bool = True
     keep_replay: bool = False  # also write the final replay buffer (replay.npz) beside agent_final/
-    # Also write every finished training episode as a LeRobot dataset, <output_dir>/online_dataset (rl/export.py).
+    # Also write every finished training episode as a LeRobot dataset, <output_dir>/online_dataset (rl/online_recorder.py).
     record_dataset: bool = False
 
     def __post_init__(self):

@@ -17,7 +17,7 @@ from viva_lerobot.rl.reward import check_reward_form, viva_reward
 def run_value(cfg, device: str | None = None) -> FrozenValue | None:
     """The frozen value a run reads (`--value.path`): viva's reward term and V-PTR's encoder; None for the methods
     that read none. The one place a run's value is loaded: the run itself (rl/run_setup.py), a saved agent's
-    evaluation and its trace (rl/export.py)."""
+    evaluation and its trace (rl/saved_agent.py)."""
     if cfg.method not in ("viva", "vptr"):
         return None
     if cfg.value.path is None:

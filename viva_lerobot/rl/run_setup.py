@@ -39,7 +39,7 @@ def policy_observation(cfg: RLConfig, value: FrozenValue | None, obs: dict) -> n
     """What the agent of a run with `cfg` reads of an env observation: the task's policy keys (one state or image,
     or several state keys concatenated), and for V-PTR the frozen value's encoder features e(o) (beside the state
     keys with a state policy, alone with an image policy). The run (`Setup.policy_obs`) and a saved agent's
-    evaluation (rl/export.py) both call it."""
+    evaluation (rl/saved_agent.py) both call it."""
     keys = cfg.env.policy_keys()
     if cfg.method == "vptr":
         e = value.features(np.asarray(obs[value.kind])[None])[0]

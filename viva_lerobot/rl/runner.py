@@ -24,7 +24,7 @@ Checkpoints (agent, replay buffer, RNG and loop state) are written atomically ev
 episode is restarted: a simulator's state is not checkpointed).
 
 The final agent is `<output_dir>/agent_final/` in the hub's folder format; `--record_dataset=true` also
-writes the finished training episodes as a LeRobot dataset, `<output_dir>/online_dataset` (rl/export.py).
+writes the finished training episodes as a LeRobot dataset, `<output_dir>/online_dataset` (rl/online_recorder.py).
 
 This module is the loop (`run`); its parts have a module each: the settings (rl/config.py), setting up a
 run (rl/run_setup.py), the frozen value (rl/frozen_value.py), evaluation (rl/evaluation.py), checkpoints
@@ -58,12 +58,13 @@ from viva_lerobot.rl.evaluation import (
     evaluate,
     multistart_eval,
 )
-from viva_lerobot.rl.export import OnlineRecorder, env_fps, save_agent
 from viva_lerobot.rl.frozen_value import (
     batch_rewards,
 )
+from viva_lerobot.rl.hub_policy import save_agent
 from viva_lerobot.rl.jsrl import Curriculum, guide_horizon, train_bc
 from viva_lerobot.rl.metrics import write_run_metrics
+from viva_lerobot.rl.online_recorder import OnlineRecorder, env_fps
 from viva_lerobot.rl.replay import REWARDS, VALUES, ReplayBuffer, sample_symmetric
 from viva_lerobot.rl.reward import viva_reward
 from viva_lerobot.rl.run_setup import Setup

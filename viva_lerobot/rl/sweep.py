@@ -24,7 +24,6 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-
 from viva_lerobot.errors import VivaError
 from viva_lerobot.files import read_json_object, read_jsonl
 from viva_lerobot.recipe_files import recipe_path

@@ -14,9 +14,9 @@ from typing import ClassVar
 import viva_lerobot.converters  # noqa: F401  (registers every --source.type)
 from viva_lerobot.converters.base import SourceConfig
 from viva_lerobot.converters.pointmaze import PointMazeSource
-from viva_lerobot.data.datatrove_engine import DatatroveConfig
 from viva_lerobot.data.card import push_to_hub, read_viva_meta
 from viva_lerobot.data.dataset_folder import check_output_folder
+from viva_lerobot.data.datatrove_engine import DatatroveConfig
 from viva_lerobot.data.episodes import ShardedEpisodes
 from viva_lerobot.data.writer import write_dataset
 from viva_lerobot.errors import VivaError

@@ -8,7 +8,7 @@ what the agent reads and the evaluation schedule come from the run's config save
 by default `eval_episodes` deterministic episodes seeded from 10_000 + steps, the run's own final
 evaluation, so the numbers are the run's (`metrics.json`: final_success, final_return). Prints one line
 and, with `--output_dir`, writes `eval_metrics.json` there. `--trace_dir` also runs that evaluation's first
-episode again and writes it step by step (`viva_lerobot.rl.export.trace_policy`): each step's reward and the
+episode again and writes it step by step (`viva_lerobot.rl.saved_agent.trace_policy`): each step's reward and the
 env's info numbers (Franka Kitchen: task_error), V(s_t, g) for a viva agent, and where the env renders, an mp4
 of the frames beside that V curve.
 """
@@ -58,7 +58,8 @@ METRICS_FILE = "eval_metrics.json"
 
 def evaluate_saved(cfg: EvalPolicyConfig) -> dict:
     from viva_lerobot.outputs import check_output_dir, record_outputs, write_atomic
-    from viva_lerobot.rl.export import TRACE_FILE, TRACE_VIDEO, SACRLPDPolicy, evaluate_policy, trace_policy
+    from viva_lerobot.rl.hub_policy import SACRLPDPolicy
+    from viva_lerobot.rl.saved_agent import TRACE_FILE, TRACE_VIDEO, evaluate_policy, trace_policy
 
     if cfg.policy.path is None:
         raise VivaError("--policy.path is required (a viva-rl run's <output_dir>/agent_final, or a hub repo id)")

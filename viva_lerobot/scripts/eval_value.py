@@ -105,7 +105,6 @@ def _update_card(model_dir: Path, *args, **kwargs) -> None:
 def evaluate(cfg: EvalValueConfig) -> dict:
     from viva_lerobot import diagnostics as D
     from viva_lerobot.data.index import EpisodeIndex
-
     from viva_lerobot.outputs import check_output_dir, record_outputs, write_atomic
 
     model_dir = Path(cfg.value.path) if cfg.value.path is not None else None

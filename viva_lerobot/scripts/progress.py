@@ -36,14 +36,14 @@ from pathlib import Path
 
 import numpy as np
 
+from viva_lerobot.data.index import dataset_columns
 from viva_lerobot.device import resolve_device
 from viva_lerobot.errors import VivaError
+from viva_lerobot.invocation import command_line
 from viva_lerobot.outputs import check_output_file
 from viva_lerobot.outputs import resolve as resolve_output
 from viva_lerobot.refs import DatasetRef, ValueRef
 from viva_lerobot.rl.prior import GoalConfig
-from viva_lerobot.data.index import dataset_columns
-from viva_lerobot.invocation import command_line
 from viva_lerobot.scripts import cli
 
 log = logging.getLogger(__name__)

@@ -18,9 +18,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from viva_lerobot.errors import VivaError
+from viva_lerobot.invocation import command_line
 from viva_lerobot.refs import DatasetRef, ValueRef
 from viva_lerobot.rewards.reward_step import VivaRewardStepConfig
-from viva_lerobot.invocation import command_line
 from viva_lerobot.scripts import cli
 
 

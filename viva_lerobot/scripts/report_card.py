@@ -36,11 +36,11 @@ from lerobot.configs.rewards import RewardModelConfig
 import viva_lerobot.rewards  # noqa: F401  (registers viva_icvf as a RewardModelConfig choice)
 from viva_lerobot.device import resolve_device
 from viva_lerobot.errors import VivaError
+from viva_lerobot.invocation import command_line
 from viva_lerobot.outputs import atomic_target, check_output_dir, record_outputs, write_atomic
 from viva_lerobot.outputs import resolve as resolve_output
 from viva_lerobot.refs import DatasetRef, ValueRef
 from viva_lerobot.rl.prior import GoalConfig
-from viva_lerobot.invocation import command_line
 from viva_lerobot.scripts import cli
 
 log = logging.getLogger(__name__)
