@@ -175,10 +175,11 @@ def _write(work: Path, task: str, t: dict, discount: float, cfg: LadderConfig) -
              f"V's range allowed by the discount {discount}: [{-1 / (1 - discount):.0f}, 0]. Held-out successes: "
              f"{len(t['heldout']['reset_seeds'])} (reset seeds {t['heldout']['reset_seeds'][0]}...).", "",
              "| fine-tuning step | Spearman along successes (mean / min) | V start -> end (share of the range) | "
-             "V pose without task | pose below the success's end |", "|---|---|---|---|---|"]
+             "V pose without task (margin below the end) | pose below the success's end |", "|---|---|---|---|---|"]
     for r in rows:
         lines.append(f"| {r['step']:,} | {r['spearman_time']:.3f} / {r['spearman_min']:.3f} | {r['v_start']:.2f} -> "
-                     f"{r['v_end']:.2f} ({r['v_span_share']:.2f}) | {r['v_pose']:.2f} | {r['pose_below_success']:.2f} |")
+                     f"{r['v_end']:.2f} ({r['v_span_share']:.2f}) | {r['v_pose']:.2f} ({r['v_end'] - r['v_pose']:+.2f}) | "
+                     f"{r['pose_below_success']:.2f} |")
     (work / f"ladder_{task}.md").write_text("\n".join(lines) + "\n")
     fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
     steps = [r["step"] for r in rows]
