@@ -162,7 +162,16 @@ class EpisodeIndex:
             ds = open_local_dataset(root, repo_id)  # never falls back to the hub
             feats = {k: v for k, v in ds.meta.features.items() if k not in LEROBOT_INDEX_KEYS}
             opened.append((root, viva, repo_id, ds, feats))
-        self.features = _shared_features(opened, keys)
+        from viva_lerobot import cameras
+
+        # several cameras as one key (viva_lerobot/cameras.py): load each camera; the joined key reads them side by side
+        composite = [k for k in (keys or []) if cameras.is_composite(k)]
+        loaded = None if keys is None else list(dict.fromkeys(c for k in keys for c in cameras.split(k)))
+        self.features = _shared_features(opened, loaded)
+        self._composite = {}
+        for k in composite:
+            shapes = [list(self.features[c]["shape"]) for c in cameras.split(k)]
+            self._composite[k] = shapes
         if share is not None:
             rank, world = int(share[0]), int(share[1])
             if not 0 <= rank < world:
@@ -226,11 +235,19 @@ class EpisodeIndex:
     # --- public surface ---
     @property
     def keys(self) -> list[str]:
-        return list(self.features)
+        return list(self.features) + list(self._composite)
 
     @property
     def image_keys(self) -> list[str]:
         return [k for k, f in self.features.items() if f["dtype"] in ("video", "image")]
+
+    def shape_of(self, key: str) -> tuple[int, ...]:
+        """A key's per-frame shape (several cameras: their side-by-side frame's)."""
+        if key in self._composite:
+            from viva_lerobot import cameras
+
+            return tuple(cameras.layout(self._composite[key])[0])
+        return tuple(self.features[key]["shape"])
 
     @property
     def num_episodes(self) -> int:
@@ -242,6 +259,10 @@ class EpisodeIndex:
             return self.arrays[key][idx]
         if key in self._image_sources:
             return self.frames(key)[idx]
+        if key in self._composite:
+            from viva_lerobot import cameras
+
+            return cameras.side_by_side([self.get(k, idx) for k in cameras.split(key)])
         raise VivaError(f"no feature {key!r} in the index (it has {self.keys})")
 
     def frames(self, key: str) -> np.ndarray:

@@ -134,18 +134,38 @@ class ICVFModelConfig(draccus.ChoiceRegistry):
     # viva-progress, the report card) gives it the camera's own frames and sees them the same way.
     crop: list[int] | None = None
     resize: list[int] | None = None
+    # A value over several cameras (obs_key `a+b`, viva_lerobot/cameras.py): each camera's (H, W, 3), filled in by the
+    # trainer; `crop` then holds 4 numbers per camera (or 4 for all) and `resize` 2 per camera (or 2 for all).
+    camera_shapes: list[list[int]] | None = None
 
     @property
     def type(self) -> str:
         return self.get_choice_name(self.__class__)
 
-    def check_transform(self) -> None:
+    def camera_transforms(self) -> list[tuple[list[int] | None, list[int] | None]]:
+        """(crop, resize) of each camera (one camera: [(crop, resize)]), checked."""
         if (self.crop is not None or self.resize is not None) and not self.encoder.is_image:
             raise VivaError("model.crop / model.resize are for image values; this value's encoder reads a state")
-        if self.crop is not None and (len(self.crop) != 4 or min(self.crop[2:]) < 1 or min(self.crop[:2]) < 0):
-            raise VivaError(f"model.crop must be [top, left, height, width] with a positive size, got {self.crop}")
-        if self.resize is not None and (len(self.resize) != 2 or min(self.resize) < 1):
-            raise VivaError(f"model.resize must be [height, width], got {self.resize}")
+        n = len(self.camera_shapes) if self.camera_shapes else 1
+        out = []
+        for name, values, per in (("crop", self.crop, 4), ("resize", self.resize, 2)):
+            if values is None:
+                out.append([None] * n)
+                continue
+            values = [int(v) for v in values]
+            if len(values) == per:
+                values = values * n
+            if len(values) != per * n:
+                raise VivaError(f"model.{name} takes {per} numbers ({'[top, left, height, width]' if per == 4 else '[height, width]'})"
+                                f" for every camera, or {per * n} for the {n} cameras one by one; got {len(values)}")
+            out.append([values[i * per:(i + 1) * per] for i in range(n)])
+        for crop in out[0]:
+            if crop is not None and (min(crop[2:]) < 1 or min(crop[:2]) < 0):
+                raise VivaError(f"model.crop must be [top, left, height, width] with a positive size, got {crop}")
+        for resize in out[1]:
+            if resize is not None and min(resize) < 1:
+                raise VivaError(f"model.resize must be [height, width], got {resize}")
+        return list(zip(out[0], out[1]))
 
     def resolved_hidden_dims(self) -> list[int]:
         if self.hidden_dims is not None:
@@ -272,8 +292,9 @@ class DatasetConfig:
     repo_id: list[str] | str | None = None
     # Sampling weight per dataset (same order as root); None: every frame equally likely.
     weights: list[float] | None = None
-    # The observation the value reads; None: observation.state if present, else the only image key.
-    obs_key: str | None = None
+    # The observation the value reads; None: observation.state if present, else the only image key. Several cameras
+    # as a list: one value over all of them (viva_lerobot/cameras.py: side by side, one encoder per camera).
+    obs_key: list[str] | str | None = None
     cache_dir: str | None = None  # frame cache of the episode index (None: its default)
     # Several processes: each holds, caches and samples only its share of the episodes (every
     # world-th one). Random goals then come from the process's share; trajectory goals are unchanged.

@@ -63,7 +63,10 @@ def open_index(cfg: TrainConfig, share: tuple[int, int] | None = None) -> FrameI
         raise VivaError(f"got {len(repo_ids)} dataset.repo_id for {len(roots)} dataset.root")
     # With the observation named, only it is read: datasets with other extra features mix (COG
     # datasets of different tasks carry different `next.info.*` flags).
-    keys = [cfg.dataset.obs_key] if cfg.dataset.obs_key else None
+    from viva_lerobot import cameras
+
+    key = cameras.join(cfg.dataset.obs_key) if isinstance(cfg.dataset.obs_key, list) else cfg.dataset.obs_key
+    keys = [key] if key else None
     return EpisodeIndex(roots, repo_ids=repo_ids, cache_dir=cfg.dataset.cache_dir, keys=keys, share=share)
 
 
@@ -102,11 +105,16 @@ def _where(index: FrameIndex) -> str:
     return ", ".join(str(r) for r in roots)
 
 
-def resolve_obs_key(index: FrameIndex, requested: str | None) -> str:
+def resolve_obs_key(index: FrameIndex, requested: str | list[str] | None) -> str:
+    from viva_lerobot import cameras
+
     where = _where(index)
+    if isinstance(requested, list):
+        requested = cameras.join(requested)
     if requested is not None:
-        if requested not in index.keys:
-            raise VivaError(f"dataset {where} has no feature {requested!r}; it has {sorted(index.keys)}")
+        missing = [k for k in cameras.split(requested) if k not in index.keys]
+        if missing:
+            raise VivaError(f"dataset {where} has no feature {missing[0]!r}; it has {sorted(index.keys)}")
         return requested
     if OBS_STATE in index.keys:
         cameras = list(getattr(index, "image_keys", []) or [])

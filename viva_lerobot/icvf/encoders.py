@@ -265,6 +265,25 @@ class D4PGEncoder(ImageEncoder):
         return (obs_shape[1], obs_shape[2]) if obs_shape[0] == 3 else (obs_shape[0], obs_shape[1])
 
 
+class CameraEncoders(Encoder):
+    """A value over several cameras (viva_lerobot/cameras.py): the side-by-side frame cut back into each camera's,
+    each through its own crop / resize and its own encoder (the same architecture, its own weights), the latents
+    concatenated in camera order."""
+
+    def __init__(self, cfg: EncoderConfig, camera_shapes: list[list[int]], transforms: list[tuple]):
+        super().__init__()
+        self.camera_shapes = [list(s) for s in camera_shapes]
+        self.transforms = nn.ModuleList(ImageTransform(s, c, r) for s, (c, r) in zip(self.camera_shapes, transforms))
+        self.encoders = nn.ModuleList(make_encoder(cfg, t.out_shape) for t in self.transforms)
+        self.out_dim = sum(e.out_dim for e in self.encoders)
+
+    def forward(self, images: torch.Tensor) -> torch.Tensor:
+        from viva_lerobot import cameras
+
+        parts = cameras.split_frames(images, self.camera_shapes)
+        return torch.cat([enc(t(p.contiguous())) for p, t, enc in zip(parts, self.transforms, self.encoders)], dim=-1)
+
+
 def make_encoder(cfg: EncoderConfig, obs_shape: list[int]) -> Encoder:
     if isinstance(cfg, IdentityEncoderConfig):
         return IdentityEncoder(obs_shape)

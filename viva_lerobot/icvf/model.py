@@ -27,7 +27,13 @@ from viva_lerobot.errors import VivaError
 from viva_lerobot.features import is_image_key
 from viva_lerobot.files import read_json_object, sha256_of
 from viva_lerobot.icvf.config import ICVFModelConfig, model_config_from_dict, model_config_to_dict
-from viva_lerobot.icvf.encoders import GELU_APPROXIMATE, LAYER_NORM_EPS, ImageTransform, make_encoder
+from viva_lerobot.icvf.encoders import (
+    GELU_APPROXIMATE,
+    LAYER_NORM_EPS,
+    CameraEncoders,
+    ImageTransform,
+    make_encoder,
+)
 from viva_lerobot.ops import batched_matvec
 
 MIN_OBS_STD = 1e-3  # floor of the per-dimension std used to normalise state inputs
@@ -241,7 +247,7 @@ def make_heads(config: ICVFModelConfig, emb_dim: int) -> nn.Module:
 # The sizes a saved value's config.json may give (a hostile or damaged file otherwise asks torch for 10^30-element
 # tensors, which fails deep in C++): each dimension of an observation, each hidden layer's width.
 MAX_DIM = 1 << 16
-SIZE_FIELDS = ("obs_shape", "hidden_dims", "channels", "num_heads", "latent_dim", "num_features", "dims")
+SIZE_FIELDS = ("obs_shape", "hidden_dims", "channels", "num_heads", "latent_dim", "num_features", "dims", "camera_shapes")
 
 
 def check_config_numbers(config: dict, where) -> None:
@@ -298,10 +304,16 @@ class ICVFValue(
         if not self.is_image:
             self.register_buffer("obs_mean", torch.zeros(config.obs_shape))
             self.register_buffer("obs_std", torch.ones(config.obs_shape))
-        config.check_transform()
-        # an image value's crop and resize (config.crop / config.resize), applied before the encoder in `embed`
-        self.transform = (ImageTransform(config.obs_shape, config.crop, config.resize) if self.is_image else None)
-        self.encoder = make_encoder(config.encoder, self.transform.out_shape if self.transform else config.obs_shape)
+        transforms = config.camera_transforms()  # per camera (crop, resize), checked
+        if config.camera_shapes:  # several cameras side by side: each its own transform and encoder
+            if not self.is_image:
+                raise VivaError("a value over several cameras needs an image encoder (--model.encoder.type=...)")
+            self.transform = ImageTransform(config.obs_shape, None, None)  # (the cameras' own are in the encoder)
+            self.encoder = CameraEncoders(config.encoder, config.camera_shapes, transforms)
+        else:
+            # an image value's crop and resize (config.crop / config.resize), applied before the encoder in `embed`
+            self.transform = ImageTransform(config.obs_shape, *transforms[0]) if self.is_image else None
+            self.encoder = make_encoder(config.encoder, self.transform.out_shape if self.transform else config.obs_shape)
         self.heads = make_heads(config, self.encoder.out_dim)  # --model.type: monolithic | multilinear | quasimetric
 
     @property

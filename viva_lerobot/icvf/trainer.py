@@ -215,6 +215,10 @@ def train(cfg: TrainConfig, index: FrameIndex | None = None) -> dict:
             log.info("initialised from %s (its architecture and normalisation; --model is ignored)", cfg.value.path)
         else:
             extra = {"discount": cfg.icvf.discount} if cfg.model.type == "quasimetric" else {}  # V's units
+            from viva_lerobot import cameras
+
+            if cameras.is_composite(obs_key):  # several cameras: each one's own shape, for its own encoder
+                extra["camera_shapes"] = [list(index.get(k, np.array([0])).shape[1:]) for k in cameras.split(obs_key)]
             model = ICVFValue(dataclasses.replace(cfg.model, obs_key=obs_key, obs_shape=obs_shape, **extra))
             if model.is_quasimetric:
                 with torch.no_grad():

@@ -29,6 +29,7 @@ from lerobot.rewards.pretrained import PreTrainedRewardModel
 from safetensors.torch import save_model
 from torch import Tensor
 
+from viva_lerobot import cameras
 from viva_lerobot.errors import VivaError
 from viva_lerobot.features import is_image_key
 from viva_lerobot.files import read_json_object
@@ -108,9 +109,9 @@ class VivaICVFRewardModel(PreTrainedRewardModel):
 
     @torch.no_grad()
     def compute_reward(self, batch: dict[str, Tensor]) -> Tensor:
-        if self.obs_key not in batch:
+        if not cameras.has(batch, self.obs_key):
             raise VivaError(f"viva_icvf: the batch has no {self.obs_key!r} (it has {sorted(batch)})")
-        s, s_next = self.frames(batch[self.obs_key])
+        s, s_next = self.frames(cameras.read(batch, self.obs_key))  # several cameras: side by side
         b = s.shape[0]
         cfg = self.config
         if cfg.reward_form == "potential" and s_next is None:
@@ -250,6 +251,9 @@ def resolve_goal(config: VivaICVFConfig, value: ICVFValue, obs_key: str) -> Tens
     if config.goal_image is not None:
         if not value.is_image:
             raise VivaError(f"viva_icvf: goal_image given but the value reads the state {obs_key!r}; use goal_state")
+        if cameras.is_composite(obs_key):
+            raise VivaError(f"viva_icvf: goal_image is one picture but the value reads {len(cameras.split(obs_key))} "
+                            f"cameras ({obs_key!r}); take the goal from a dataset (goal_dataset_root, goal_episode)")
         return torch.from_numpy(goal_image_array(config.goal_image, shape, config.goal_image_resize_short,
                                                  config.goal_image_crop))
     return dataset_goal(config.goal_dataset_root, config.goal_dataset_repo_id, obs_key, shape, config.goal_episode,
@@ -297,8 +301,9 @@ def dataset_goal(root: str | None, repo_id: str | None, obs_key: str, shape: tup
         ds = (open_local_dataset(root, repo_id) if root else LeRobotDataset(repo_id))
     except Exception as e:  # a missing folder, no network for a hub id, a broken dataset
         raise VivaError(f"viva_icvf: cannot open the goal dataset {where}: {type(e).__name__}: {e}") from e
-    if obs_key not in ds.meta.features:
-        raise VivaError(f"viva_icvf: the goal dataset {where} has no {obs_key!r}")
+    missing = [k for k in cameras.split(obs_key) if k not in ds.meta.features]
+    if missing:
+        raise VivaError(f"viva_icvf: the goal dataset {where} has no {missing[0]!r}")
     if not 0 <= episode < ds.meta.total_episodes:
         raise VivaError(f"viva_icvf: goal_episode {episode} is outside the {ds.meta.total_episodes} episodes of {where}")
     ep = ds.meta.episodes[episode]
@@ -306,8 +311,11 @@ def dataset_goal(root: str | None, repo_id: str | None, obs_key: str, shape: tup
     index = (end + frame) if frame < 0 else (start + frame)
     if not start <= index < end:
         raise VivaError(f"viva_icvf: goal_frame {frame} is outside episode {episode} ({end - start} frames) of {where}")
-    x = ds[index][obs_key]
-    goal = images_to_uint8(x) if is_image_key(obs_key) else torch.as_tensor(x, dtype=torch.float32)
+    item = ds[index]
+    if is_image_key(obs_key):  # several cameras: their frames side by side, as training read them
+        goal = cameras.side_by_side([images_to_uint8(item[k]) for k in cameras.split(obs_key)])
+    else:
+        goal = torch.as_tensor(item[obs_key], dtype=torch.float32)
     if tuple(goal.shape) != shape:
         raise VivaError(f"viva_icvf: {obs_key!r} of {where} has shape {tuple(goal.shape)}, the value reads {shape}")
     return goal

@@ -54,9 +54,11 @@ from lerobot.processor import (
 )
 
 import viva_lerobot.rl.reward as R
+from viva_lerobot import cameras
 from viva_lerobot.device import default_device
 from viva_lerobot.errors import VivaError
 from viva_lerobot.rewards.configuration_viva_icvf import CHOICE_NAME, GoalSettings, VivaICVFConfig
+from viva_lerobot.rewards.processor_viva_icvf import images_to_uint8
 from viva_lerobot.rl.reward import check_reward_form, check_reward_numbers, viva_reward
 
 log = logging.getLogger(__name__)
@@ -148,10 +150,14 @@ class VivaRewardProcessorStep(VivaRewardStepConfig, ProcessorStep):
         if observation is None:
             return new_transition
         key = self.reward_model.obs_key
-        if key not in observation:
+        if not cameras.has(observation, key):
             raise VivaError(f"viva_reward: the value reads {key!r} but the observation has {sorted(observation)}; "
                             "set obs_key, or place the step after the observation processors")
-        v_next = self.reward_model.frame_values(observation[key]).float().cpu()
+        if cameras.is_composite(key):  # several cameras: each as uint8 (H, W, 3), then side by side
+            frames = cameras.read({k: images_to_uint8(torch.as_tensor(observation[k])) for k in cameras.split(key)}, key)
+        else:
+            frames = observation[key]
+        v_next = self.reward_model.frame_values(frames).float().cpu()
         if v_next.numel() != 1:
             raise VivaError(f"viva_reward: one env at a time (lerobot.rl runs one); {key!r} holds {v_next.numel()} "
                             "observations")
