@@ -17,12 +17,12 @@ data-medium:
 
 # The suite, then the tests marked `precision` again with `auto` forced to bf16 and to float32
 # (viva_lerobot/precision.py: VIVA_AUTO_PRECISION), so both paths are tested whatever this CPU has, then the
-# gym-hil test with its overlay.
+# gym-hil tests with its overlay.
 test:
 	@V=$$(bash scripts/env.sh) && $$V/bin/python -m pytest -q && \
 	  VIVA_AUTO_PRECISION=bf16 $$V/bin/python -m pytest -q -m "precision and not slow" && \
 	  VIVA_AUTO_PRECISION=no $$V/bin/python -m pytest -q -m "precision and not slow" && \
-	  PYTHONPATH=$$V/hil-overlay $$V/bin/python -m pytest -q tests/test_reward_step_gym_hil.py
+	  PYTHONPATH=$$V/hil-overlay $$V/bin/python -m pytest -q tests/test_reward_step_gym_hil.py tests/test_gym_hil_end_to_end.py
 
 test-slow:
 	@V=$$(bash scripts/env.sh) && $$V/bin/python -m pytest -q -m slow

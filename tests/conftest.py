@@ -125,3 +125,19 @@ def foreign_image_value(foreign_dataset, tmp_path_factory) -> Path:
     main([*TINY_IMAGE_VALUE, f"--dataset.root={foreign_dataset}", f"--dataset.obs_key={FOREIGN_CAMERA}",
           f"--dataset.cache_dir={out.parent / 'cache'}", f"--output_dir={out}"])
     return out / "final"
+
+
+def gym_hil_skip_reason() -> str | None:
+    """Why the gym-hil tests cannot run here, or None."""
+    import importlib.util
+
+    if importlib.util.find_spec("gym_hil") is None:
+        return ("gym-hil is not installed (the `hil` extra: pip install -e '.[hil]'; `make test` runs the gym-hil "
+                "files again with the project's gym-hil overlay on PYTHONPATH)")
+    import mujoco
+
+    major, minor = (int(x) for x in mujoco.__version__.split(".")[:2])
+    if (major, minor) >= (3, 9):
+        return (f"gym-hil 0.1.14 needs mujoco < 3.9 (it reads MjData.qM, removed in 3.9); mujoco "
+                f"{mujoco.__version__} is installed (the `hil` extra pins it)")
+    return None

@@ -238,6 +238,16 @@ def test_a_goal_at_a_success_frame_and_gym_manipulators_reward_label(good_bad, g
     P.main([f"--value.path={good_bad_value}", f"--dataset.root={good_bad}", f"--goal.dataset.root={good_bad}",
             "--goal.episode=2", "--goal.frame=-1", f"--output_path={b}"])
     pd.testing.assert_frame_equal(pd.read_parquet(a), pd.read_parquet(b))  # the same frame
+    # The report card's --goal.at_success: the same frame, handed to its reward model as an episode and a frame.
+    from viva_lerobot.scripts.report_card import GoalConfig, viva_config_from_value
+
+    goal = GoalConfig(dataset=P.ProgressDatasetConfig(good_bad), episode=-1, at_success=True)
+    assert labels.success_goal(good_bad, None, -1) == (0, LENGTH - 1)
+    rm = viva_config_from_value(good_bad_value, goal)
+    assert (rm.goal_dataset_root, rm.goal_episode, rm.goal_frame) == (str(good_bad), 0, LENGTH - 1)
+    with pytest.raises(Exception, match="at_success=true: .*episode 1 never succeeds"):
+        viva_config_from_value(good_bad_value, GoalConfig(dataset=P.ProgressDatasetConfig(good_bad), episode=1,
+                                                          at_success=True))
     # next.reward > 0 as the label: the same successes
     rewarded = tmp_path / "rewarded"
     ds = LeRobotDataset.create(repo_id="test/rewarded", fps=10, root=rewarded, use_videos=False, features={

@@ -15,28 +15,14 @@ for offscreen rendering (MUJOCO_GL=egl, conftest.py's default).
 from __future__ import annotations
 
 import gc
-import importlib.util
 
 import numpy as np
 import pytest
 import torch
-from conftest import ROOT, TINY_STATE_VALUE
+from conftest import ROOT, TINY_STATE_VALUE, gym_hil_skip_reason
 
 
-def _gym_hil_skip_reason() -> str | None:
-    if importlib.util.find_spec("gym_hil") is None:
-        return ("gym-hil is not installed (the `hil` extra: pip install -e '.[hil]'; `make test` runs this file "
-                "again with the project's gym-hil overlay on PYTHONPATH)")
-    import mujoco
-
-    major, minor = (int(x) for x in mujoco.__version__.split(".")[:2])
-    if (major, minor) >= (3, 9):
-        return (f"gym-hil 0.1.14 needs mujoco < 3.9 (it reads MjData.qM, removed in 3.9); mujoco "
-                f"{mujoco.__version__} is installed (the `hil` extra pins it)")
-    return None
-
-
-pytestmark = pytest.mark.skipif(_gym_hil_skip_reason() is not None, reason=_gym_hil_skip_reason() or "")
+pytestmark = pytest.mark.skipif(gym_hil_skip_reason() is not None, reason=gym_hil_skip_reason() or "")
 
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 from lerobot.processor import TransitionKey

@@ -55,3 +55,23 @@ def image_feature(height: int, width: int, video: bool = True) -> dict:
         "shape": (height, width, 3),
         "names": ["height", "width", "channels"],
     }
+
+
+def frame_shape(spec: dict) -> tuple[int, int, int]:
+    """(H, W, 3) of an image / video feature, whichever order the dataset stores its shape in: LeRobot's
+    converters and `lerobot-record` write (H, W, 3) with names [height, width, channels], its `gym_manipulator`
+    recorder (3, H, W) with names [channels, height, width]; decoded frames are the same either way."""
+    shape = tuple(int(x) for x in spec["shape"])
+    names = [str(n) for n in (spec.get("names") or [])]
+    channels_first = (names[:1] == ["channels"]) if len(names) == 3 else (shape[0] == 3 and shape[-1] != 3)
+    if len(shape) != 3 or (shape[0] if channels_first else shape[2]) != 3:
+        raise ValueError(f"an image feature must be (H, W, 3) or (3, H, W), got shape {shape} (names {names})")
+    return (shape[1], shape[2], 3) if channels_first else shape
+
+
+def as_frames_feature(spec: dict) -> dict:
+    """An image / video feature with its shape as (H, W, 3) (`frame_shape`), as the frame cache holds it; any
+    other feature as it is."""
+    if spec.get("dtype") not in ("video", "image"):
+        return spec
+    return {**spec, "shape": frame_shape(spec), "names": ["height", "width", "channels"]}

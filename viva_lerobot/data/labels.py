@@ -66,3 +66,20 @@ def success_frame(index, episode: int, key: str | None = None) -> int:
     if len(hits) == 0:
         raise VivaError(f"episode {episode} never succeeds ({name} at no step)")
     return min(s + int(hits[0]) + 1, t - 1)
+
+
+def success_goal(root, repo_id: str | None, episode: int) -> tuple[int, int]:
+    """(episode, frame inside it) of the frame the first successful step of `episode` (-1: of the first episode
+    that succeeds) of the dataset at `root` reached: `--goal.at_success` for a command that hands a goal on as
+    an episode and a frame (the report card's reward model)."""
+    from viva_lerobot.data.index import EpisodeIndex
+    from viva_lerobot.data.local import open_local_metadata
+
+    key = label_key(open_local_metadata(root, repo_id).features)
+    index = EpisodeIndex([root], repo_ids=[repo_id] if repo_id else None, keys=[key] if key else [], progress=False)
+    try:
+        row = success_frame(index, episode, key)
+    except VivaError as e:
+        raise VivaError(f"--goal.at_success=true: {root}: {e}") from None
+    e = int(np.searchsorted(index.ep_end, row, side="right"))
+    return e, row - int(index.ep_start[e])

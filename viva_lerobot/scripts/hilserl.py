@@ -4,10 +4,14 @@ r"""`viva-hilserl`: lerobot 0.6.1's own RL programs with the ViVa reward in thei
         --value.path=outputs/icvf/run/final --viva_reward.goal_image=goal.png \
         --viva_reward.beta=0.5 --viva_reward.reward_form=potential --viva_reward.gamma=0.99
     viva-hilserl gym_manipulator --config_path=env_config.json --mode=record --value.path=...
+    viva-hilserl gym_manipulator --env.name=gym_hil --env.task=PandaPickCubeScripted-v0 --mode=record ...
 
 The first word picks lerobot's program: `actor` (`python -m lerobot.rl.actor`) or `gym_manipulator`
 (`python -m lerobot.rl.gym_manipulator`: record or replay episodes; recorded `next.reward` is then
-the ViVa reward). `--value.path` is the value (viva-train's `<output_dir>/final`: the step's
+the ViVa reward). Without `--value.path` and `--viva_reward.*` lerobot's program runs unchanged, with the
+env's own reward; either way the toolkit's envs are registered first, among them
+`gym_hil/PandaPickCubeScripted-v0`, gym-hil's pick-cube with a scripted operator for the recorder
+(viva_lerobot/envs/gym_hil_operator.py). `--value.path` is the value (viva-train's `<output_dir>/final`: the step's
 `value_path`). Every `--viva_reward.<setting>` (the fields of
 `viva_lerobot.rewards.reward_step.VivaRewardStepConfig`; `--viva_reward.config_path=FILE` reads
 them from a YAML / JSON file) sets the ViVa reward step; every other argument goes to lerobot's
@@ -20,6 +24,7 @@ lerobot 0.6.1's env config has no field for an extra processor step (see
 
 from __future__ import annotations
 
+import gc
 import sys
 
 from viva_lerobot.errors import VivaError
@@ -61,8 +66,10 @@ def parse_viva(args: list[str]):
     try:
         check_reward_form(viva.reward_form, viva.value_of)
         if viva.value_path is None and viva.pretrained_path is None:
-            raise VivaError(f"{VALUE_FLAG}=<viva-train output_dir>/final (or {PREFIX}pretrained_path= a saved "
-                            "viva_icvf reward model) is required")
+            if not args:  # no ViVa settings at all: lerobot's program as it is, with the env's own reward
+                return None
+            raise VivaError(f"the {PREFIX}<setting> flags need {VALUE_FLAG}=<viva-train output_dir>/final (or "
+                            f"{PREFIX}pretrained_path= a saved viva_icvf reward model)")
         viva.reward_model_config().check()  # the goal options, before lerobot starts anything
     except VivaError as e:
         cli._fail(NAME, str(e))
@@ -93,10 +100,14 @@ def main(argv: list[str] | None = None) -> None:
     ours, theirs = split_args(rest)
     viva = parse_viva(ours)
 
+    import viva_lerobot.envs  # noqa: F401  (registers gym_hil/PandaPickCubeScripted-v0)
     import viva_lerobot.rewards  # noqa: F401  (registers viva_icvf and the viva_reward step)
     from viva_lerobot.rewards.lerobot_rl import patch_lerobot_rl
 
-    restore = patch_lerobot_rl(viva)
+    if viva is None:
+        print(f"{NAME}: no {VALUE_FLAG}: lerobot's {program} runs with the env's own reward (no ViVa step)",
+              file=sys.stderr)
+    restore = patch_lerobot_rl(viva) if viva is not None else (lambda: None)
     # lerobot's programs parse sys.argv themselves (lerobot.configs.parser.wrap).
     saved, sys.argv = sys.argv, [f"lerobot.rl.{program}", *theirs]
     try:
@@ -111,6 +122,9 @@ def main(argv: list[str] | None = None) -> None:
     finally:
         sys.argv = saved
         restore()
+        # lerobot's gym_manipulator leaves finalizing a recorded dataset to its writer's __del__ (it calls
+        # finalize only before a push to the hub): collect now, so the files are whole when this returns.
+        gc.collect()
 
 
 if __name__ == "__main__":

@@ -89,8 +89,13 @@ def viva_config_from_value(value_path: Path, goal: GoalConfig, device: str = "cp
     elif goal.dataset.is_set():
         if goal.dataset.root is None:
             raise VivaError("--goal.dataset.root=<LeRobot dataset> is required with --goal.dataset.repo_id")
+        episode, frame = goal.episode, goal.frame
+        if goal.at_success:  # where the data label success (viva_lerobot/data/labels.py)
+            from viva_lerobot.data.labels import success_goal
+
+            episode, frame = success_goal(goal.dataset.root, goal.dataset.repo_id, goal.episode)
         kwargs.update(goal_dataset_root=str(goal.dataset.root), goal_dataset_repo_id=goal.dataset.repo_id,
-                      goal_episode=goal.episode, goal_frame=goal.frame)
+                      goal_episode=episode, goal_frame=frame)
     else:
         raise VivaError("the report card scores every episode toward one goal: give --goal.state=[...], "
                         "--goal.file=<image> or --goal.dataset.root=<LeRobot dataset> --goal.episode=E --goal.frame=F")
