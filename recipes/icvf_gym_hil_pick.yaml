@@ -4,6 +4,8 @@
 # third is floor), resized to 64x88 (its aspect kept); the wrist camera resized to 64x64. The CPU video
 # recipe's ICVF settings otherwise (recipes/icvf_video_cpu.yaml), its CNN at half the channels (two cameras).
 #   viva-train --config_path=recipes/icvf_gym_hil_pick.yaml --dataset.root=R --output_dir=DIR
+# Measured (results/gym_hil_pick/): 3,000 steps on the example's 30 training episodes in 82 min on an AMD EPYC
+# (family 23, AVX2, float32, one thread); held-out report card VOC 0.996 successes / 0.607 failures, AUROC 1.00.
 dataset:
   obs_key: [observation.images.front, observation.images.wrist]
 model:
