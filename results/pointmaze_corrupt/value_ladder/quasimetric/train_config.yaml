@@ -58,10 +58,10 @@ qrl:
   eps: 0.05
   init_log_lambda: 0.0
 reset_heads: false
-resume: false
+resume: true
 save_freq: 625
 seed: 0
-steps: 3750
+steps: 5625
 torch_threads: null
 tracker: tensorboard
 value:
