@@ -21,10 +21,10 @@ from conftest import TINY_IMAGE_VALUE, gym_hil_skip_reason
 
 pytestmark = pytest.mark.skipif(gym_hil_skip_reason() is not None, reason=gym_hil_skip_reason() or "")
 
-from lerobot.datasets.lerobot_dataset import LeRobotDataset  # noqa: E402
+from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-from viva_lerobot import features as F  # noqa: E402
-from viva_lerobot.icvf.model import ICVFValue  # noqa: E402
+from viva_lerobot import features as F
+from viva_lerobot.icvf.model import ICVFValue
 
 FRONT = "observation.images.front"
 FPS, CONTROL_S, EPISODES = 10, 3.0, 6  # 30 steps at most: the operator lifts the cube in about 20
@@ -93,10 +93,9 @@ def test_from_lerobots_recorder_to_a_value_a_report_card_progress_and_relabelled
 
     # 4. The progress file under the defaults (task goal from the labels, normalised across the dataset), read
     # by lerobot's RA-BC weighting.
-    from torch.utils.data import DataLoader
-
     from lerobot.policies.act.configuration_act import ACTConfig
     from lerobot.utils.sample_weighting import SampleWeightingConfig, make_sample_weighter
+    from torch.utils.data import DataLoader
 
     p = tmp_path / "progress.parquet"
     P.main([f"--value={out}", f"--dataset.root={root}", f"--output_path={p}"])

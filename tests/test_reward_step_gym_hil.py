@@ -21,7 +21,6 @@ import pytest
 import torch
 from conftest import ROOT, TINY_STATE_VALUE, gym_hil_skip_reason
 
-
 pytestmark = pytest.mark.skipif(gym_hil_skip_reason() is not None, reason=gym_hil_skip_reason() or "")
 
 from lerobot.datasets.lerobot_dataset import LeRobotDataset

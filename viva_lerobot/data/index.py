@@ -20,10 +20,9 @@ from pathlib import Path
 
 import numpy as np
 
+from viva_lerobot import features as F
 from viva_lerobot.data.card import read_viva_meta
 from viva_lerobot.errors import VivaError
-from viva_lerobot import features as F
-from viva_lerobot.features import LEROBOT_INDEX_KEYS
 
 log = logging.getLogger(__name__)
 
@@ -162,7 +161,7 @@ class EpisodeIndex:
             repo_id = (repo_ids[d] if repo_ids else None) or viva.get("repo_id") or f"local/{root.name}"
             ds = open_local_dataset(root, repo_id)  # never falls back to the hub
             try:  # cameras as (H, W, 3) whichever order the dataset stores the shape in
-                feats = {k: F.as_frames_feature(v) for k, v in ds.meta.features.items() if k not in LEROBOT_INDEX_KEYS}
+                feats = {k: F.as_frames_feature(v) for k, v in ds.meta.features.items() if k not in F.LEROBOT_INDEX_KEYS}
             except ValueError as e:
                 raise VivaError(f"{root}: {e}") from None
             opened.append((root, viva, repo_id, ds, feats))

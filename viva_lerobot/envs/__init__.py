@@ -14,7 +14,8 @@ from gymnasium.envs.registration import register, registry
 if "viva/PixelReach-v0" not in registry:
     register(id="viva/PixelReach-v0", entry_point="viva_lerobot.envs.toy:PixelReach", max_episode_steps=3)
 
-from viva_lerobot.envs import gym_hil_operator  # noqa: E402  (gymnasium and numpy only; gym-hil when made)
+# gymnasium and numpy only: gym-hil is imported when the env is made
+from viva_lerobot.envs import gym_hil_operator
 
 if gym_hil_operator.ENV_ID not in registry:
     register(id=gym_hil_operator.ENV_ID, entry_point="viva_lerobot.envs.gym_hil_operator:make_scripted_pick_cube",

@@ -100,7 +100,7 @@ def main(argv: list[str] | None = None) -> None:
     ours, theirs = split_args(rest)
     viva = parse_viva(ours)
 
-    import viva_lerobot.envs  # noqa: F401  (registers gym_hil/PandaPickCubeScripted-v0)
+    import viva_lerobot.envs  # registers gym_hil/PandaPickCubeScripted-v0
     import viva_lerobot.rewards  # noqa: F401  (registers viva_icvf and the viva_reward step)
     from viva_lerobot.rewards.lerobot_rl import patch_lerobot_rl
 
