@@ -15,9 +15,15 @@ from __future__ import annotations
 
 import functools
 import importlib
+import json
+import pathlib
+import time
 from collections.abc import Callable
 
+from lerobot.processor import TransitionKey
+
 from viva_lerobot.rewards.reward_step import (
+    INFO_ENV_REWARD,
     VivaRewardProcessorStep,
     VivaRewardStepConfig,
     insert_viva_reward_step,
@@ -75,5 +81,84 @@ def patch_lerobot_rl(viva: VivaRewardStepConfig) -> Callable[[], None]:
     def restore() -> None:
         for module, before in undo:
             module.make_processors = before
+
+    return restore
+
+
+# The lerobot.rl modules that call step_env_and_process_transition by a name bound at their import.
+STEP_MODULES = ("lerobot.rl.gym_manipulator", "lerobot.rl.actor")
+
+
+class EpisodeLog:
+    """One JSON line per finished episode of lerobot's actor or gym_manipulator, appended (and flushed) to
+    `path` as the episode ends, so a killed run keeps the episodes it finished: `episode`, `env_steps` (the
+    run's steps so far), `length`, `env_return` (the env's own reward: the one before the ViVa step replaced it
+    when the step runs), `success` (the env's reward was above 0 at some step: gym-hil's pick-cube gives 1 when
+    the cube is lifted), `reward_return` (the reward the learner got) and `seconds` since the log started.
+    lerobot's actor logs only the learner's reward per episode, which under the ViVa reward says nothing of
+    success; this log is what a success curve is drawn from."""
+
+    def __init__(self, path):
+        self.path = pathlib.Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.start = time.monotonic()
+        self.episode = self.env_steps = 0
+        previous = self.path.read_text().splitlines() if self.path.exists() else []
+        if previous:  # a resumed run goes on counting
+            last = json.loads(previous[-1])
+            self.episode, self.env_steps = last["episode"] + 1, last["env_steps"]
+        self._reset()
+
+    def _reset(self) -> None:
+        self.length, self.env_return, self.reward_return, self.success = 0, 0.0, 0.0, False
+
+    def record(self, transition) -> None:
+        reward = float(transition.get(TransitionKey.REWARD) or 0.0)
+        info = transition.get(TransitionKey.INFO) or {}
+        env_reward = float(info.get(INFO_ENV_REWARD, reward))
+        self.length += 1
+        self.env_steps += 1
+        self.env_return += env_reward
+        self.reward_return += reward
+        self.success = self.success or env_reward > 0
+        done = bool(transition.get(TransitionKey.DONE, False)) or bool(transition.get(TransitionKey.TRUNCATED, False))
+        if done:
+            line = {"episode": self.episode, "env_steps": self.env_steps, "length": self.length,
+                    "env_return": self.env_return, "success": self.success, "reward_return": self.reward_return,
+                    "seconds": round(time.monotonic() - self.start, 2)}
+            with self.path.open("a") as f:
+                f.write(json.dumps(line) + "\n")
+            self.episode += 1
+            self._reset()
+
+
+def patch_episode_log(path) -> Callable[[], None]:
+    """Make lerobot.rl's actor and gym_manipulator write an `EpisodeLog` to `path`, by wrapping
+    `step_env_and_process_transition` where they look it up (as `patch_lerobot_rl` does `make_processors`).
+    Returns a function that puts lerobot's own back."""
+    episodes = EpisodeLog(path)
+    modules = []
+    for name in STEP_MODULES:
+        try:
+            modules.append(importlib.import_module(name))
+        except ImportError:  # lerobot.rl.actor without grpcio
+            continue
+    original = getattr(modules[0].step_env_and_process_transition, "__wrapped__",
+                       modules[0].step_env_and_process_transition)
+
+    @functools.wraps(original)
+    def step_and_log(*args, **kwargs):
+        new_transition = original(*args, **kwargs)
+        episodes.record(new_transition)
+        return new_transition
+
+    undo = []
+    for module in modules:
+        undo.append((module, module.step_env_and_process_transition))
+        module.step_env_and_process_transition = step_and_log
+
+    def restore() -> None:
+        for module, before in undo:
+            module.step_env_and_process_transition = before
 
     return restore

@@ -32,8 +32,29 @@ from viva_lerobot.scripts import cli
 
 PREFIX = "--viva_reward."
 VALUE_FLAG = "--value.path"  # the step's value_path, named as every command names a value
+EPISODE_LOG_FLAG = "--episode_log"  # ours: one JSON line per episode (rewards.lerobot_rl.EpisodeLog)
 PROGRAMS = ("actor", "gym_manipulator")
 NAME = "viva-hilserl"
+
+
+def split_episode_log(argv: list[str]) -> tuple[str | None, list[str]]:
+    """(the `--episode_log` file or None, the other arguments)."""
+    path, rest = None, []
+    i = 0
+    while i < len(argv):
+        name, eq, val = argv[i].partition("=")
+        if name == EPISODE_LOG_FLAG:
+            if not eq:
+                if i + 1 >= len(argv) or argv[i + 1].startswith("--"):
+                    cli._fail(NAME, f"{EPISODE_LOG_FLAG} needs a file: {EPISODE_LOG_FLAG}=episodes.jsonl")
+                val, i = argv[i + 1], i + 1
+            if not val:
+                cli._fail(NAME, f"{EPISODE_LOG_FLAG} needs a file: {EPISODE_LOG_FLAG}=episodes.jsonl")
+            path = val
+        else:
+            rest.append(argv[i])
+        i += 1
+    return path, rest
 
 
 def split_args(argv: list[str]) -> tuple[list[str], list[str]]:
@@ -84,6 +105,7 @@ def usage() -> str:
     settings = "\n".join(f"  {VALUE_FLAG if f.name == 'value_path' else PREFIX + f.name}  (default: {f.default!r})"
                          for f in dataclasses.fields(VivaRewardStepConfig))
     return (f"usage: {NAME} {{{','.join(PROGRAMS)}}} [{VALUE_FLAG}=VALUE] [{PREFIX}<setting>=VALUE ...] "
+            f"[{EPISODE_LOG_FLAG}=FILE] "
             "[lerobot's arguments ...]\n"
             f"{__doc__}\nThe step's settings:\n{settings}\n\n"
             f"`{NAME} actor --help` prints lerobot's own help for its arguments.")
@@ -97,17 +119,19 @@ def main(argv: list[str] | None = None) -> None:
     program, rest = argv[0], argv[1:]
     if program not in PROGRAMS:
         cli._fail(NAME, f"the first argument names lerobot's program, one of {', '.join(PROGRAMS)}; got {program!r}")
+    episode_log, rest = split_episode_log(rest)
     ours, theirs = split_args(rest)
     viva = parse_viva(ours)
 
     import viva_lerobot.envs  # registers gym_hil/PandaPickCubeScripted-v0
     import viva_lerobot.rewards  # noqa: F401  (registers viva_icvf and the viva_reward step)
-    from viva_lerobot.rewards.lerobot_rl import patch_lerobot_rl
+    from viva_lerobot.rewards.lerobot_rl import patch_episode_log, patch_lerobot_rl
 
     if viva is None:
         print(f"{NAME}: no {VALUE_FLAG}: lerobot's {program} runs with the env's own reward (no ViVa step)",
               file=sys.stderr)
-    restore = patch_lerobot_rl(viva) if viva is not None else (lambda: None)
+    restore_step = patch_lerobot_rl(viva) if viva is not None else (lambda: None)
+    restore_log = patch_episode_log(episode_log) if episode_log else (lambda: None)
     # lerobot's programs parse sys.argv themselves (lerobot.configs.parser.wrap).
     saved, sys.argv = sys.argv, [f"lerobot.rl.{program}", *theirs]
     try:
@@ -121,7 +145,8 @@ def main(argv: list[str] | None = None) -> None:
             gym_manipulator_main()
     finally:
         sys.argv = saved
-        restore()
+        restore_log()
+        restore_step()
         # lerobot's gym_manipulator leaves finalizing a recorded dataset to its writer's __del__ (it calls
         # finalize only before a push to the hub): collect now, so the files are whole when this returns.
         gc.collect()
