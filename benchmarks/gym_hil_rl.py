@@ -95,8 +95,7 @@ def run(args) -> None:
         actor_cmd += [f"--viva_reward.{k}={v}" for k, v in VIVA_REWARD.items()]
     start = time.monotonic()
     with open(out / "learner.log", "w") as learner_log, open(out / "actor.log", "w") as actor_log:
-        learner = subprocess.Popen(learner_cmd, stdout=learner_log, stderr=subprocess.STDOUT, env=env, cwd=out,
-                                   check=False)
+        learner = subprocess.Popen(learner_cmd, stdout=learner_log, stderr=subprocess.STDOUT, env=env, cwd=out)
         try:
             time.sleep(5)  # the actor retries its connection; this only saves it the first tries
             actor = subprocess.run(actor_cmd, stdout=actor_log, stderr=subprocess.STDOUT, env=env, cwd=out,
