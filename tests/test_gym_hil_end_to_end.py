@@ -44,10 +44,11 @@ def test_from_lerobots_recorder_to_a_value_a_report_card_progress_and_relabelled
 
     # 1. LeRobot's recorder, the scripted operator at the controls.
     root = tmp_path / "pick"
+    episode_log = tmp_path / "episodes.jsonl"
     hilserl.main(["gym_manipulator", "--env.name=gym_hil", "--env.task=PandaPickCubeScripted-v0", f"--env.fps={FPS}",
                   f"--env.processor.reset.control_time_s={CONTROL_S}", "--mode=record", "--dataset.repo_id=test/pick",
                   f"--dataset.root={root}", "--dataset.task=pick up the cube",
-                  f"--dataset.num_episodes_to_record={EPISODES}"])
+                  f"--dataset.num_episodes_to_record={EPISODES}", f"--episode_log={episode_log}"])
     assert "no --value.path" in capsys.readouterr().err
     ds = LeRobotDataset("test/pick", root=root)
     assert ds.meta.total_episodes == EPISODES
@@ -66,6 +67,12 @@ def test_from_lerobots_recorder_to_a_value_a_report_card_progress_and_relabelled
             assert lengths[e] < limit and r[-1] == 1.0 and (r[:-1] == 0).all()
         else:
             assert lengths[e] == limit and (r == 0).all()
+    # viva-hilserl's episode log, written as the env stepped, says what the recorder wrote.
+    logged = [json.loads(line) for line in episode_log.read_text().splitlines()]
+    assert [e["success"] for e in logged] == succeeded.tolist()
+    assert [e["length"] for e in logged] == lengths.tolist()
+    assert [e["env_steps"] for e in logged] == np.cumsum(lengths).tolist()
+    assert [e["env_return"] for e in logged] == [float(reward[episode == e].sum()) for e in range(EPISODES)]
     # The operator's actions, as the recorder took them from gym-hil's intervention contract: the gripper closes.
     action = _column(ds, F.ACTION)
     assert action.shape[1] == 4 and (action[:, 3] == 2.0).any() and np.abs(action[:, :3]).max() <= 1.0

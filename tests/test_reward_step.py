@@ -35,7 +35,12 @@ from viva_lerobot import features as F
 from viva_lerobot.data.index import EpisodeIndex
 from viva_lerobot.errors import VivaError
 from viva_lerobot.icvf.model import ICVFValue
-from viva_lerobot.rewards.lerobot_rl import make_processors_with_viva_reward, patch_lerobot_rl
+from viva_lerobot.rewards.lerobot_rl import (
+    EpisodeLog,
+    make_processors_with_viva_reward,
+    patch_episode_log,
+    patch_lerobot_rl,
+)
 from viva_lerobot.rewards.reward_step import (
     INFO_ENV_REWARD,
     STEP_NAME,
@@ -194,6 +199,46 @@ def test_viva_hilserl_command_line(pointmaze_value, capsys):
     with pytest.raises(SystemExit) as e:
         hilserl.main(["actor", f"--value.path={pointmaze_value}", "--viva_reward.reward_form=squared"])
     assert e.value.code == 2 and "reward_form" in capsys.readouterr().err
+
+
+def _transition(reward, env_reward=None, done=False, truncated=False):
+    info = {} if env_reward is None else {INFO_ENV_REWARD: env_reward}
+    return {TransitionKey.REWARD: reward, TransitionKey.INFO: info, TransitionKey.DONE: done,
+            TransitionKey.TRUNCATED: truncated}
+
+
+def test_episode_log_gives_the_envs_own_return_whatever_reward_the_learner_got(tmp_path, capsys):
+    path = tmp_path / "log" / "episodes.jsonl"
+    log = EpisodeLog(path)
+    # A shaped episode that succeeds at its third step, then one that runs out of time; then one without the step.
+    for t in [_transition(-0.7, 0.0), _transition(-0.5, 0.0), _transition(0.4, 1.0, done=True),
+              _transition(-0.9, 0.0), _transition(-0.8, 0.0, truncated=True)]:
+        log.record(t)
+    log = EpisodeLog(path)  # a resumed actor goes on counting
+    log.record(_transition(0.0))
+    log.record(_transition(1.0, done=True))
+    lines = [json.loads(line) for line in path.read_text().splitlines()]
+    assert [(e["episode"], e["env_steps"], e["length"], e["success"]) for e in lines] == [
+        (0, 3, 3, True), (1, 5, 2, False), (2, 7, 2, True)]
+    assert [e["env_return"] for e in lines] == [1.0, 0.0, 1.0]
+    np.testing.assert_allclose([e["reward_return"] for e in lines], [-0.8, -1.7, 1.0])
+
+    from lerobot.rl import actor, gym_manipulator
+
+    before = gym_manipulator.step_env_and_process_transition
+    restore = patch_episode_log(tmp_path / "patched.jsonl")
+    assert actor.step_env_and_process_transition is gym_manipulator.step_env_and_process_transition is not before
+    assert actor.step_env_and_process_transition.__wrapped__ is before
+    restore()
+    assert actor.step_env_and_process_transition is gym_manipulator.step_env_and_process_transition is before
+
+    from viva_lerobot.scripts import hilserl
+
+    assert hilserl.split_episode_log(["--a=1", "--episode_log", "e.jsonl", "--b=2"]) == ("e.jsonl", ["--a=1", "--b=2"])
+    assert hilserl.split_episode_log(["--episode_log=e.jsonl"]) == ("e.jsonl", [])
+    with pytest.raises(SystemExit) as e:
+        hilserl.split_episode_log(["--episode_log", "--b=2"])
+    assert e.value.code == 2 and "--episode_log needs a file" in capsys.readouterr().err
 
 
 def _tree_hash(root):
