@@ -27,7 +27,7 @@ def _source_copy(tmp_path: Path) -> Path:
     """What the wheel is built from, copied, so that the build leaves nothing in the checkout."""
     src = tmp_path / "src"
     for d in ("viva_lerobot", "converters", "recipes"):
-        shutil.copytree(ROOT / d, src / d, ignore=shutil.ignore_patterns("__pycache__"))
+        shutil.copytree(ROOT / d, src / d, symlinks=True, ignore=shutil.ignore_patterns("__pycache__"))
     for f in ("pyproject.toml", "README.md"):
         shutil.copy(ROOT / f, src / f)
     return src
@@ -63,11 +63,13 @@ def _python(py: Path, code: str, cwd: Path) -> str:
 
 
 def test_every_package_folder_is_listed_in_pyproject():
-    """pyproject.toml lists the packages by hand (the converters and recipes are mapped from the top of the
-    repository): a package folder that is not listed would be missing from the wheel."""
+    """pyproject.toml lists the packages by hand (the converters and recipes are the top of the repository,
+    linked into the package): a package folder that is not listed would be missing from the wheel."""
     listed = set(PYPROJECT["tool"]["setuptools"]["packages"])
-    mapped = PYPROJECT["tool"]["setuptools"]["package-dir"]
-    assert mapped == {"viva_lerobot.converters": "converters", "viva_lerobot.recipes": "recipes"}
+    assert "package-dir" not in PYPROJECT["tool"]["setuptools"]  # the links do it, for a clone as for a wheel
+    for name in ("converters", "recipes"):
+        link = ROOT / "viva_lerobot" / name
+        assert link.is_symlink() and link.resolve() == (ROOT / name).resolve(), link
     found = {".".join(p.parent.relative_to(ROOT).parts) for p in (ROOT / "viva_lerobot").rglob("__init__.py")}
     found |= {"viva_lerobot." + ".".join(p.parent.relative_to(ROOT).parts)
               for p in (ROOT / "converters").rglob("__init__.py")}
@@ -82,10 +84,11 @@ def test_the_clone_imports_its_converters_as_viva_lerobot_converters():
     import viva_lerobot.scripts.convert
     from viva_lerobot.recipe_files import recipe_path
 
-    assert Path(viva_lerobot.converters.__file__) == ROOT / "converters" / "__init__.py"
-    assert Path(sys.modules["viva_lerobot.converters.pointmaze"].__file__) == ROOT / "converters" / "pointmaze.py"
+    assert Path(viva_lerobot.converters.__file__).resolve() == (ROOT / "converters" / "__init__.py").resolve()
+    pointmaze = Path(sys.modules["viva_lerobot.converters.pointmaze"].__file__)
+    assert pointmaze.resolve() == (ROOT / "converters" / "pointmaze.py").resolve()
     assert "converters" not in sys.modules
-    assert recipe_path("rl_pointmaze_corrupt") == ROOT / "recipes" / "rl_pointmaze_corrupt.yaml"
+    assert recipe_path("rl_pointmaze_corrupt").resolve() == (ROOT / "recipes" / "rl_pointmaze_corrupt.yaml").resolve()
 
 
 def test_the_recipe_path_keeps_files_and_finds_packaged_names(tmp_path, monkeypatch):
@@ -95,7 +98,7 @@ def test_the_recipe_path_keeps_files_and_finds_packaged_names(tmp_path, monkeypa
     packaged = ROOT / "recipes" / "rl_pointmaze_corrupt.yaml"
     assert "rl_pointmaze_corrupt" in recipe_names()
     for name in ("rl_pointmaze_corrupt", "rl_pointmaze_corrupt.yaml", "recipes/rl_pointmaze_corrupt.yaml"):
-        assert recipe_path(name) == packaged
+        assert recipe_path(name).resolve() == packaged.resolve()
     own = tmp_path / "recipes" / "rl_pointmaze_corrupt.yaml"  # a file of that name here wins
     own.parent.mkdir()
     own.write_text("steps: 5\n")
@@ -128,7 +131,6 @@ def test_the_wheel_and_the_editable_install_work_outside_the_clone(tmp_path):
         "import importlib.util, viva_lerobot, viva_lerobot.converters as c, viva_lerobot.scripts.convert\n"
         "from viva_lerobot.recipe_files import recipe_path\n"
         "assert importlib.util.find_spec('converters') is None, 'a top-level converters package is installed'\n"
-        "assert viva_lerobot.clone_folder('converters') is None\n"
         "print(c.__file__); print(recipe_path('recipes/rl_pointmaze_corrupt.yaml'))\n"), user).split()
     assert out == [str(site / "converters" / "__init__.py"), str(site / "recipes" / "rl_pointmaze_corrupt.yaml")]
 
@@ -150,8 +152,10 @@ def test_the_wheel_and_the_editable_install_work_outside_the_clone(tmp_path):
         "import importlib.util, viva_lerobot.converters as c\n"
         "from viva_lerobot.recipe_files import recipe_path\n"
         "assert importlib.util.find_spec('converters') is None\n"
-        "print(c.__file__); print(recipe_path('rl_pointmaze_corrupt'))\n"), user).split()
-    assert out == [str(src / "converters" / "__init__.py"), str(src / "recipes" / "rl_pointmaze_corrupt.yaml")]
+        "import os; print(os.path.realpath(c.__file__)); print(os.path.realpath(recipe_path('rl_pointmaze_corrupt')))\n"),
+        user).split()
+    assert out == [os.path.realpath(src / "converters" / "__init__.py"),
+                   os.path.realpath(src / "recipes" / "rl_pointmaze_corrupt.yaml")]
 
 
 def test_a_missing_simulator_is_one_line_naming_its_extra(tmp_path, monkeypatch, capsys):

@@ -1,7 +1,7 @@
 """The recipes (`recipes/*.yaml`): found in the working folder, in the clone, or inside the installed package.
 
-The recipes live at the top of the repository and ship in the wheel as `viva_lerobot/recipes/`
-(pyproject.toml's package-dir), so `viva-demo`, `viva-sweep` and `--config_path` work from an installed
+The recipes live at the top of the repository and are `viva_lerobot/recipes/` through a symbolic link
+(viva_lerobot/__init__.py), in a clone as in the wheel, so `viva-demo`, `viva-sweep` and `--config_path` work from an installed
 package as from a clone. `recipe_path` keeps any path that names a file; a path that does not (a bare
 name such as `rl_pointmaze_corrupt` or `rl_pointmaze_corrupt.yaml`, or `recipes/<name>.yaml` outside the
 clone) is looked up among the packaged recipes; anything else is returned as it was, for the caller's
@@ -17,14 +17,10 @@ SUFFIX = ".yaml"
 
 
 def recipes_dir() -> Path | None:
-    """The folder of the packaged recipes: inside the installed package, else the clone's `recipes/`."""
+    """The folder of the packaged recipes (`viva_lerobot/recipes`: the clone's `recipes/` through its link, or
+    the installed wheel's copy), or None where it is missing."""
     packaged = importlib.resources.files("viva_lerobot") / "recipes"
-    if isinstance(packaged, Path) and packaged.is_dir():  # an installed wheel (always unpacked by pip)
-        return packaged
-    from viva_lerobot import clone_folder
-
-    folder = clone_folder("recipes")  # a clone, run with PYTHONPATH or installed with `pip install -e`
-    return Path(folder) if folder else None
+    return packaged if isinstance(packaged, Path) and packaged.is_dir() else None
 
 
 def recipe_names() -> list[str]:
