@@ -206,4 +206,4 @@ def test_the_gpu_check_runs_dry_on_the_cpu():
                        timeout=600, env=dict(os.environ, PY=sys.executable, OMP_NUM_THREADS="1"), cwd=root)
     assert p.returncode == 0, p.stderr[-3000:]
     last = p.stdout.strip().splitlines()[-1]
-    assert '"failed": ""' in last and "rl_updates rl_updates_pixels rl_run_cost_cog" in last, last
+    assert '"failed": ""' in last and "rl_updates rl_updates_pixels icvf_throughput rl_run_cost_cog" in last, last
