@@ -121,6 +121,17 @@ def episodes(run_dir: pathlib.Path) -> list[dict]:
     return [json.loads(line) for line in (run_dir / "episodes.jsonl").read_text().splitlines() if line.strip()]
 
 
+def run_record(run_dir: pathlib.Path) -> dict:
+    """run.json of a finished run; for one still going (or killed), what its config and logs say so far."""
+    if (run_dir / "run.json").exists():
+        return {**json.loads((run_dir / "run.json").read_text()), "finished": True}
+    cfg = json.loads((run_dir / "train_config.json").read_text())
+    log = run_dir / "learner.log"
+    steps = re.findall(r"Number of optimization step: (\d+)", log.read_text()) if log.exists() else []
+    return {"seed": cfg["seed"], "online_steps": cfg["policy"]["online_steps"], "wall_s": None, "finished": False,
+            "optimization_steps": int(steps[-1]) if steps else 0}
+
+
 def success_curve(eps: list[dict], window: int, total: int) -> tuple[np.ndarray, np.ndarray]:
     """(window ends, success rate of the episodes that ended in each window; NaN where none ended)."""
     ends = np.arange(window, total + 1, window)
@@ -146,15 +157,18 @@ def table(args) -> None:
         curves, finals = [], []
         for d in dirs:
             d = pathlib.Path(d)
-            eps, record = episodes(d), json.loads((d / "run.json").read_text())
-            ends, rate = success_curve(eps, args.window, record["online_steps"])
+            eps, record = episodes(d), run_record(d)
+            done_steps = record["online_steps"] if record["finished"] else (eps[-1]["env_steps"] if eps else 0)
+            ends, rate = success_curve(eps, args.window, record["online_steps"])  # NaN past an unfinished run's end
             curves.append(rate)
-            finals.append(rate[-1])
+            finite = rate[np.isfinite(rate)]
+            finals.append(finite[-1] if len(finite) else np.nan)
             ax.plot(ends, rate, color=color, alpha=0.3, lw=1)
             rows.append({"arm": arm, "seed": record["seed"], "episodes": len(eps),
-                         "successes": int(sum(e["success"] for e in eps)), "env_steps": record["online_steps"],
+                         "successes": int(sum(e["success"] for e in eps)),
+                         "env_steps": done_steps if record["finished"] else f"{done_steps} of {record['online_steps']}",
                          "optimization_steps": record["optimization_steps"], "wall_s": record["wall_s"],
-                         "last_window_success": None if np.isnan(rate[-1]) else round(float(rate[-1]), 3)})
+                         "last_window_success": None if np.isnan(finals[-1]) else round(float(finals[-1]), 3)})
         mean = np.nanmean(np.array(curves), axis=0)
         ax.plot(ends, mean, color=color, lw=2, label=f"{arm} ({len(dirs)} seed{'s' * (len(dirs) > 1)})")
         f = np.array(finals, dtype=float)
