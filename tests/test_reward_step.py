@@ -43,6 +43,7 @@ from viva_lerobot.rewards.lerobot_rl import (
 )
 from viva_lerobot.rewards.reward_step import (
     INFO_ENV_REWARD,
+    INFO_VALUE,
     STEP_NAME,
     VivaRewardProcessorStep,
     VivaRewardStepConfig,
@@ -201,8 +202,10 @@ def test_viva_hilserl_command_line(pointmaze_value, capsys):
     assert e.value.code == 2 and "reward_form" in capsys.readouterr().err
 
 
-def _transition(reward, env_reward=None, done=False, truncated=False):
+def _transition(reward, env_reward=None, done=False, truncated=False, value=None):
     info = {} if env_reward is None else {INFO_ENV_REWARD: env_reward}
+    if value is not None:
+        info[INFO_VALUE] = value
     return {TransitionKey.REWARD: reward, TransitionKey.INFO: info, TransitionKey.DONE: done,
             TransitionKey.TRUNCATED: truncated}
 
@@ -211,8 +214,9 @@ def test_episode_log_gives_the_envs_own_return_whatever_reward_the_learner_got(t
     path = tmp_path / "log" / "episodes.jsonl"
     log = EpisodeLog(path)
     # A shaped episode that succeeds at its third step, then one that runs out of time; then one without the step.
-    for t in [_transition(-0.7, 0.0), _transition(-0.5, 0.0), _transition(0.4, 1.0, done=True),
-              _transition(-0.9, 0.0), _transition(-0.8, 0.0, truncated=True)]:
+    for t in [_transition(-0.7, 0.0, value=-9.0), _transition(-0.5, 0.0, value=-4.0),
+              _transition(0.4, 1.0, done=True, value=-1.5),
+              _transition(-0.9, 0.0, value=-8.0), _transition(-0.8, 0.0, truncated=True, value=-7.5)]:
         log.record(t)
     log = EpisodeLog(path)  # a resumed actor goes on counting
     log.record(_transition(0.0))
@@ -222,6 +226,7 @@ def test_episode_log_gives_the_envs_own_return_whatever_reward_the_learner_got(t
         (0, 3, 3, True), (1, 5, 2, False), (2, 7, 2, True)]
     assert [e["env_return"] for e in lines] == [1.0, 0.0, 1.0]
     np.testing.assert_allclose([e["reward_return"] for e in lines], [-0.8, -1.7, 1.0])
+    assert [(e.get("value_first"), e.get("value_last")) for e in lines] == [(-9.0, -1.5), (-8.0, -7.5), (None, None)]
 
     from lerobot.rl import actor, gym_manipulator
 

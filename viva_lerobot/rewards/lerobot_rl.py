@@ -24,6 +24,7 @@ from lerobot.processor import TransitionKey
 
 from viva_lerobot.rewards.reward_step import (
     INFO_ENV_REWARD,
+    INFO_VALUE,
     VivaRewardProcessorStep,
     VivaRewardStepConfig,
     insert_viva_reward_step,
@@ -94,7 +95,8 @@ class EpisodeLog:
     `path` as the episode ends, so a killed run keeps the episodes it finished: `episode`, `env_steps` (the
     run's steps so far), `length`, `env_return` (the env's own reward: the one before the ViVa step replaced it
     when the step runs), `success` (the env's reward was above 0 at some step: gym-hil's pick-cube gives 1 when
-    the cube is lifted), `reward_return` (the reward the learner got) and `seconds` since the log started.
+    the cube is lifted), `reward_return` (the reward the learner got), `seconds` since the log started, and under
+    the ViVa step `value_first` / `value_last`: V(s', g) after the episode's first and last steps.
     lerobot's actor logs only the learner's reward per episode, which under the ViVa reward says nothing of
     success; this log is what a success curve is drawn from."""
 
@@ -111,6 +113,7 @@ class EpisodeLog:
 
     def _reset(self) -> None:
         self.length, self.env_return, self.reward_return, self.success = 0, 0.0, 0.0, False
+        self.value_first = self.value_last = None
 
     def record(self, transition) -> None:
         reward = float(transition.get(TransitionKey.REWARD) or 0.0)
@@ -121,11 +124,16 @@ class EpisodeLog:
         self.env_return += env_reward
         self.reward_return += reward
         self.success = self.success or env_reward > 0
+        if INFO_VALUE in info:
+            self.value_last = float(info[INFO_VALUE])
+            self.value_first = self.value_last if self.value_first is None else self.value_first
         done = bool(transition.get(TransitionKey.DONE, False)) or bool(transition.get(TransitionKey.TRUNCATED, False))
         if done:
             line = {"episode": self.episode, "env_steps": self.env_steps, "length": self.length,
                     "env_return": self.env_return, "success": self.success, "reward_return": self.reward_return,
                     "seconds": round(time.monotonic() - self.start, 2)}
+            if self.value_last is not None:
+                line.update(value_first=self.value_first, value_last=self.value_last)
             with self.path.open("a") as f:
                 f.write(json.dumps(line) + "\n")
             self.episode += 1
