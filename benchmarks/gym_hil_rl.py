@@ -163,21 +163,21 @@ def table(args) -> None:
             curves.append(rate)
             finite = rate[np.isfinite(rate)]
             finals.append(finite[-1] if len(finite) else np.nan)
-            ax.plot(ends, rate, color=color, alpha=0.3, lw=1)
+            ax.plot(ends, rate, color=color, alpha=0.3, lw=1, marker=".")
             rows.append({"arm": arm, "seed": record["seed"], "episodes": len(eps),
                          "successes": int(sum(e["success"] for e in eps)),
                          "env_steps": done_steps if record["finished"] else f"{done_steps} of {record['online_steps']}",
                          "optimization_steps": record["optimization_steps"], "wall_s": record["wall_s"],
                          "last_window_success": None if np.isnan(finals[-1]) else round(float(finals[-1]), 3)})
         mean = np.nanmean(np.array(curves), axis=0)
-        ax.plot(ends, mean, color=color, lw=2, label=f"{arm} ({len(dirs)} seed{'s' * (len(dirs) > 1)})")
+        ax.plot(ends, mean, color=color, lw=2, marker="o", label=f"{arm} ({len(dirs)} seed{'s' * (len(dirs) > 1)})")
         f = np.array(finals, dtype=float)
         summary[arm] = {"seeds": len(dirs), "last_window_success_mean": round(float(np.nanmean(f)), 3),
                         "last_window_success_std": round(float(np.nanstd(f, ddof=1)), 3) if len(f) > 1 else None}
-    ax.set_xlabel("env steps")
-    ax.set_ylabel(f"success rate (episodes ending in each {args.window} steps)")
+    ax.set_xlabel(f"env steps (episodes ending in each {args.window}-step window)")
+    ax.set_ylabel("success rate")
     ax.set_ylim(-0.05, 1.05)
-    ax.set_title("gym-hil PandaPickCube-v0, LeRobot's SAC: env reward vs ViVa reward")
+    ax.set_title("gym-hil PandaPickCube-v0, LeRobot's SAC", fontsize=10)
     ax.legend()
     fig.tight_layout()
     fig.savefig(out / "success_curves.png", dpi=120)
