@@ -1,6 +1,6 @@
 """One module per data source; importing this package registers every `--source.type`.
 
-Installed as `viva_lerobot.converters` (pyproject.toml's package-dir; from a clone: viva_lerobot/__init__.py).
+Imported as `viva_lerobot.converters` through the link viva_lerobot/converters (viva_lerobot/__init__.py says why).
 The order of the imports is the order in which the types are registered and listed (--help, errors)."""
 # ruff: noqa: I001
 

@@ -2,9 +2,9 @@
 
 Every import counts, at the top of a module or inside a function (a lazy import is a circle all the same:
 it only hides it until the function runs), `if TYPE_CHECKING:` ones included. The package is viva_lerobot/
-and the top-level converters/ folder, which is installed as `viva_lerobot.converters` (pyproject.toml's
-package-dir). Importing a submodule also runs its package's __init__.py; that implicit step is not an edge
-here (a package importing its own submodules would otherwise always be a circle). Imports of a name computed
+and the top-level converters/ folder, which is `viva_lerobot.converters` (through the link viva_lerobot/converters,
+read here from converters/ itself). Importing a submodule also runs its package's __init__.py; that implicit
+step is not an edge here (a package importing its own submodules would otherwise always be a circle). Imports of a name computed
 at run time (importlib.import_module(variable)) cannot be read from the source and are not counted.
 
 On a failure the message lists each circle and, for each module in it, what it imports of the others:
