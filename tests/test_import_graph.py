@@ -17,7 +17,6 @@ import ast
 import sys
 from pathlib import Path
 
-
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = "viva_lerobot"
 # folder -> the dotted name it is installed as
