@@ -30,7 +30,7 @@ from viva_lerobot.rewards.reward_step import (
     insert_viva_reward_step,
 )
 
-# The lerobot.rl modules that call make_processors by a name bound at their import.
+# The lerobot.rl modules that call make_processors and step_env_and_process_transition by names bound at import.
 PATCHED_MODULES = ("lerobot.rl.gym_manipulator", "lerobot.rl.actor")
 
 
@@ -59,35 +59,39 @@ def make_processors_with_viva_reward(env, teleop_device, cfg, device: str = "cpu
     return with_viva_reward(gym_manipulator.make_processors, viva)(env, teleop_device, cfg, device)
 
 
-def patch_lerobot_rl(viva: VivaRewardStepConfig) -> Callable[[], None]:
-    """Make lerobot.rl's actor and gym_manipulator build their env processor with the ViVa reward step.
-    Returns a function that puts lerobot's own `make_processors` back. The actor needs grpcio
-    (lerobot's `hilserl` extra); without it only gym_manipulator is patched."""
-    undo = []
-    wrapper = None
+def _lerobot_rl_modules() -> list:
+    """lerobot.rl's gym_manipulator and actor, imported (the actor needs grpcio, lerobot's `hilserl` extra; without
+    it only gym_manipulator is there). Every module is imported before any is patched: lerobot.rl.actor takes its
+    names from gym_manipulator when it is first imported, and would keep a patched one after the restore."""
     modules = []
-    # Import every module before patching any: lerobot.rl.actor takes `make_processors` from gym_manipulator
-    # by name when it is first imported, and would keep a patched one after `restore`.
     for name in PATCHED_MODULES:
         try:
             modules.append(importlib.import_module(name))
         except ImportError:  # lerobot.rl.actor without grpcio
             continue
+    return modules
+
+
+def _replace_global(attr: str, make_replacement: Callable[[Callable], Callable]) -> Callable[[], None]:
+    """Replace lerobot.rl's function `attr` where its modules look it up by one `make_replacement(lerobot's)`;
+    returns a function that puts lerobot's own back."""
+    modules = _lerobot_rl_modules()
+    before = [getattr(module, attr) for module in modules]
+    replacement = make_replacement(before[0])
     for module in modules:
-        before = module.make_processors
-        wrapper = wrapper or with_viva_reward(before, viva)  # one function, lerobot's own inside
-        module.make_processors = wrapper
-        undo.append((module, before))
+        setattr(module, attr, replacement)
 
     def restore() -> None:
-        for module, before in undo:
-            module.make_processors = before
+        for module, own in zip(modules, before, strict=True):
+            setattr(module, attr, own)
 
     return restore
 
 
-# The lerobot.rl modules that call step_env_and_process_transition by a name bound at their import.
-STEP_MODULES = ("lerobot.rl.gym_manipulator", "lerobot.rl.actor")
+def patch_lerobot_rl(viva: VivaRewardStepConfig) -> Callable[[], None]:
+    """Make lerobot.rl's actor and gym_manipulator build their env processor with the ViVa reward step.
+    Returns a function that puts lerobot's own `make_processors` back."""
+    return _replace_global("make_processors", lambda own: with_viva_reward(own, viva))
 
 
 class EpisodeLog:
@@ -145,28 +149,16 @@ def patch_episode_log(path) -> Callable[[], None]:
     `step_env_and_process_transition` where they look it up (as `patch_lerobot_rl` does `make_processors`).
     Returns a function that puts lerobot's own back."""
     episodes = EpisodeLog(path)
-    modules = []
-    for name in STEP_MODULES:
-        try:
-            modules.append(importlib.import_module(name))
-        except ImportError:  # lerobot.rl.actor without grpcio
-            continue
-    original = getattr(modules[0].step_env_and_process_transition, "__wrapped__",
-                       modules[0].step_env_and_process_transition)
 
-    @functools.wraps(original)
-    def step_and_log(*args, **kwargs):
-        new_transition = original(*args, **kwargs)
-        episodes.record(new_transition)
-        return new_transition
+    def with_log(own: Callable) -> Callable:
+        original = getattr(own, "__wrapped__", own)  # never two logs
 
-    undo = []
-    for module in modules:
-        undo.append((module, module.step_env_and_process_transition))
-        module.step_env_and_process_transition = step_and_log
+        @functools.wraps(original)
+        def step_and_log(*args, **kwargs):
+            new_transition = original(*args, **kwargs)
+            episodes.record(new_transition)
+            return new_transition
 
-    def restore() -> None:
-        for module, before in undo:
-            module.step_env_and_process_transition = before
+        return step_and_log
 
-    return restore
+    return _replace_global("step_env_and_process_transition", with_log)
